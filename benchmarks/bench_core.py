@@ -1,0 +1,80 @@
+"""Speed of the physics core: one control step of ``robot.step`` plus pose, batched.
+
+10 robots per environment on a 256 x 256 heightmap (procedural field), batch sizes
+1, 64, 1024 and 8192, float32 and float64, default SimConfig (1 arc sub-step, Heun
+slope factor: two terrain lookups per step). Reports robot-steps per second (median of
+repeats). Target (issue 2): >= 2 million robot-steps/s at batch 1024 on a 2-core
+machine.
+
+    python benchmarks/bench_core.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _common import machine, median_rate, write_results  # noqa: E402
+
+from undulating_marl.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
+from undulating_marl.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
+
+N_ROBOTS = 10
+TARGET = 2_000_000
+
+
+def bench(batch: int, dtype: str, repeats: int) -> dict:
+    terrain = HeightmapTerrain(ProceduralTerrain(seed=0, resolution=256).heightmap.heights,
+                               cell_size=200 / 255, origin=(-100, -100))
+    sim = SimConfig(dtype=dtype)
+    robot = RobotConfig()
+    rng = np.random.default_rng(0)
+    state = init_state(rng.uniform(-80, 80, (batch, N_ROBOTS, 2)), rng.uniform(-3, 3, (batch, N_ROBOTS)),
+                       terrain, sim)
+    v = rng.uniform(0.2, 1.0, (batch, N_ROBOTS)).astype(dtype)
+    w = rng.uniform(-0.3, 0.3, (batch, N_ROBOTS)).astype(dtype)
+    box = {"s": state}
+
+    def one() -> None:
+        box["s"] = step(box["s"], v, w, terrain, robot, sim)
+        pose(box["s"], robot)
+
+    r = median_rate(one, batch * N_ROBOTS, repeats=repeats)
+    assert box["s"].pos.dtype == np.dtype(dtype)
+    return r
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    args = ap.parse_args()
+    repeats = 3 if args.quick else 7
+    rows = []
+    for dtype in ("float32", "float64"):
+        for batch in (1, 64, 1024, 8192):
+            r = bench(batch, dtype, repeats)
+            rows.append({"batch": batch, "dtype": dtype, **r})
+            print(f"{dtype} B={batch:5d}: {r['median']:>12,.0f} robot-steps/s "
+                  f"(min {r['min']:,.0f}, max {r['max']:,.0f})", flush=True)
+    info = machine()
+    md = ["# Core step benchmark", "",
+          f"Machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}; "
+          f"numpy {info['versions']['numpy']}; {info['date']}.", "",
+          f"10 robots per env, 256x256 heightmap, `robot.step` + `robot.pose`, median of {repeats} repeats.", "",
+          "| dtype | batch | robot-steps/s (median) | min | max |", "|---|---:|---:|---:|---:|"]
+    for r in rows:
+        md.append(f"| {r['dtype']} | {r['batch']} | {r['median']:,.0f} | {r['min']:,.0f} | {r['max']:,.0f} |")
+    hit = next(r for r in rows if r["batch"] == 1024 and r["dtype"] == "float32")["median"]
+    md += ["", f"Target: >= {TARGET:,} robot-steps/s at batch 1024 (float32): "
+           f"{'met' if hit >= TARGET else 'MISSED'} ({hit / TARGET:.2f}x)."]
+    write_results("core", {"machine": info, "n_robots": N_ROBOTS, "rows": rows, "target": TARGET},
+                  "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,113 @@
+"""Formation geometry, eq. (2) targets, eq. (4) allocation and the measures P, Q."""
+
+import math
+
+import numpy as np
+import pytest
+
+from undulating_marl.formation import (
+    FORMATION_KINDS,
+    PAPER_FORMATION,
+    allocate,
+    allocate_optimal,
+    allocate_pairwise_swap,
+    assigned_targets,
+    collision_pairs,
+    formation_error,
+    formation_targets,
+    make_formation,
+    min_pairwise_distance,
+    target_distances,
+)
+
+
+def test_paper_formation_is_read_as_model_md_says():
+    f = make_formation("paper")
+    assert f.n == 10
+    np.testing.assert_array_equal(f.offsets[:, 0], [0, 10, -10, 20, 10, 0, -10, -20, 10, -10])
+    np.testing.assert_array_equal(f.offsets[:, 1], [0, 0, 0, -10, -10, -10, -10, -10, -20, -20])
+    assert f.min_spacing == 10.0
+    np.testing.assert_array_equal(PAPER_FORMATION, f.offsets)
+
+
+@pytest.mark.parametrize("kind", sorted(set(FORMATION_KINDS) - {"paper"}))
+@pytest.mark.parametrize("n", [1, 2, 5, 10, 17])
+def test_library_formations_have_leader_at_origin_and_spacing(kind, n):
+    f = make_formation(kind, n, spacing=8.0)
+    assert f.offsets.shape == (n, 2)
+    np.testing.assert_array_equal(f.offsets[0], [0.0, 0.0])
+    if n > 1:
+        assert f.min_spacing >= 8.0 - 1e-9
+
+
+def test_bad_formations_are_refused():
+    with pytest.raises(ValueError, match="unknown formation"):
+        make_formation("triangle", 3)
+    with pytest.raises(ValueError, match="leader"):
+        make_formation(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    with pytest.raises(ValueError, match="equal slots"):
+        make_formation(np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 1.0]]))
+    with pytest.raises(ValueError, match="10 robots"):
+        make_formation("paper", 5)
+
+
+def test_targets_rotate_with_the_leader():
+    off = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 5.0]])
+    lp = np.array([[2.0, 3.0], [2.0, 3.0]])
+    psi = np.array([0.0, math.pi / 2])
+    d = formation_targets(lp, psi, off)
+    # heading +x: forward is +x, right is -y
+    np.testing.assert_allclose(d[0], [[2, 3], [12, 3], [2, -2]], atol=1e-12)
+    # heading +y: forward is +y, right is +x
+    np.testing.assert_allclose(d[1], [[2, 3], [2, 13], [7, 3]], atol=1e-12)
+    # distances to the leader do not depend on the heading
+    for p in np.linspace(-3, 3, 7):
+        dd = formation_targets(lp[:1], np.array([p]), off)
+        np.testing.assert_allclose(np.linalg.norm(dd[0] - dd[0, 0], axis=1), [0, 10, 5], atol=1e-12)
+
+
+def _random_case(seed, b=64, n=10):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-50, 50, (b, n, 2))
+    slots = formation_targets(rng.uniform(-20, 20, (b, 2)), rng.uniform(-3, 3, b), PAPER_FORMATION[:n])
+    return pos, slots
+
+
+def test_swap_never_increases_and_optimal_le_swap_le_fixed():
+    for seed in range(5):
+        pos, slots = _random_case(seed)
+        fixed = np.tile(np.arange(pos.shape[1]), (pos.shape[0], 1))
+        swap = allocate_pairwise_swap(pos, slots, fixed)
+        opt = allocate_optimal(pos, slots)
+        total = {
+            k: target_distances(pos, assigned_targets(slots, a)).sum(-1)
+            for k, a in [("fixed", fixed), ("swap", swap), ("optimal", opt)]
+        }
+        assert np.all(total["swap"] <= total["fixed"] + 1e-9)
+        assert np.all(total["optimal"] <= total["swap"] + 1e-9)
+        assert np.any(total["swap"] < total["fixed"])
+        for a in (swap, opt):  # a permutation with the leader on slot 0
+            assert np.all(a[:, 0] == 0)
+            np.testing.assert_array_equal(np.sort(a, axis=1), fixed)
+        # a second pass from the swap result never makes it worse
+        again = allocate_pairwise_swap(pos, slots, swap)
+        assert np.all(target_distances(pos, assigned_targets(slots, again)).sum(-1) <= total["swap"] + 1e-9)
+
+
+def test_swap_fixes_an_obvious_crossing():
+    slots = np.array([[[0.0, 0.0], [10.0, 0.0], [-10.0, 0.0]]])
+    pos = np.array([[[0.0, 0.0], [-9.0, 0.0], [9.0, 0.0]]])
+    asg = allocate("swap", pos, slots, np.array([[0, 1, 2]]))
+    np.testing.assert_array_equal(asg, [[0, 2, 1]])
+    np.testing.assert_array_equal(allocate("fixed", pos, slots, np.array([[0, 1, 2]])), [[0, 1, 2]])
+    with pytest.raises(ValueError, match="kind"):
+        allocate("greedy", pos, slots, np.array([[0, 1, 2]]))
+
+
+def test_measures():
+    pos = np.array([[[0.0, 0.0], [3.0, 4.0], [10.0, 0.0]]])
+    tgt = np.array([[[0.0, 0.0], [0.0, 0.0], [10.0, 1.0]]])
+    assert formation_error(pos, tgt)[0] == pytest.approx(6.0)
+    assert min_pairwise_distance(pos)[0] == pytest.approx(5.0)
+    c = collision_pairs(pos, body_radius=2.6)
+    assert c[0, 0, 1] and c[0, 1, 0] and not c[0, 0, 2] and not c[0, 0, 0]

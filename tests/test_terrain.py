@@ -1,0 +1,150 @@
+"""Terrain kinds: gradients against finite differences, heightmap fidelity, errors."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from undulating_marl.terrain import (
+    Bounds,
+    FlatTerrain,
+    GaussianHillsTerrain,
+    HeightmapTerrain,
+    ProceduralTerrain,
+    SinusoidalTerrain,
+    SlopeTerrain,
+    make_terrain,
+)
+
+ANALYTIC = [
+    FlatTerrain(height0=2.0),
+    SlopeTerrain(slope_x=0.3, slope_y=-0.1),
+    GaussianHillsTerrain(),
+    GaussianHillsTerrain.random(seed=3),
+    SinusoidalTerrain(),
+]
+ALL = ANALYTIC + [ProceduralTerrain(seed=5), HeightmapTerrain.from_terrain(GaussianHillsTerrain(), 65)]
+
+
+def _points(terrain, n=400, seed=0):
+    b = terrain.bounds
+    rng = np.random.default_rng(seed)
+    # stay a little inside, so central differences do not straddle the border
+    x = rng.uniform(b.xmin + 1, b.xmax - 1, n)
+    y = rng.uniform(b.ymin + 1, b.ymax - 1, n)
+    return x, y
+
+
+@pytest.mark.parametrize("terrain", ALL, ids=lambda t: type(t).__name__)
+def test_gradient_matches_finite_differences(terrain):
+    x, y = _points(terrain)
+    eps = 1e-5
+    fd_x = (terrain.height(x + eps, y) - terrain.height(x - eps, y)) / (2 * eps)
+    fd_y = (terrain.height(x, y + eps) - terrain.height(x, y - eps)) / (2 * eps)
+    g = terrain.gradient(x, y)
+    np.testing.assert_allclose(g[:, 0], fd_x, atol=1e-6)
+    np.testing.assert_allclose(g[:, 1], fd_y, atol=1e-6)
+
+
+@pytest.mark.parametrize("terrain", ALL, ids=lambda t: type(t).__name__)
+def test_normal_is_unit_and_orthogonal_to_surface(terrain):
+    x, y = _points(terrain, 50)
+    n = terrain.normal(x, y)
+    g = terrain.gradient(x, y)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-12)
+    # tangent along x is (1, 0, h_x): orthogonal to n
+    np.testing.assert_allclose(n[:, 0] + n[:, 2] * g[:, 0], 0.0, atol=1e-12)
+    assert np.all(n[:, 2] > 0)
+
+
+@pytest.mark.parametrize("terrain", ALL, ids=lambda t: type(t).__name__)
+def test_float32_in_float32_out_and_any_shape(terrain):
+    x = np.zeros((3, 4), dtype=np.float32)
+    h, hx, hy = terrain.evaluate(x, x + 1)
+    assert h.shape == hx.shape == hy.shape == (3, 4)
+    assert h.dtype == hx.dtype == hy.dtype == np.float32
+
+
+def test_heightmap_reproduces_analytic_field():
+    # 2.5 m cells over features of 18+ m: bicubic error stated as 2 cm in height,
+    # 0.005 in gradient.
+    field = GaussianHillsTerrain()
+    hm = HeightmapTerrain.from_terrain(field, 81)
+    x, y = _points(field, 2000, seed=1)
+    assert np.max(np.abs(hm.height(x, y) - field.height(x, y))) < 0.02
+    assert np.max(np.abs(hm.gradient(x, y) - field.gradient(x, y))) < 5e-3
+
+
+def test_heightmap_interpolates_its_samples_and_gradient_is_continuous():
+    z = np.random.default_rng(0).normal(size=(6, 7))
+    hm = HeightmapTerrain(z, cell_size=(2.0, 3.0), origin=(-1.0, 4.0))
+    xs = -1.0 + 2.0 * np.arange(7)
+    ys = 4.0 + 3.0 * np.arange(6)
+    gx, gy = np.meshgrid(xs, ys)
+    np.testing.assert_allclose(hm.height(gx, gy), z, atol=1e-12)
+    # across a cell border the gradient has no jump (C1)
+    e = 1e-7
+    for xb in xs[1:-1]:
+        left = hm.gradient(np.array([xb - e]), np.array([9.5]))
+        right = hm.gradient(np.array([xb + e]), np.array([9.5]))
+        np.testing.assert_allclose(left, right, atol=1e-5)
+    assert hm.bounds == Bounds(-1.0, 11.0, 4.0, 19.0)
+
+
+def test_heightmap_refuses_bad_input():
+    with pytest.raises(ValueError, match="non-finite"):
+        HeightmapTerrain(np.array([[0.0, np.nan], [1.0, 2.0]]))
+    with pytest.raises(ValueError, match="cell_size"):
+        HeightmapTerrain(np.zeros((3, 3)), cell_size=0.0)
+    with pytest.raises(ValueError, match="cell_size"):
+        HeightmapTerrain(np.zeros((3, 3)), cell_size=(1.0, -2.0))
+    with pytest.raises(ValueError, match="2-D"):
+        HeightmapTerrain(np.zeros(5))
+
+
+def test_heightmap_files_roundtrip_and_never_overwrite(tmp_path):
+    hm = HeightmapTerrain(np.arange(12.0).reshape(3, 4), cell_size=(2.0, 0.5), origin=(1.0, 2.0))
+    path = tmp_path / "dem.npz"
+    hm.save(path)
+    with pytest.raises(ValueError, match="exists"):
+        hm.save(path)
+    back = HeightmapTerrain.from_file(path)
+    np.testing.assert_array_equal(back.heights, hm.heights)
+    assert back.bounds == hm.bounds
+    np.save(tmp_path / "z.npy", hm.heights)
+    t = make_terrain(str(tmp_path / "z.npy"), {"cell_size": 2.0})
+    assert t.bounds.xmax == 6.0
+    with pytest.raises(ValueError, match="not found"):
+        HeightmapTerrain.from_file(tmp_path / "missing.npz")
+
+
+def test_procedural_is_reproducible_and_seed_dependent():
+    a = ProceduralTerrain(seed=7, amplitude=5.0)
+    b = ProceduralTerrain(seed=7, amplitude=5.0)
+    c = ProceduralTerrain(seed=8, amplitude=5.0)
+    x, y = _points(a, 100)
+    np.testing.assert_array_equal(a.height(x, y), b.height(x, y))
+    assert not np.allclose(a.height(x, y), c.height(x, y))
+    assert np.max(np.abs(a.heightmap.heights)) == pytest.approx(5.0)
+    rough = ProceduralTerrain(seed=7, amplitude=5.0, roughness=1.0)
+    # more roughness, more small-scale slope
+    assert np.abs(rough.gradient(x, y)).mean() > np.abs(a.gradient(x, y)).mean()
+
+
+@pytest.mark.parametrize("terrain", ALL, ids=lambda t: type(t).__name__)
+def test_terrains_pickle(terrain):
+    back = pickle.loads(pickle.dumps(terrain))
+    x, y = _points(terrain, 20)
+    np.testing.assert_array_equal(back.height(x, y), terrain.height(x, y))
+
+
+def test_make_terrain_refuses_unknown_kind_and_setting():
+    with pytest.raises(ValueError, match="unknown terrain kind"):
+        make_terrain("mountains")
+    with pytest.raises(ValueError, match="amplitde"):
+        make_terrain("sinusoid", {"amplitde": 3.0})
+    with pytest.raises(ValueError, match="wavelength_x"):
+        make_terrain("sinusoid", {"wavelength_x": -1.0})
+    with pytest.raises(ValueError, match="Bounds.xmax"):
+        FlatTerrain(bounds=(5.0, 1.0, 0.0, 1.0))
+    assert isinstance(make_terrain(np.zeros((4, 4))), HeightmapTerrain)

@@ -1,0 +1,141 @@
+"""Validation helpers shared by every config dataclass.
+
+Every public config is a frozen dataclass that calls these from ``__post_init__`` so
+that a bad value raises ``ValueError`` naming the field and the value, at construction
+time, never deep inside numpy later.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any, TypeVar
+
+import numpy as np
+
+T = TypeVar("T")
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, bool
+    )
+
+
+def check_real(owner: str, name: str, value: Any) -> float:
+    """Require a finite real number; return it as ``float``."""
+    if not _is_real(value):
+        raise ValueError(f"{owner}.{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+    return value
+
+
+def check_positive(owner: str, name: str, value: Any) -> float:
+    """Require a finite number > 0."""
+    value = check_real(owner, name, value)
+    if value <= 0.0:
+        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
+    return value
+
+
+def check_non_negative(owner: str, name: str, value: Any) -> float:
+    """Require a finite number >= 0."""
+    value = check_real(owner, name, value)
+    if value < 0.0:
+        raise ValueError(f"{owner}.{name} must be >= 0, got {value!r}")
+    return value
+
+
+def check_range(
+    owner: str, name: str, value: Any, low: float, high: float, *, inclusive: bool = True
+) -> float:
+    """Require a finite number in [low, high] (or (low, high) when not inclusive)."""
+    value = check_real(owner, name, value)
+    ok = low <= value <= high if inclusive else low < value < high
+    if not ok:
+        br = "[]" if inclusive else "()"
+        raise ValueError(
+            f"{owner}.{name} must be in {br[0]}{low}, {high}{br[1]}, got {value!r}"
+        )
+    return value
+
+
+def check_int(owner: str, name: str, value: Any, minimum: int | None = None) -> int:
+    """Require an integer (not a bool), optionally >= minimum."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{owner}.{name} must be an integer, got {value!r}")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{owner}.{name} must be >= {minimum}, got {value!r}")
+    return value
+
+
+def check_choice(owner: str, name: str, value: Any, choices: Iterable[str]) -> str:
+    """Require one of a fixed set of strings."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise ValueError(f"{owner}.{name} must be one of {choices}, got {value!r}")
+    return value
+
+
+def check_bool(owner: str, name: str, value: Any) -> bool:
+    """Require a real bool (numpy bools accepted)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{owner}.{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
+def check_array(
+    owner: str,
+    name: str,
+    value: Any,
+    *,
+    ndim: int | None = None,
+    shape: tuple[int | None, ...] | None = None,
+    finite: bool = True,
+) -> np.ndarray:
+    """Convert to a float64 array and check its dimensions, shape and finiteness."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{owner}.{name} must be numeric, got {value!r}") from exc
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(
+            f"{owner}.{name} must have {ndim} dimension(s), got shape {arr.shape}"
+        )
+    if shape is not None:
+        if len(shape) != arr.ndim or any(
+            s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)
+        ):
+            want = tuple("any" if s is None else s for s in shape)
+            raise ValueError(f"{owner}.{name} must have shape {want}, got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{owner}.{name} must be finite (no NaN or inf)")
+    arr.setflags(write=False)
+    return arr
+
+
+def set_field(obj: Any, name: str, value: Any) -> None:
+    """Set a field on a frozen dataclass during ``__post_init__`` normalisation."""
+    object.__setattr__(obj, name, value)
+
+
+def from_mapping(cls: type[T], mapping: Mapping[str, Any] | None, **overrides: Any) -> T:
+    """Build a config dataclass from a mapping, refusing unknown keys by name.
+
+    ``dataclasses`` would raise ``TypeError`` for an unknown keyword; we raise
+    ``ValueError`` listing the unknown and the accepted names, which is what a user
+    who misspelled a setting needs to see.
+    """
+    values: dict[str, Any] = dict(mapping or {})
+    values.update(overrides)
+    known = {f.name for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown {cls.__name__} setting(s) {unknown}; accepted: {sorted(known)}"
+        )
+    return cls(**values)

@@ -1,0 +1,204 @@
+"""The paper's controller, batched: target chasing (eq. 1), tilt stabilisation (eq. 3)
+and speed consensus (eq. 5), on top of the task's allocation and phases (eq. 4, Fig. 2).
+
+:func:`control` maps the world state (robot states and task state, all (B, n, ...))
+to commands ``v`` (m/s) and ``omega`` (rad/s) for every robot. It runs no simulation of
+its own: the tilt stabiliser's one-step look-ahead calls :func:`robot.predict`, the
+same motion model the env steps with.
+
+Steering goal of each robot: a follower chases its allocated slot; the leader chases
+the current waypoint (mission task) or holds still (gathering task, where the
+formation gathers around it).
+
+Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
+
+* ``"paper"``: the paper's controller exactly, tilt stabilisation during gathering only.
+* ``"paper_no_tilt"``: the same without tilt stabilisation (the paper's Fig. 5).
+* ``"lookahead"``: beyond the paper (its conclusion names both limits): candidate yaw
+  rates are judged by the worst tilt over a 3-step look-ahead instead of the next
+  step only, and tilt stabilisation stays on during path following.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from undulating_marl._validation import check_bool, check_int, check_positive, set_field
+from undulating_marl.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
+from undulating_marl.task import GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
+from undulating_marl.terrain import Terrain
+
+__all__ = [
+    "ControllerConfig",
+    "CONTROLLER_VARIANTS",
+    "controller_variant",
+    "chase_rate",
+    "consensus_speeds",
+    "steering_goals",
+    "tilt_stabilise",
+    "control",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    """Parameters of the scripted controller (the paper gives none; these are ours)."""
+
+    sigma: float = 0.8
+    """Eq. (1) gain (rad/s): the yaw rate when the target is 90 degrees off the heading."""
+    d0: float = 10.0
+    """Eq. (5) leader slow-down distance (m): v_1 = v_max / (1 + max_j d_j / d0)."""
+    v_max: float | None = None
+    """Eq. (5) top speed (m/s); None uses the robot's ``v_max``."""
+    tilt: bool = True
+    """Tilt stabilisation (eq. 3) during gathering."""
+    tilt_in_path_following: bool = False
+    """Keep tilt stabilisation on during path following (the paper turns it off)."""
+    tilt_candidates: int = 21
+    """Candidate yaw rates, evenly over [-omega_max, omega_max], plus the eq. (1) rate."""
+    lookahead: int = 1
+    """Steps a candidate yaw rate is held for when its tilt is predicted (paper: 1)."""
+
+    def __post_init__(self) -> None:
+        set_field(self, "sigma", check_positive("ControllerConfig", "sigma", self.sigma))
+        set_field(self, "d0", check_positive("ControllerConfig", "d0", self.d0))
+        if self.v_max is not None:
+            set_field(self, "v_max", check_positive("ControllerConfig", "v_max", self.v_max))
+        check_bool("ControllerConfig", "tilt", self.tilt)
+        check_bool("ControllerConfig", "tilt_in_path_following", self.tilt_in_path_following)
+        check_int("ControllerConfig", "tilt_candidates", self.tilt_candidates, minimum=2)
+        check_int("ControllerConfig", "lookahead", self.lookahead, minimum=1)
+
+
+CONTROLLER_VARIANTS: dict[str, ControllerConfig] = {
+    "paper": ControllerConfig(),
+    "paper_no_tilt": ControllerConfig(tilt=False),
+    "lookahead": ControllerConfig(lookahead=3, tilt_in_path_following=True),
+}
+
+
+def controller_variant(name: str) -> ControllerConfig:
+    """The config of a named variant; unknown names raise ``ValueError``."""
+    if name not in CONTROLLER_VARIANTS:
+        raise ValueError(f"unknown controller variant {name!r}; known: {sorted(CONTROLLER_VARIANTS)}")
+    return CONTROLLER_VARIANTS[name]
+
+
+def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float) -> np.ndarray:
+    """Eq. (1): omega = sigma * sign(e x f) * sin(arccos(e . f)) = sigma * sin(alpha).
+
+    ``e`` is the heading and ``f`` the unit vector to the goal, in the ground plane;
+    alpha is the signed angle from e to f (positive: goal on the left, turn left).
+    Zero when the robot is on its goal.
+    """
+    d = goal - pos
+    dist = np.sqrt((d * d).sum(axis=-1))
+    cross = np.cos(psi) * d[..., 1] - np.sin(psi) * d[..., 0]
+    return sigma * np.where(dist > 1e-9, cross / np.maximum(dist, 1e-9), 0.0).astype(psi.dtype)
+
+
+def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) -> np.ndarray:
+    """Eq. (5) speeds (B, n) from each robot's distance to its slot (B, n).
+
+    Leader (column 0): v_max / (1 + max_j d_j / d0). Follower i: v_max * d_i / max_j d_j,
+    so the farthest moves at v_max and all arrive together; 0 when every follower is
+    on its slot (the division is guarded). No follower overshoots its slot in one step:
+    its speed is capped at d_i / dt here.
+    """
+    dist_f = distances[:, 1:]
+    dmax = dist_f.max(axis=-1, keepdims=True) if dist_f.shape[-1] else np.zeros_like(distances[:, :1])
+    leader = v_max / (1.0 + dmax / d0)
+    follow = v_max * dist_f / np.maximum(dmax, 1e-9)
+    follow = np.minimum(follow, dist_f / dt)
+    return np.concatenate([leader, follow], axis=-1).astype(distances.dtype, copy=False)
+
+
+def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's steering goal (B, n, 2) and whether it has one (B, n)."""
+    goals = task.targets.copy()
+    has = np.ones(task.distances.shape, dtype=bool)
+    if task_cfg.kind == "mission":
+        wp = task_cfg.waypoints[task.waypoint].astype(goals.dtype)
+        goals[:, 0] = wp
+    else:
+        has[:, 0] = False
+    return goals, has
+
+
+def tilt_stabilise(
+    robots: RobotState,
+    goals: np.ndarray,
+    v: np.ndarray,
+    omega_chase: np.ndarray,
+    terrain: Terrain,
+    robot: RobotConfig,
+    sim: SimConfig,
+    cfg: ControllerConfig,
+) -> np.ndarray:
+    """Eq. (3), minimising theta: among candidate yaw rates (a grid over the allowed
+    range plus the eq. (1) rate), keep those whose predicted distance to the goal one
+    step ahead is no larger than now; take the one with the smallest predicted theta
+    (worst over ``cfg.lookahead`` steps). Where none qualifies, keep eq. (1).
+    """
+    dt = robots.psi.dtype
+    grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
+    shape = robots.psi.shape + (cfg.tilt_candidates + 1,)
+    cand = np.empty(shape, dtype=dt)
+    cand[..., :-1] = grid
+    cand[..., -1] = omega_chase
+    pos = np.broadcast_to(robots.pos[..., None, :], shape + (2,))
+    psi = np.broadcast_to(robots.psi[..., None], shape)
+    grad = np.broadcast_to(robots.grad[..., None, :], shape + (2,))
+    vv = np.broadcast_to(v[..., None], shape)
+    goal = goals[..., None, :]
+    now = np.sqrt(((goals - robots.pos) ** 2).sum(axis=-1))[..., None]
+    worst = None
+    ok = None
+    for k in range(cfg.lookahead):
+        pos, psi, grad = predict(pos, psi, grad, vv, cand, terrain, sim.dt)
+        th = theta_at(grad, psi)
+        worst = th if worst is None else np.maximum(worst, th)
+        if k == 0:
+            d = pos - goal
+            ok = np.sqrt((d * d).sum(axis=-1)) <= now + 1e-6
+    score = np.where(ok, worst, np.inf)
+    best = np.argmin(score, axis=-1)
+    chosen = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
+    return np.where(ok.any(axis=-1), chosen, omega_chase)
+
+
+def control(
+    robots: RobotState,
+    task: TaskState,
+    terrain: Terrain,
+    robot: RobotConfig,
+    sim: SimConfig,
+    task_cfg: TaskConfig,
+    cfg: ControllerConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (v, omega), each (B, n), for every robot from the world state."""
+    dt = robots.psi.dtype
+    v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
+    goals, has_goal = steering_goals(robots, task, task_cfg)
+    omega = np.clip(chase_rate(robots.pos, robots.psi, goals, min(cfg.sigma, robot.omega_max)),
+                    -robot.omega_max, robot.omega_max)
+    v = consensus_speeds(task.distances.astype(dt, copy=False), v_max, cfg.d0, sim.dt)
+    if task_cfg.kind == "mission":
+        # the leader does not overshoot its waypoint either
+        wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
+        v[:, 0] = np.minimum(v[:, 0], wd / sim.dt)
+    v = np.where(has_goal, v, dt.type(0.0))
+    omega = np.where(has_goal, omega, dt.type(0.0))
+    phase = task.phase[:, None]
+    use_tilt = np.zeros(robots.psi.shape, dtype=bool)
+    if cfg.tilt:
+        use_tilt |= phase == GATHERING
+        if cfg.tilt_in_path_following:
+            use_tilt |= phase == PATH_FOLLOWING
+    use_tilt &= has_goal
+    if use_tilt.any():
+        stab = tilt_stabilise(robots, goals, v, omega, terrain, robot, sim, cfg)
+        omega = np.where(use_tilt, stab, omega)
+    return v.astype(dt, copy=False), omega.astype(dt, copy=False)

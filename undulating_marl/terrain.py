@@ -1,0 +1,587 @@
+"""Terrain: smooth height fields h(x, y) with their gradients, batched over any shape.
+
+Every terrain answers, for arrays of horizontal points ``x`` and ``y`` of any (equal)
+shape, the height ``h``, the gradient ``(h_x, h_y)`` and the unit normal
+``n = normalize(-h_x, -h_y, 1)``. All kinds are frozen dataclasses that validate their
+parameters and pickle. Results keep the floating dtype of the query (float32 in,
+float32 out), so a float32 simulation never silently upcasts.
+
+Kinds
+-----
+========================  ===========================================================
+``FlatTerrain``           constant height
+``SlopeTerrain``          a plane, h = h0 + s_x x + s_y y
+``GaussianHillsTerrain``  sum of Gaussian hills (closed-form gradient)
+``SinusoidalTerrain``     h = A sin(2 pi x / l_x + p_x) cos(2 pi y / l_y + p_y)
+``HeightmapTerrain``      any 2-D grid (e.g. a DEM), Catmull-Rom bicubic interpolation
+                          whose gradient is continuous and is the exact derivative
+``ProceduralTerrain``     a seeded random field (spectral synthesis) on a heightmap
+========================  ===========================================================
+
+Bounds: every terrain has a rectangle ``bounds``; what a robot does at its border is
+decided by the simulation config (``SimConfig.boundary``), not by the terrain. Analytic
+kinds can be evaluated anywhere; a heightmap clamps queries outside its rectangle to
+the nearest border point.
+
+Units are metres; gradients are dimensionless (metres per metre).
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from undulating_marl._validation import (
+    check_array,
+    check_int,
+    check_non_negative,
+    check_positive,
+    check_range,
+    check_real,
+    from_mapping,
+    set_field,
+)
+
+__all__ = [
+    "Bounds",
+    "Terrain",
+    "FlatTerrain",
+    "SlopeTerrain",
+    "GaussianHillsTerrain",
+    "SinusoidalTerrain",
+    "HeightmapTerrain",
+    "ProceduralTerrain",
+    "TERRAIN_KINDS",
+    "make_terrain",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Bounds:
+    """Axis-aligned rectangle [xmin, xmax] x [ymin, ymax] in metres."""
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+
+    def __post_init__(self) -> None:
+        for name in ("xmin", "xmax", "ymin", "ymax"):
+            set_field(self, name, check_real("Bounds", name, getattr(self, name)))
+        if not self.xmax > self.xmin:
+            raise ValueError(f"Bounds.xmax ({self.xmax}) must be > xmin ({self.xmin})")
+        if not self.ymax > self.ymin:
+            raise ValueError(f"Bounds.ymax ({self.ymax}) must be > ymin ({self.ymin})")
+
+    @property
+    def size(self) -> tuple[float, float]:
+        """Width and height of the rectangle (m)."""
+        return self.xmax - self.xmin, self.ymax - self.ymin
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return 0.5 * (self.xmin + self.xmax), 0.5 * (self.ymin + self.ymax)
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Boolean mask of points inside (border included)."""
+        return (x >= self.xmin) & (x <= self.xmax) & (y >= self.ymin) & (y <= self.ymax)
+
+    def clip(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest points inside the rectangle."""
+        return np.clip(x, self.xmin, self.xmax), np.clip(y, self.ymin, self.ymax)
+
+
+def _as_bounds(value: Any) -> Bounds:
+    if isinstance(value, Bounds):
+        return value
+    try:
+        xmin, xmax, ymin, ymax = value
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"bounds must be a Bounds or (xmin, xmax, ymin, ymax), got {value!r}"
+        ) from exc
+    return Bounds(xmin, xmax, ymin, ymax)
+
+
+DEFAULT_BOUNDS = Bounds(-100.0, 100.0, -100.0, 100.0)
+
+
+def _float_dtype(*arrays: np.ndarray) -> np.dtype:
+    dt = np.result_type(*arrays)
+    return dt if np.issubdtype(dt, np.floating) else np.dtype(np.float64)
+
+
+class Terrain(abc.ABC):
+    """Base class of all terrains: implement ``bounds`` and ``evaluate``.
+
+    A user terrain subclasses this, defines ``bounds`` (a :class:`Bounds`) and
+    ``evaluate(x, y) -> (h, h_x, h_y)``; everything else (``height``, ``gradient``,
+    ``normal``) follows. ``undulating_marl.checks`` verifies a user terrain's gradient
+    against finite differences.
+    """
+
+    bounds: Bounds
+
+    @abc.abstractmethod
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Height and gradient at points (x, y): three arrays of the points' shape."""
+
+    def height(self, x: Any, y: Any) -> np.ndarray:
+        """Height h(x, y) in metres."""
+        return self.evaluate(x, y)[0]
+
+    def gradient(self, x: Any, y: Any) -> np.ndarray:
+        """Gradient (h_x, h_y), stacked on a last axis of size 2."""
+        _, hx, hy = self.evaluate(x, y)
+        return np.stack([hx, hy], axis=-1)
+
+    def normal(self, x: Any, y: Any) -> np.ndarray:
+        """Unit surface normal normalize(-h_x, -h_y, 1), last axis of size 3."""
+        _, hx, hy = self.evaluate(x, y)
+        inv = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
+        return np.stack([-hx * inv, -hy * inv, inv], axis=-1)
+
+    def sample_grid(self, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Heights on a regular nx-by-ny grid over the bounds: (xs, ys, H[ny, nx])."""
+        b = self.bounds
+        xs = np.linspace(b.xmin, b.xmax, nx)
+        ys = np.linspace(b.ymin, b.ymax, ny)
+        gx, gy = np.meshgrid(xs, ys)
+        return xs, ys, self.height(gx, gy)
+
+
+def _prepare(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(x)
+    y = np.asarray(y)
+    if x.shape != y.shape:
+        raise ValueError(f"terrain query x and y must have one shape, got {x.shape} and {y.shape}")
+    dt = _float_dtype(x, y)
+    return x.astype(dt, copy=False), y.astype(dt, copy=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class FlatTerrain(Terrain):
+    """Flat ground at a constant height ``height0`` (m)."""
+
+    height0: float = 0.0
+    bounds: Bounds = DEFAULT_BOUNDS
+
+    def __post_init__(self) -> None:
+        set_field(self, "height0", check_real("FlatTerrain", "height0", self.height0))
+        set_field(self, "bounds", _as_bounds(self.bounds))
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, y = _prepare(x, y)
+        zero = np.zeros_like(x)
+        return zero + self.height0, zero, zero.copy()
+
+
+@dataclasses.dataclass(frozen=True)
+class SlopeTerrain(Terrain):
+    """A plane h = height0 + slope_x * x + slope_y * y (slopes in m/m).
+
+    A slope of angle ``a`` along x is ``slope_x = tan(a)``.
+    """
+
+    slope_x: float = 0.2
+    slope_y: float = 0.0
+    height0: float = 0.0
+    bounds: Bounds = DEFAULT_BOUNDS
+
+    def __post_init__(self) -> None:
+        for name in ("slope_x", "slope_y", "height0"):
+            set_field(self, name, check_real("SlopeTerrain", name, getattr(self, name)))
+        set_field(self, "bounds", _as_bounds(self.bounds))
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, y = _prepare(x, y)
+        h = self.height0 + self.slope_x * x + self.slope_y * y
+        return h, np.full_like(x, self.slope_x), np.full_like(x, self.slope_y)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GaussianHillsTerrain(Terrain):
+    """Sum of Gaussian hills: h = base + sum_k a_k exp(-|p - c_k|^2 / (2 s_k^2)).
+
+    ``centers`` is (K, 2) in metres, ``heights`` (K,) in metres (negative for a
+    hollow), ``widths`` (K,) the standard deviations s_k in metres. Use
+    :meth:`random` for a seeded draw.
+    """
+
+    centers: Any = ((30.0, 20.0), (-40.0, -10.0), (10.0, -50.0))
+    heights: Any = (8.0, 6.0, -5.0)
+    widths: Any = (25.0, 20.0, 18.0)
+    base: float = 0.0
+    bounds: Bounds = DEFAULT_BOUNDS
+
+    def __post_init__(self) -> None:
+        c = check_array("GaussianHillsTerrain", "centers", self.centers, ndim=2)
+        if c.shape[1] != 2:
+            raise ValueError(f"GaussianHillsTerrain.centers must be (K, 2), got {c.shape}")
+        k = c.shape[0]
+        h = check_array("GaussianHillsTerrain", "heights", self.heights, shape=(k,))
+        w = check_array("GaussianHillsTerrain", "widths", self.widths, shape=(k,))
+        if np.any(w <= 0):
+            raise ValueError(f"GaussianHillsTerrain.widths must all be > 0, got {w}")
+        set_field(self, "centers", c)
+        set_field(self, "heights", h)
+        set_field(self, "widths", w)
+        set_field(self, "base", check_real("GaussianHillsTerrain", "base", self.base))
+        set_field(self, "bounds", _as_bounds(self.bounds))
+
+    @classmethod
+    def random(
+        cls,
+        seed: int,
+        n_hills: int = 12,
+        bounds: Any = DEFAULT_BOUNDS,
+        height_range: tuple[float, float] = (-6.0, 10.0),
+        width_range: tuple[float, float] = (12.0, 30.0),
+    ) -> GaussianHillsTerrain:
+        """Seeded random hills inside ``bounds`` (reproducible from ``seed``)."""
+        check_int("GaussianHillsTerrain.random", "n_hills", n_hills, minimum=1)
+        b = _as_bounds(bounds)
+        rng = np.random.default_rng(seed)
+        centers = np.column_stack(
+            [rng.uniform(b.xmin, b.xmax, n_hills), rng.uniform(b.ymin, b.ymax, n_hills)]
+        )
+        heights = rng.uniform(height_range[0], height_range[1], n_hills)
+        widths = rng.uniform(width_range[0], width_range[1], n_hills)
+        return cls(centers=centers, heights=heights, widths=widths, bounds=b)
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, y = _prepare(x, y)
+        dt = x.dtype
+        cx = self.centers[:, 0].astype(dt)
+        cy = self.centers[:, 1].astype(dt)
+        amp = self.heights.astype(dt)
+        inv2s2 = (0.5 / self.widths**2).astype(dt)
+        dx = x[..., None] - cx
+        dy = y[..., None] - cy
+        g = amp * np.exp(-(dx * dx + dy * dy) * inv2s2)
+        h = self.base + g.sum(axis=-1)
+        # d/dx of a exp(-r^2/(2s^2)) = -a exp(...) * dx / s^2 = -2 g dx inv2s2
+        k = -2.0 * g * inv2s2
+        return h.astype(dt, copy=False), (k * dx).sum(axis=-1), (k * dy).sum(axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class SinusoidalTerrain(Terrain):
+    """h = amplitude * sin(2 pi x / wavelength_x + phase_x) * cos(2 pi y / wavelength_y + phase_y).
+
+    An egg-crate of hills and hollows; amplitude and wavelengths in metres, phases in
+    radians.
+    """
+
+    amplitude: float = 4.0
+    wavelength_x: float = 80.0
+    wavelength_y: float = 100.0
+    phase_x: float = 0.0
+    phase_y: float = 0.0
+    bounds: Bounds = DEFAULT_BOUNDS
+
+    def __post_init__(self) -> None:
+        set_field(self, "amplitude", check_real("SinusoidalTerrain", "amplitude", self.amplitude))
+        for name in ("wavelength_x", "wavelength_y"):
+            set_field(self, name, check_positive("SinusoidalTerrain", name, getattr(self, name)))
+        for name in ("phase_x", "phase_y"):
+            set_field(self, name, check_real("SinusoidalTerrain", name, getattr(self, name)))
+        set_field(self, "bounds", _as_bounds(self.bounds))
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, y = _prepare(x, y)
+        kx = 2.0 * np.pi / self.wavelength_x
+        ky = 2.0 * np.pi / self.wavelength_y
+        ax = kx * x + self.phase_x
+        ay = ky * y + self.phase_y
+        sx, cx = np.sin(ax), np.cos(ax)
+        sy, cy = np.sin(ay), np.cos(ay)
+        a = self.amplitude
+        return a * sx * cy, (a * kx) * cx * cy, (-a * ky) * sx * sy
+
+
+# Catmull-Rom cubic convolution weights for the 4 samples i-1, i, i+1, i+2 at fraction t
+# in [0, 1], and their derivatives. The resulting surface is C1: height and gradient are
+# continuous across cells, and the gradient is the exact derivative of the height.
+# Written out term by term on flat arrays: numpy's batched 4x4 matmul is several times
+# slower than these elementwise operations at the sizes the simulation uses.
+def _catmull_rom(t: np.ndarray) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    t2 = t * t
+    t3 = t2 * t
+    w = (
+        0.5 * (-t3 + 2.0 * t2 - t),
+        1.5 * t3 - 2.5 * t2 + 1.0,
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    )
+    dw = (
+        -1.5 * t2 + 2.0 * t - 0.5,
+        4.5 * t2 - 5.0 * t,
+        -4.5 * t2 + 4.0 * t + 0.5,
+        1.5 * t2 - t,
+    )
+    return w, dw
+
+
+def _pad_linear(z: np.ndarray) -> np.ndarray:
+    """Pad one cell on every side by linear extrapolation (keeps border slopes)."""
+    p = np.pad(z, 1, mode="edge")
+    p[0, :] = 2.0 * p[1, :] - p[2, :]
+    p[-1, :] = 2.0 * p[-2, :] - p[-3, :]
+    p[:, 0] = 2.0 * p[:, 1] - p[:, 2]
+    p[:, -1] = 2.0 * p[:, -2] - p[:, -3]
+    return p
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class HeightmapTerrain(Terrain):
+    """A gridded heightmap (any 2-D array, e.g. a DEM) with C1 bicubic interpolation.
+
+    ``heights[j, i]`` is the height (m) at ``x = origin[0] + i * cell_size[0]``,
+    ``y = origin[1] + j * cell_size[1]``; rows run along y. ``cell_size`` is a number
+    or an (dx, dy) pair in metres. The grid needs at least 2 x 2 samples, finite values
+    (NaN holes in a DEM must be filled first) and positive cell sizes. Interpolation
+    is Catmull-Rom (cubic convolution): it reproduces the samples, and its gradient is
+    continuous and is the exact derivative of the interpolated height. Queries outside
+    the rectangle are evaluated at the nearest border point.
+    """
+
+    heights: Any = dataclasses.field(repr=False, default=None)
+    cell_size: Any = 1.0
+    origin: Any = (0.0, 0.0)
+    bounds: Bounds = dataclasses.field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.heights is None:
+            raise ValueError("HeightmapTerrain.heights is required (a 2-D array)")
+        try:
+            z = np.array(self.heights, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError("HeightmapTerrain.heights must be a numeric 2-D array") from exc
+        if z.ndim != 2 or z.shape[0] < 2 or z.shape[1] < 2:
+            raise ValueError(
+                f"HeightmapTerrain.heights must be 2-D with at least 2x2 samples, got shape {z.shape}"
+            )
+        if not np.all(np.isfinite(z)):
+            bad = int(np.size(z) - np.count_nonzero(np.isfinite(z)))
+            raise ValueError(
+                f"HeightmapTerrain.heights has {bad} non-finite value(s) (NaN/inf); "
+                "fill DEM holes before loading"
+            )
+        cs = np.broadcast_to(np.asarray(self.cell_size, dtype=np.float64), (2,)).copy()
+        if not np.all(np.isfinite(cs)) or np.any(cs <= 0):
+            raise ValueError(f"HeightmapTerrain.cell_size must be > 0, got {self.cell_size!r}")
+        org = check_array("HeightmapTerrain", "origin", self.origin, shape=(2,))
+        z.setflags(write=False)
+        cs.setflags(write=False)
+        set_field(self, "heights", z)
+        set_field(self, "cell_size", cs)
+        set_field(self, "origin", org)
+        ny, nx = z.shape
+        set_field(
+            self,
+            "bounds",
+            Bounds(org[0], org[0] + (nx - 1) * cs[0], org[1], org[1] + (ny - 1) * cs[1]),
+        )
+        set_field(self, "_cache", {})
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Grid shape (ny, nx)."""
+        return self.heights.shape  # type: ignore[no-any-return]
+
+    def _padded(self, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+        """Flat padded grid in ``dtype`` and the 16 flat offsets of a cell's samples."""
+        cache: dict = self.__dict__["_cache"]
+        key = np.dtype(dtype).str
+        if key not in cache:
+            padded = _pad_linear(self.heights).astype(dtype)
+            width = padded.shape[1]
+            offsets = (np.arange(4)[:, None] * width + np.arange(4)[None, :]).reshape(16, 1)
+            cache[key] = (padded.ravel(), offsets)
+        return cache[key]  # type: ignore[no-any-return]
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, y = _prepare(x, y)
+        shape = x.shape
+        dt = x.dtype
+        ny, nx = self.shape
+        flat, offsets = self._padded(dt)
+        # Grid coordinates in cells; stay in the query dtype (no float64 upcast).
+        u = (x.ravel() - dt.type(self.origin[0])) * dt.type(1.0 / self.cell_size[0])
+        w = (y.ravel() - dt.type(self.origin[1])) * dt.type(1.0 / self.cell_size[1])
+        u = np.clip(u, dt.type(0.0), dt.type(nx - 1))
+        w = np.clip(w, dt.type(0.0), dt.type(ny - 1))
+        iu = np.minimum(u.astype(np.intp), nx - 2)
+        iw = np.minimum(w.astype(np.intp), ny - 2)
+        tu = u - iu.astype(dt)
+        tw = w - iw.astype(dt)
+        # p[4 * row + col]: the 4x4 samples around each point, row along y (padded grid
+        # index iw + row, iu + col is sample iw - 1 + row, iu - 1 + col).
+        p = flat.take(offsets + (iw * (nx + 2) + iu)[None, :])
+        (a0, a1, a2, a3), (b0, b1, b2, b3) = _catmull_rom(tu)
+        (c0, c1, c2, c3), (d0, d1, d2, d3) = _catmull_rom(tw)
+        rows = [a0 * p[4 * j] + a1 * p[4 * j + 1] + a2 * p[4 * j + 2] + a3 * p[4 * j + 3] for j in range(4)]
+        drows = [b0 * p[4 * j] + b1 * p[4 * j + 1] + b2 * p[4 * j + 2] + b3 * p[4 * j + 3] for j in range(4)]
+        h = c0 * rows[0] + c1 * rows[1] + c2 * rows[2] + c3 * rows[3]
+        hx = (c0 * drows[0] + c1 * drows[1] + c2 * drows[2] + c3 * drows[3]) * dt.type(
+            1.0 / self.cell_size[0]
+        )
+        hy = (d0 * rows[0] + d1 * rows[1] + d2 * rows[2] + d3 * rows[3]) * dt.type(
+            1.0 / self.cell_size[1]
+        )
+        return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
+    @classmethod
+    def from_terrain(
+        cls, terrain: Terrain, nx: int, ny: int | None = None
+    ) -> HeightmapTerrain:
+        """Sample another terrain on an nx-by-ny grid over its bounds."""
+        ny = nx if ny is None else ny
+        check_int("HeightmapTerrain.from_terrain", "nx", nx, minimum=2)
+        check_int("HeightmapTerrain.from_terrain", "ny", ny, minimum=2)
+        b = terrain.bounds
+        _, _, z = terrain.sample_grid(nx, ny)
+        return cls(
+            heights=z,
+            cell_size=((b.xmax - b.xmin) / (nx - 1), (b.ymax - b.ymin) / (ny - 1)),
+            origin=(b.xmin, b.ymin),
+        )
+
+    @classmethod
+    def from_file(
+        cls, path: str | os.PathLike, cell_size: Any = None, origin: Any = None
+    ) -> HeightmapTerrain:
+        """Load a ``.npy`` array, or a ``.npz`` with ``heights`` (and optionally
+        ``cell_size`` and ``origin``). Arguments given here override the file's."""
+        path = os.fspath(path)
+        if not os.path.exists(path):
+            raise ValueError(f"heightmap file not found: {path!r}")
+        if path.endswith(".npz"):
+            with np.load(path, allow_pickle=False) as data:
+                if "heights" not in data:
+                    raise ValueError(
+                        f"{path!r} has no 'heights' array (found {sorted(data.files)})"
+                    )
+                z = data["heights"]
+                cs = data["cell_size"] if "cell_size" in data else 1.0
+                org = data["origin"] if "origin" in data else (0.0, 0.0)
+        elif path.endswith(".npy"):
+            z = np.load(path, allow_pickle=False)
+            cs, org = 1.0, (0.0, 0.0)
+        else:
+            raise ValueError(f"heightmap file must be .npy or .npz, got {path!r}")
+        return cls(
+            heights=z,
+            cell_size=cs if cell_size is None else cell_size,
+            origin=org if origin is None else origin,
+        )
+
+    def save(self, path: str | os.PathLike, overwrite: bool = False) -> None:
+        """Write ``heights``, ``cell_size`` and ``origin`` to a ``.npz`` file.
+
+        Refuses to replace an existing file unless ``overwrite=True``.
+        """
+        path = os.fspath(path)
+        if not path.endswith(".npz"):
+            raise ValueError(f"heightmap save path must end in .npz, got {path!r}")
+        if os.path.exists(path) and not overwrite:
+            raise ValueError(f"{path!r} exists; pass overwrite=True to replace it")
+        np.savez(path, heights=self.heights, cell_size=self.cell_size, origin=self.origin)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ProceduralTerrain(Terrain):
+    """A seeded, smooth random field, reproducible from ``seed``.
+
+    Spectral synthesis: white Gaussian noise on a ``resolution`` x ``resolution`` grid
+    over ``bounds`` is filtered with the power spectrum
+    ``P(k) ~ (1 + (k * feature_size / 2 pi)^2) ^ -(1 + 2 * (1 - roughness))`` and scaled
+    so that its largest |height| equals ``amplitude``. ``feature_size`` (m) is the size
+    of the main hills; ``roughness`` in [0, 1] adds small-scale detail (0: smooth
+    rolling hills, 1: rough). The grid is then a :class:`HeightmapTerrain`.
+    """
+
+    seed: int = 0
+    amplitude: float = 6.0
+    feature_size: float = 40.0
+    roughness: float = 0.3
+    resolution: int = 129
+    bounds: Bounds = DEFAULT_BOUNDS
+
+    def __post_init__(self) -> None:
+        check_int("ProceduralTerrain", "seed", self.seed, minimum=0)
+        set_field(self, "amplitude", check_non_negative("ProceduralTerrain", "amplitude", self.amplitude))
+        set_field(self, "feature_size", check_positive("ProceduralTerrain", "feature_size", self.feature_size))
+        set_field(self, "roughness", check_range("ProceduralTerrain", "roughness", self.roughness, 0.0, 1.0))
+        check_int("ProceduralTerrain", "resolution", self.resolution, minimum=8)
+        b = _as_bounds(self.bounds)
+        set_field(self, "bounds", b)
+        n = int(self.resolution)
+        rng = np.random.default_rng(self.seed)
+        noise = rng.standard_normal((n, n))
+        fy = np.fft.fftfreq(n, d=b.size[1] / (n - 1))
+        fx = np.fft.rfftfreq(n, d=b.size[0] / (n - 1))
+        k = 2.0 * np.pi * np.sqrt(fx[None, :] ** 2 + fy[:, None] ** 2)
+        exponent = 1.0 + 2.0 * (1.0 - self.roughness)
+        amp_filter = (1.0 + (k * self.feature_size / (2.0 * np.pi)) ** 2) ** (-0.5 * exponent)
+        amp_filter[0, 0] = 0.0  # zero mean
+        z = np.fft.irfft2(np.fft.rfft2(noise) * amp_filter, s=(n, n))
+        peak = float(np.max(np.abs(z)))
+        z = z * (self.amplitude / peak) if peak > 0 else np.zeros_like(z)
+        hm = HeightmapTerrain(
+            heights=z,
+            cell_size=(b.size[0] / (n - 1), b.size[1] / (n - 1)),
+            origin=(b.xmin, b.ymin),
+        )
+        set_field(self, "heightmap", hm)
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.heightmap.evaluate(x, y)  # type: ignore[attr-defined, no-any-return]
+
+
+TERRAIN_KINDS: dict[str, type[Terrain]] = {
+    "flat": FlatTerrain,
+    "slope": SlopeTerrain,
+    "hills": GaussianHillsTerrain,
+    "sinusoid": SinusoidalTerrain,
+    "heightmap": HeightmapTerrain,
+    "procedural": ProceduralTerrain,
+}
+
+
+def make_terrain(spec: Any = "procedural", params: Mapping[str, Any] | None = None) -> Terrain:
+    """Build a terrain from a kind name and parameters, an array, a file or an object.
+
+    ``spec`` may be a :class:`Terrain` (returned as is), one of :data:`TERRAIN_KINDS`
+    (``params`` are its fields; unknown names raise ``ValueError``), a 2-D array
+    (a heightmap with ``params`` ``cell_size``/``origin``), or a path to a
+    ``.npy``/``.npz`` heightmap file.
+    """
+    params = dict(params or {})
+    if isinstance(spec, Terrain):
+        if params:
+            raise ValueError(f"terrain params {sorted(params)} given with a terrain object")
+        return spec
+    if isinstance(spec, (str, os.PathLike)) and os.fspath(spec).endswith((".npy", ".npz")):
+        return HeightmapTerrain.from_file(spec, **params)
+    if isinstance(spec, str):
+        if spec not in TERRAIN_KINDS:
+            raise ValueError(f"unknown terrain kind {spec!r}; known: {sorted(TERRAIN_KINDS)}")
+        return from_mapping(TERRAIN_KINDS[spec], params)
+    if isinstance(spec, np.ndarray) or isinstance(spec, (list, tuple)):
+        return from_mapping(HeightmapTerrain, params, heights=spec)
+    raise ValueError(f"cannot build a terrain from {type(spec).__name__}: {spec!r}")

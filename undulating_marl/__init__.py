@@ -4,13 +4,26 @@ The physics core (``terrain``, ``robot``, ``formation``) is pure and batched ove
 ``(batch, robots, ...)`` arrays; environments and the scripted controller build on it.
 """
 
+from typing import Any
+
+from undulating_marl import formation_v0
+from undulating_marl.env import FormationEnv
 from undulating_marl.formation import Formation, make_formation
 from undulating_marl.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.terrain import Terrain, make_terrain
 
 __version__ = "0.1.0"
 
+
+def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
+    """Short form of ``formation_v0.parallel_env``."""
+    return formation_v0.parallel_env(render_mode=render_mode, **settings)
+
+
 __all__ = [
+    "FormationEnv",
+    "formation_v0",
+    "parallel_env",
     "Formation",
     "RobotConfig",
     "RobotState",

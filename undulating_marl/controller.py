@@ -145,9 +145,11 @@ def tilt_stabilise(
     dt = robots.psi.dtype
     grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
     shape = robots.psi.shape + (cfg.tilt_candidates + 1,)
+    # The eq. (1) rate comes first so that it wins ties (argmin takes the first): on
+    # flat ground every candidate has theta = 0 and the robot should just chase.
     cand = np.empty(shape, dtype=dt)
-    cand[..., :-1] = grid
-    cand[..., -1] = omega_chase
+    cand[..., 0] = omega_chase
+    cand[..., 1:] = grid
     pos = np.broadcast_to(robots.pos[..., None, :], shape + (2,))
     psi = np.broadcast_to(robots.psi[..., None], shape)
     grad = np.broadcast_to(robots.grad[..., None, :], shape + (2,))

@@ -1,0 +1,178 @@
+"""The ParallelEnv: PettingZoo's checkers on a spread of configs, and stricter checks."""
+
+import pickle
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test
+from pettingzoo.utils import parallel_to_aec
+
+import undulating_marl as um
+from undulating_marl import formation_v0
+from undulating_marl.policies import RandomPolicy, ScriptedPolicy
+from undulating_marl.rewards import REWARD_TERMS
+from undulating_marl.terrain import GaussianHillsTerrain, HeightmapTerrain
+
+CONFIGS = {
+    "default": {},
+    "discrete": {"action_type": "discrete"},
+    "followers": {"controlled": "followers"},
+    "heightmap": {"terrain": HeightmapTerrain.from_terrain(GaussianHillsTerrain(), 65)},
+    "mission": {"task": "mission", "heightmap_patch": 3},
+    "small": {"n_robots": 3, "formation": "wedge", "n_neighbours": 4},
+}
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_parallel_api(name):
+    parallel_api_test(um.parallel_env(max_cycles=60, **CONFIGS[name]), num_cycles=80)
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_aec_api_checks_spaces_and_flags(name):
+    api_test(parallel_to_aec(um.parallel_env(max_cycles=40, **CONFIGS[name])), num_cycles=60)
+
+
+@pytest.mark.parametrize("name", ["default", "discrete", "mission"])
+def test_seed_through_aec(name):
+    seed_test(lambda: formation_v0.env(max_cycles=40, **CONFIGS[name]), num_cycles=40)
+
+
+def test_max_cycles_and_render():
+    max_cycles_test(formation_v0)
+    render_test(lambda render_mode=None: formation_v0.env(render_mode=render_mode, max_cycles=5))
+
+
+def _rollout(env, policy, steps, seed):
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(steps):
+        if not env.agents:
+            obs, _ = env.reset()
+        acts = policy(obs)
+        obs, rew, term, trunc, info = env.step(acts)
+        out.append((obs, rew, term, trunc))
+    return out
+
+
+def test_500_step_rollout_is_bit_identical():
+    runs = []
+    for _ in range(2):
+        env = um.parallel_env(max_cycles=200)
+        runs.append(_rollout(env, RandomPolicy(env, seed=1), 500, seed=3))
+    for (o1, r1, t1, u1), (o2, r2, t2, u2) in zip(*runs, strict=True):
+        assert r1 == r2 and t1 == t2 and u1 == u2
+        assert o1.keys() == o2.keys()
+        for k in o1:
+            assert o1[k].tobytes() == o2[k].tobytes()
+
+
+def test_random_steps_on_steep_field_stay_in_space():
+    env = um.parallel_env(terrain="hills", terrain_params={"heights": (25.0, -20.0, 30.0)},
+                          max_cycles=400, heightmap_patch=3, topple="penalty")
+    pol = RandomPolicy(env, seed=0)
+    obs, _ = env.reset(seed=0)
+    space = env.observation_space("robot_0")
+    seen_tilt = 0.0
+    for _ in range(20_000 // env.config.n_robots):
+        if not env.agents:
+            obs, _ = env.reset()
+        obs, rew, term, trunc, info = env.step(pol(obs))
+        for a, o in obs.items():
+            assert np.all(np.isfinite(o)) and space.contains(o), (a, o)
+            assert np.isfinite(rew[a])
+            seen_tilt = max(seen_tilt, o[7])
+    assert seen_tilt > 0.2  # the field is steep enough to matter
+    s = env.state()
+    assert env.state_space.contains(s)
+
+
+def test_malformed_actions_raise_before_any_change():
+    env = um.parallel_env()
+    env.reset(seed=0)
+    before = env.world.robots.pos.copy()
+    good = {a: np.zeros(2, np.float32) for a in env.agents}
+    cases = [
+        ({**good, "robot_1": np.array([np.nan, 0.0])}, "robot_1"),
+        ({**good, "robot_2": np.array([np.inf, 0.0])}, "robot_2"),
+        ({**good, "robot_3": np.zeros(3)}, "robot_3"),
+        ({**good, "robot_99": np.zeros(2)}, "robot_99"),
+        ({k: v for k, v in good.items() if k != "robot_4"}, "robot_4"),
+    ]
+    for acts, name in cases:
+        with pytest.raises(ValueError, match=name):
+            env.step(acts)
+    np.testing.assert_array_equal(env.world.robots.pos, before)
+    obs, *_ = env.step({a: np.array([5.0, -5.0]) for a in env.agents})  # clipped, fine
+    assert int(env.world.steps[0]) == 1
+
+
+def test_step_before_reset_and_after_end_raise():
+    env = um.parallel_env(max_cycles=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+    env.reset(seed=0)
+    for _ in range(2):
+        env.step({a: np.zeros(2) for a in env.agents})
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+
+
+def test_unknown_settings_and_bad_values_are_refused():
+    with pytest.raises(ValueError, match="n_robtos"):
+        um.parallel_env(n_robtos=5)
+    with pytest.raises(ValueError, match="dt"):
+        um.parallel_env(dt=0.0)
+    with pytest.raises(ValueError, match="formation"):
+        um.parallel_env(formation="hexagon")
+    with pytest.raises(ValueError, match="allocation"):
+        um.parallel_env(allocation="greedy")
+
+
+def test_observations_never_share_memory_and_infos_have_terms():
+    env = um.parallel_env()
+    obs0, info0 = env.reset(seed=0)
+    assert set(info0["robot_1"]["reward_terms"]) == set(REWARD_TERMS)
+    obs1, rew, *_rest, info1 = env.step({a: np.ones(2) for a in env.agents})
+    for a in obs0:
+        assert not np.shares_memory(obs0[a], obs1[a])
+        for b in obs1:
+            if a != b:
+                assert not np.shares_memory(obs1[a], obs1[b])
+    assert set(info1["robot_1"]) == set(info0["robot_1"])
+    terms = info1["robot_1"]["reward_terms"]
+    w = env.config.reward_weights.as_dict()
+    assert rew["robot_1"] == pytest.approx(sum(w[k] * terms[k] for k in w), rel=1e-5)
+    assert all(isinstance(v, float) for v in rew.values())
+
+
+def test_pickling_mid_episode_continues_identically():
+    env = um.parallel_env(max_cycles=100)
+    pol = RandomPolicy(env, seed=4)
+    obs, _ = env.reset(seed=2)
+    for _ in range(10):
+        obs, *_ = env.step(pol(obs))
+    clone = pickle.loads(pickle.dumps(env))
+    acts = [pol(obs) for _ in range(20)]
+    for a in acts:
+        o1, r1, *_ = env.step(a)
+        o2, r2, *_ = clone.step(a)
+        assert r1 == r2
+        for k in o1:
+            assert o1[k].tobytes() == o2[k].tobytes()
+
+
+def test_scripted_policy_drives_the_env_to_the_formation_on_flat_ground():
+    env = um.parallel_env(terrain="flat", max_cycles=400)
+    pol = ScriptedPolicy(env, "paper_no_tilt")
+    obs, _ = env.reset(seed=0)
+    done_at = None
+    for k in range(400):
+        obs, rew, term, trunc, info = env.step(pol(obs))
+        if not env.agents:
+            done_at = k + 1
+            assert all(term.values()) and not any(trunc.values())
+            break
+    assert done_at is not None and done_at < 300
+    assert info["robot_1"]["P"] / 9 <= env.config.formation_tolerance

@@ -1,0 +1,225 @@
+"""The PettingZoo ``ParallelEnv``: formation control on undulating terrain.
+
+Agents ``robot_0`` (the leader) to ``robot_{n-1}``; with ``controlled="followers"`` the
+leader runs the paper's leader law and is not an agent. Build it with
+``undulating_marl.parallel_env(**settings)`` or ``formation_v0.parallel_env(...)``;
+every setting is a field of :class:`undulating_marl.world.EnvConfig` and unknown ones
+raise ``ValueError``.
+
+Action space
+    ``"continuous"``: ``Box(-1, 1, (2,), float32)``: (v, omega) as fractions of the
+    robot's ``v_max`` and ``omega_max``; values outside [-1, 1] are clipped.
+    ``"discrete"``: ``Discrete(9)``: v in {0, 0.5, 1} x v_max times omega in
+    {-1, 0, 1} x omega_max (``world.DISCRETE_ACTIONS``).
+    A NaN or inf action, a wrong shape, an unknown agent or a missing live agent raise
+    ``ValueError`` naming the agent, before any state changes.
+
+Observation space
+    ``Box(float32)`` of ``EnvConfig.obs_size``, egocentric; the table is in
+    :mod:`undulating_marl.world`. ``state()`` is the global state (``state_space``).
+
+Rewards
+    ``info[agent]["reward_terms"]`` holds every named term of
+    :mod:`undulating_marl.rewards`; the reward is their weighted sum. Infos also carry
+    the team measures ``P`` (formation error, m), ``Q`` (shortest inter-robot
+    distance, m), ``phase`` and ``waypoint``, with the same keys from ``reset`` on.
+
+Episode end
+    Termination: the task is done (formation reached, or last waypoint passed), or
+    the agent toppled (``topple="terminate"``) or left the field
+    (``boundary="terminate"``). Truncation: ``max_cycles`` steps. Finished agents leave
+    ``env.agents`` and do not return; a finished robot stays on the field, frozen.
+
+Seeding
+    ``reset(seed=s)`` fixes the start poses (and, with ``terrain_randomize``, the
+    terrain); ``reset()`` continues the stream. No global random state is touched.
+
+Rendering
+    ``render_mode="rgb_array"`` returns an RGB frame, ``"human"`` opens a window;
+    both need the ``render`` extra (matplotlib).
+
+Version history
+    v0: first release.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
+
+__all__ = ["FormationEnv"]
+
+
+class FormationEnv(ParallelEnv):
+    """See the module docstring."""
+
+    metadata = {"name": "formation_v0", "render_modes": ["human", "rgb_array"],
+                "render_fps": 10, "is_parallelizable": True}
+
+    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **settings: Any):
+        if render_mode not in (None, "human", "rgb_array"):
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        if config is not None and settings:
+            raise ValueError("pass either config or keyword settings, not both")
+        from undulating_marl._validation import from_mapping
+
+        self.config = config if config is not None else from_mapping(EnvConfig, settings)
+        self.render_mode = render_mode
+        self.world = World(self.config, batch=1)
+        n = self.config.n_robots
+        first = 1 if self.config.controlled == "followers" else 0
+        self.possible_agents = [f"robot_{i}" for i in range(first, n)]
+        self._index = {a: int(a.split("_")[1]) for a in self.possible_agents}
+        self.agents: list[str] = []
+        obs_size = self.config.obs_size
+        self._obs_space = gymnasium.spaces.Box(-np.pi / 2, np.pi / 2, (obs_size,), np.float32)
+        # bounds tighter than pi/2 where the quantity allows it
+        low = np.full(obs_size, -1.0, np.float32)
+        high = np.full(obs_size, 1.0, np.float32)
+        low[[5, 6, 9, 10]] = -np.pi / 2
+        high[[5, 6, 9, 10]] = np.pi / 2
+        low[[4, 7]] = 0.0
+        low[15:18] = 0.0
+        self._obs_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
+        if self.config.action_type == "discrete":
+            self._act_space: gymnasium.Space = gymnasium.spaces.Discrete(len(DISCRETE_ACTIONS))
+        else:
+            self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
+        self.action_spaces = {a: self._act_space for a in self.possible_agents}
+        self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (self.config.state_size,), np.float32)
+        self._renderer = None
+        self._needs_reset = True
+
+    def observation_space(self, agent: str) -> gymnasium.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.Space:
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        self.world.reset(seed=seed)
+        self.agents = list(self.possible_agents)
+        self._needs_reset = False
+        obs = self._observations()
+        infos = self._infos()
+        return obs, infos
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")
+        dead = [a for a in actions if a not in self.agents]
+        if dead:
+            raise ValueError(f"action for agent(s) {dead} whose episode has ended")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action for live agent(s) {missing}")
+        n = self.config.n_robots
+        if self.config.action_type == "discrete":
+            out = np.zeros((1, n), dtype=np.intp)
+            for a, act in actions.items():
+                arr = np.asarray(act)
+                if arr.shape not in ((), (1,)) or not np.issubdtype(arr.dtype, np.integer):
+                    raise ValueError(f"action of {a} must be one integer in [0, {len(DISCRETE_ACTIONS)}), got {act!r}")
+                k = int(arr.reshape(()))
+                if not 0 <= k < len(DISCRETE_ACTIONS):
+                    raise ValueError(f"action of {a} must be in [0, {len(DISCRETE_ACTIONS)}), got {k}")
+                out[0, self._index[a]] = k
+            return out
+        out = np.zeros((1, n, 2), dtype=np.float32)
+        for a, act in actions.items():
+            try:
+                arr = np.asarray(act, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"action of {a} must be numeric, got {act!r}") from exc
+            if arr.shape != (2,):
+                raise ValueError(f"action of {a} must have shape (2,), got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"action of {a} is not finite: {arr.tolist()}")
+            out[0, self._index[a]] = arr
+        return out
+
+    def step(self, actions: dict):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step(), and again after the episode ended")
+        acts = self._check_actions(actions)
+        w = self.world
+        v, omega = w.scale_actions(acts)
+        if self.config.action_type == "discrete":
+            scaled = DISCRETE_ACTIONS[acts]
+        else:
+            scaled = np.clip(acts, -1.0, 1.0)
+        effort = 0.5 * (scaled ** 2).sum(-1)
+        terms = w.step(v, omega, effort)
+        rewards_arr = w.rewards(terms)
+        term, trunc = w.done_flags()
+        obs = self._observations()
+        infos = self._infos()
+        rewards, terminations, truncations = {}, {}, {}
+        for a in self.agents:
+            i = self._index[a]
+            rewards[a] = float(rewards_arr[0, i])
+            terminations[a] = bool(term[0, i])
+            truncations[a] = bool(trunc[0, i])
+        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        alive = np.zeros(self.config.n_robots, dtype=bool)
+        for a in self.agents:
+            alive[self._index[a]] = True
+        if self.config.controlled == "followers":
+            alive[0] = bool(self.agents)
+        w.alive[0] = alive
+        if not self.agents:
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        o = self.world.observations()[0]
+        return {a: o[self._index[a]].copy() for a in self.agents}
+
+    def _infos(self) -> dict[str, dict]:
+        w = self.world
+        m = {k: float(v[0]) for k, v in w.measures().items()}
+        out = {}
+        for a in self.agents:
+            i = self._index[a]
+            out[a] = {"reward_terms": {k: float(t[0, i]) for k, t in w.last_terms.items()}, **m}
+        return out
+
+    def state(self) -> np.ndarray:
+        if self.world.robots is None:
+            raise RuntimeError("call reset() before state()")
+        return self.world.state()[0]
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.world.robots is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from undulating_marl.rendering import Renderer
+
+            self._renderer = Renderer(self.world, human=self.render_mode == "human")
+        frame = self._renderer.draw()
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_renderer"] = None
+        return state

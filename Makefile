@@ -26,6 +26,7 @@ lint: $(VENV)/.installed
 ## Speed benchmarks (see benchmarks/README.md).
 bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_core.py
+	$(PY) benchmarks/bench_env.py
 
 clean:
 	rm -rf $(VENV) out

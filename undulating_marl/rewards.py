@@ -11,10 +11,13 @@ term            meaning (per robot, per step)                           default 
 ``progress``    how much closer to its steering goal it got (m)         1.0
 ``tilt``        the paper's theta in [0, 1]                             -0.5
 ``collision``   1 if closer than 2 body radii to another robot          -1.0
-``toppled``     1 on the step its stability margin first falls below 0  -10.0
+``toppled``     1 when its stability margin falls below 0 (see below)   -10.0
 ``control``     effort, (a_v^2 + a_omega^2) / 2 of the scaled action    -0.01
 ``success``     1 on the step the task is completed                     10.0
 ==============  ======================================================  ==============
+
+``toppled`` is paid once, on the step of toppling, with ``topple="terminate"``; with
+``topple="penalty"`` it is paid on every step the robot is past its tipping point.
 
 The defaults are dense enough for PPO to learn the gathering task: ``progress`` pays
 for moving toward the slot, ``formation`` keeps a gradient once there.

@@ -111,3 +111,15 @@ def test_measures():
     assert min_pairwise_distance(pos)[0] == pytest.approx(5.0)
     c = collision_pairs(pos, body_radius=2.6)
     assert c[0, 0, 1] and c[0, 1, 0] and not c[0, 0, 2] and not c[0, 0, 0]
+
+
+def test_swap_list_route_equals_vectorised_route():
+    # B=64 takes the vectorised route; one environment at a time takes the list route.
+    pos, slots = _random_case(7, b=64)
+    start = np.tile(np.arange(pos.shape[1]), (pos.shape[0], 1))
+    start[:, 1:] = np.random.default_rng(1).permuted(start[:, 1:], axis=1)
+    batched = allocate_pairwise_swap(pos, slots, start)
+    looped = np.concatenate([allocate_pairwise_swap(pos[b:b + 1], slots[b:b + 1], start[b:b + 1])
+                             for b in range(pos.shape[0])])
+    np.testing.assert_array_equal(batched, looped)
+    assert np.any(batched != start)

@@ -148,3 +148,18 @@ def test_make_terrain_refuses_unknown_kind_and_setting():
     with pytest.raises(ValueError, match="Bounds.xmax"):
         FlatTerrain(bounds=(5.0, 1.0, 0.0, 1.0))
     assert isinstance(make_terrain(np.zeros((4, 4))), HeightmapTerrain)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_hills_routes_agree_bit_for_bit(dtype):
+    # Few points take the all-hills array route, many the per-hill loop; a point's
+    # value must not depend on how many others are queried with it.
+    t = GaussianHillsTerrain.random(seed=3, n_hills=14)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-100, 100, 5000).astype(dtype)
+    y = rng.uniform(-100, 100, 5000).astype(dtype)
+    many = t.evaluate(x, y)
+    few = [t.evaluate(x[i:i + 10], y[i:i + 10]) for i in range(0, 5000, 10)]
+    for k in range(3):
+        np.testing.assert_array_equal(many[k], np.concatenate([f[k] for f in few]))
+        assert many[k].dtype == dtype

@@ -150,12 +150,15 @@ def tilt_stabilise(
     cand = np.empty(shape, dtype=dt)
     cand[..., 0] = omega_chase
     cand[..., 1:] = grid
-    pos = np.broadcast_to(robots.pos[..., None, :], shape + (2,))
-    psi = np.broadcast_to(robots.psi[..., None], shape)
-    grad = np.broadcast_to(robots.grad[..., None, :], shape + (2,))
-    vv = np.broadcast_to(v[..., None], shape)
-    goal = goals[..., None, :]
-    now = np.sqrt(((goals - robots.pos) ** 2).sum(axis=-1))[..., None]
+    # A candidate axis of size 1 on the start state: predict() broadcasts it, so what
+    # depends on the start only (its slope factor) is computed once per robot.
+    pos = robots.pos[..., None, :]
+    psi = robots.psi[..., None]
+    grad = robots.grad[..., None, :]
+    vv = v[..., None]
+    gx, gy = goals[..., 0, None], goals[..., 1, None]
+    d0 = goals - robots.pos
+    now = np.sqrt(d0[..., 0] * d0[..., 0] + d0[..., 1] * d0[..., 1])[..., None]
     worst = None
     ok = None
     for k in range(cfg.lookahead):
@@ -163,8 +166,8 @@ def tilt_stabilise(
         th = theta_at(grad, psi)
         worst = th if worst is None else np.maximum(worst, th)
         if k == 0:
-            d = pos - goal
-            ok = np.sqrt((d * d).sum(axis=-1)) <= now + 1e-6
+            dx, dy = pos[..., 0] - gx, pos[..., 1] - gy
+            ok = np.sqrt(dx * dx + dy * dy) <= now + 1e-6
     score = np.where(ok, worst, np.inf)
     best = np.argmin(score, axis=-1)
     chosen = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]

@@ -136,16 +136,23 @@ class FormationEnv(ParallelEnv):
                 out[0, self._index[a]] = k
             return out
         out = np.zeros((1, n, 2), dtype=np.float32)
-        for a, act in actions.items():
-            try:
-                arr = np.asarray(act, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"action of {a} must be numeric, got {act!r}") from exc
-            if arr.shape != (2,):
-                raise ValueError(f"action of {a} must have shape (2,), got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"action of {a} is not finite: {arr.tolist()}")
-            out[0, self._index[a]] = arr
+        names = list(actions)
+        try:  # fast route: every action a well-formed (2,) array
+            arr = np.asarray([actions[a] for a in names], dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape != (len(names), 2) or not np.isfinite(arr).all():
+            for a in names:  # find the culprit and name it
+                try:
+                    one = np.asarray(actions[a], dtype=np.float64)
+                except (TypeError, ValueError) as exc:
+                    raise ValueError(f"action of {a} must be numeric, got {actions[a]!r}") from exc
+                if one.shape != (2,):
+                    raise ValueError(f"action of {a} must have shape (2,), got {one.shape}")
+                if not np.isfinite(one).all():
+                    raise ValueError(f"action of {a} is not finite: {one.tolist()}")
+        if names:
+            out[0, [self._index[a] for a in names]] = arr
         return out
 
     def step(self, actions: dict):
@@ -153,23 +160,18 @@ class FormationEnv(ParallelEnv):
             raise RuntimeError("call reset() before step(), and again after the episode ended")
         acts = self._check_actions(actions)
         w = self.world
-        v, omega = w.scale_actions(acts)
-        if self.config.action_type == "discrete":
-            scaled = DISCRETE_ACTIONS[acts]
-        else:
-            scaled = np.clip(acts, -1.0, 1.0)
-        effort = 0.5 * (scaled ** 2).sum(-1)
-        terms = w.step(v, omega, effort)
-        rewards_arr = w.rewards(terms)
+        terms = w.step_actions(acts)
+        rewards_arr = w.rewards(terms)[0].tolist()
         term, trunc = w.done_flags()
+        term, trunc = term[0].tolist(), trunc[0].tolist()
         obs = self._observations()
         infos = self._infos()
         rewards, terminations, truncations = {}, {}, {}
         for a in self.agents:
             i = self._index[a]
-            rewards[a] = float(rewards_arr[0, i])
-            terminations[a] = bool(term[0, i])
-            truncations[a] = bool(trunc[0, i])
+            rewards[a] = rewards_arr[i]
+            terminations[a] = term[i]
+            truncations[a] = trunc[i]
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         alive = np.zeros(self.config.n_robots, dtype=bool)
         for a in self.agents:
@@ -184,16 +186,19 @@ class FormationEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _observations(self) -> dict[str, np.ndarray]:
+        # A fresh array per step; each agent gets its own row (no memory shared with
+        # earlier steps or with other agents' rows that could change later).
         o = self.world.observations()[0]
-        return {a: o[self._index[a]].copy() for a in self.agents}
+        return {a: o[self._index[a]] for a in self.agents}
 
     def _infos(self) -> dict[str, dict]:
         w = self.world
         m = {k: float(v[0]) for k, v in w.measures().items()}
+        names = list(w.last_terms)
+        cols = np.stack([w.last_terms[k][0] for k in names], axis=-1).astype(np.float64).tolist()
         out = {}
         for a in self.agents:
-            i = self._index[a]
-            out[a] = {"reward_terms": {k: float(t[0, i]) for k, t in w.last_terms.items()}, **m}
+            out[a] = {"reward_terms": dict(zip(names, cols[self._index[a]], strict=True)), **m}
         return out
 
     def state(self) -> np.ndarray:

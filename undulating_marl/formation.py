@@ -177,12 +177,15 @@ def formation_targets(leader_pos: np.ndarray, leader_psi: np.ndarray, offsets: n
     """
     dt = leader_pos.dtype
     off = np.asarray(offsets, dtype=dt)
-    c = np.cos(leader_psi)[..., None]
-    s = np.sin(leader_psi)[..., None]
-    fwd, rgt = off[..., 0], off[..., 1]
-    x = leader_pos[..., 0:1] + fwd * c + rgt * s
-    y = leader_pos[..., 1:2] + fwd * s - rgt * c
-    return np.stack([x, y], axis=-1)
+    c = np.cos(leader_psi)
+    s = np.sin(leader_psi)
+    # [x, y] = p_L + [fwd, rgt] @ [[c, s], [s, -c]]
+    rot = np.empty(c.shape + (2, 2), dtype=dt)
+    rot[..., 0, 0] = c
+    rot[..., 0, 1] = s
+    rot[..., 1, 0] = s
+    rot[..., 1, 1] = -c
+    return leader_pos[..., None, :] + off @ rot
 
 
 def distance_matrix(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
@@ -193,6 +196,8 @@ def distance_matrix(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
 
 def assigned_targets(slots: np.ndarray, assignment: np.ndarray) -> np.ndarray:
     """Targets T (B, n, 2): robot i's target is slot ``assignment[b, i]``."""
+    if slots.ndim == 3 and assignment.ndim == 2:
+        return slots[np.arange(slots.shape[0])[:, None], assignment]
     return np.take_along_axis(slots, assignment[..., None], axis=-2)
 
 
@@ -207,14 +212,31 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     slots where that makes the sum of their two distances strictly smaller.
 
     Every swap strictly lowers the total distance, so the result is never worse than
-    the input. The leader (robot 0) keeps slot 0. Batched over B; the pair loop is
-    O(n^2) per call.
+    the input. The leader (robot 0) keeps slot 0. Batched over B. The pass is
+    sequential (a swap changes the later comparisons), so it is O(n^2) per environment:
+    small batches run it on Python lists, large ones vectorise it over B. Distances are
+    compared in float64 on both routes, so they agree exactly.
     """
     asg = np.array(assignment, dtype=np.intp, copy=True)
     n = asg.shape[-1]
     if n < 3:
         return asg
-    dm = distance_matrix(pos, slots)
+    dm = distance_matrix(np.asarray(pos, dtype=np.float64), np.asarray(slots, dtype=np.float64))
+    if asg.shape[0] * n <= 320:
+        rows = asg.tolist()
+        for b, (d, a) in enumerate(zip(dm.tolist(), rows, strict=True)):
+            changed = False
+            for i in range(1, n):
+                di = d[i]
+                for j in range(i + 1, n):
+                    ai, aj = a[i], a[j]
+                    dj = d[j]
+                    if di[aj] + dj[ai] < di[ai] + dj[aj]:
+                        a[i], a[j] = aj, ai
+                        changed = True
+            if changed:
+                asg[b] = a
+        return asg
     rows = np.arange(asg.shape[0])
     for i in range(1, n):
         di = dm[:, i, :]

@@ -67,7 +67,9 @@ __all__ = [
     "limit_commands",
     "wheel_speeds",
     "step",
+    "step_with_pose",
     "predict",
+    "body_axes",
     "pose",
     "theta_at",
     "stability_margin",
@@ -181,22 +183,17 @@ class RobotState:
 
 @dataclasses.dataclass(frozen=True)
 class Pose:
-    """Derived, batched pose quantities (see module docstring for conventions)."""
+    """Derived, batched pose quantities (see module docstring for conventions).
 
-    forward: np.ndarray
-    right: np.ndarray
-    normal: np.ndarray
+    The body axes themselves (forward, right, normal, lateral vectors) are returned
+    by :func:`body_axes`; the hot path needs only these scalars.
+    """
+
     pitch: np.ndarray
     roll: np.ndarray
     theta: np.ndarray
     margin: np.ndarray
     toppled: np.ndarray
-
-
-def _unit_tangent(cos: np.ndarray, sin: np.ndarray, grad: np.ndarray) -> np.ndarray:
-    s = grad[..., 0] * cos + grad[..., 1] * sin
-    inv = 1.0 / np.sqrt(1.0 + s * s)
-    return np.stack([cos * inv, sin * inv, s * inv], axis=-1)
 
 
 def init_state(
@@ -238,14 +235,15 @@ def limit_commands(
     """
     v = np.asarray(v)
     omega = np.asarray(omega)
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(omega))):
+    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
         raise ValueError("commands v and omega must be finite (got NaN or inf)")
-    v = np.clip(v, -robot.v_max, robot.v_max)
-    omega = np.clip(omega, -robot.omega_max, robot.omega_max)
+    dt = v.dtype if v.dtype.kind == "f" else np.dtype(np.float64)
+    v = np.minimum(np.maximum(v, dt.type(-robot.v_max)), dt.type(robot.v_max))
+    omega = np.minimum(np.maximum(omega, dt.type(-robot.omega_max)), dt.type(robot.omega_max))
     # Largest wheel speed |v| + |omega| W/2, over r2; scale both to keep the curvature.
-    wheel = (np.abs(v) + np.abs(omega) * (0.5 * robot.track_width)) / robot.r2
-    scale = np.minimum(1.0, robot.wheel_speed_max / np.maximum(wheel, 1e-12)).astype(v.dtype)
-    return v * scale, omega * scale
+    wheel = (np.abs(v) + np.abs(omega) * dt.type(0.5 * robot.track_width)) * dt.type(1.0 / robot.r2)
+    scale = np.minimum(dt.type(1.0), dt.type(robot.wheel_speed_max) / np.maximum(wheel, dt.type(1e-12)))
+    return (v * scale).astype(dt, copy=False), (omega * scale).astype(dt, copy=False)
 
 
 def wheel_speeds(v: np.ndarray, omega: np.ndarray, robot: RobotConfig) -> np.ndarray:
@@ -260,12 +258,27 @@ def _slope_factor(grad_x: np.ndarray, grad_y: np.ndarray, psi: np.ndarray) -> np
     return 1.0 / np.sqrt(1.0 + s * s)
 
 
+def _chord_factor(dpsi: np.ndarray) -> np.ndarray:
+    """sin(dpsi/2) / (dpsi/2): chord over arc length for a turn of ``dpsi`` (1 at 0)."""
+    half = 0.5 * dpsi
+    zero = half == 0
+    # At 0 the ratio reads sin(0) / 1 + 1 = 1; elsewhere sin(h) / h + 0 (exact in
+    # floating point even for tiny h, as sin(h) rounds to h).
+    return np.sin(half) / (half + zero) + zero
+
+
 def _arc(x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: np.ndarray, dpsi: np.ndarray):
     """End point of a planar arc of ``length`` turning by ``dpsi`` (exact, any dpsi)."""
-    # Chord = length * sin(dpsi/2) / (dpsi/2), along the mean heading.
-    chord = length * np.sinc(dpsi * (0.5 / np.pi))
+    chord = length * _chord_factor(dpsi)
     mid = psi + 0.5 * dpsi
     return x + chord * np.cos(mid), y + chord * np.sin(mid)
+
+
+def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(a.shape + (2,), dtype=np.result_type(a, b))
+    out[..., 0] = a
+    out[..., 1] = b
+    return out
 
 
 def step(
@@ -284,54 +297,82 @@ def step(
     and toppled robots when ``sim.freeze_toppled``, do not move. Robots are held at
     the terrain's border; ``out_of_bounds`` says which ones reached past it this step.
     """
+    return step_with_pose(state, v, omega, terrain, robot, sim, active)[0]
+
+
+def step_with_pose(
+    state: RobotState,
+    v: Any,
+    omega: Any,
+    terrain: Terrain,
+    robot: RobotConfig,
+    sim: SimConfig,
+    active: np.ndarray | None = None,
+) -> tuple[RobotState, Pose]:
+    """:func:`step`, also returning the :func:`pose` of the new state (computed once,
+    since the topple check needs it anyway)."""
     dt = state.psi.dtype
     shape = state.psi.shape
-    v = np.broadcast_to(np.asarray(v, dtype=dt), shape)
-    omega = np.broadcast_to(np.asarray(omega, dtype=dt), shape)
+    v = np.asarray(v, dtype=dt)
+    omega = np.asarray(omega, dtype=dt)
+    if v.shape != shape:
+        v = np.broadcast_to(v, shape)
+    if omega.shape != shape:
+        omega = np.broadcast_to(omega, shape)
     v, omega = limit_commands(v, omega, robot)
-    moving = np.ones(shape, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    moving = None if active is None else np.asarray(active, dtype=bool)
     if sim.freeze_toppled:
-        moving = moving & ~state.toppled
-    v = np.where(moving, v, dt.type(0.0))
-    omega = np.where(moving, omega, dt.type(0.0))
+        moving = ~state.toppled if moving is None else moving & ~state.toppled
+    if moving is not None:
+        v = v * moving
+        omega = omega * moving
 
     h = dt.type(sim.dt / sim.substeps)
     dpsi = omega * h
-    length = np.abs(v) * h
-    sign = np.where(v < 0, dt.type(-1.0), dt.type(1.0))
+    # The turn is the same in every sub-step, so are the chord factor and the offset of
+    # the mean heading. Driving backwards (v < 0) moves along heading + pi, turning the
+    # same way: a signed chord.
+    chord = (v * h) * _chord_factor(dpsi)
+    half_turn = 0.5 * dpsi
     b = terrain.bounds
     x, y = state.pos[..., 0], state.pos[..., 1]
     gx, gy = state.grad[..., 0], state.grad[..., 1]
     psi = state.psi
-    oob = np.zeros(shape, dtype=bool)
+    oob = None
     z = state.z
+    c, sn = np.cos(psi), np.sin(psi)
     for _ in range(sim.substeps):
         psi_end = psi + dpsi
-        # Driving backwards moves along heading + pi; the arc turns the same way.
-        c0 = _slope_factor(gx, gy, psi)
-        xp, yp = _arc(x, y, psi, sign * length * c0, dpsi)
-        xp, yp = b.clip(xp, yp)
+        mid = psi + half_turn
+        cm, sm = np.cos(mid) * chord, np.sin(mid) * chord
+        sf = gx * c + gy * sn
+        c0 = 1.0 / np.sqrt(1.0 + sf * sf)
+        xp, yp = b.clip(x + cm * c0, y + sm * c0)
         _, gxp, gyp = terrain.evaluate(xp, yp)
-        c1 = _slope_factor(gxp, gyp, psi_end)
-        xn, yn = _arc(x, y, psi, sign * length * (0.5 * (c0 + c1)), dpsi)
-        oob |= ~b.contains(xn, yn)
+        c, sn = np.cos(psi_end), np.sin(psi_end)
+        sf = gxp * c + gyp * sn
+        k = 0.5 * (c0 + 1.0 / np.sqrt(1.0 + sf * sf))
+        xn, yn = x + cm * k, y + sm * k
         x, y = b.clip(xn, yn)
+        out = (x != xn) | (y != yn)
+        oob = out if oob is None else oob | out
         z, gx, gy = terrain.evaluate(x, y)
         psi = psi_end
     psi = np.mod(psi + dt.type(np.pi), dt.type(2 * np.pi)) - dt.type(np.pi)
+    psi = psi.astype(dt, copy=False)
+    p = _pose(psi, gx, gy, state.toppled, robot, c, sn)
     new = RobotState(
-        pos=np.stack([x, y], axis=-1),
-        psi=psi.astype(dt, copy=False),
+        pos=_stack2(x, y),
+        psi=psi,
         z=z,
-        grad=np.stack([gx, gy], axis=-1),
-        v=v.copy(),
-        omega=omega.copy(),
+        grad=_stack2(gx, gy),
+        v=v,  # fresh arrays: limit_commands never returns its input
+        omega=omega,
         distance=state.distance + np.abs(v) * dt.type(sim.dt),
-        toppled=state.toppled.copy(),
+        toppled=p.toppled,
         out_of_bounds=oob,
     )
-    margin = stability_margin(new, robot)
-    return dataclasses.replace(new, toppled=state.toppled | (margin < 0))
+    return new, p
 
 
 def predict(
@@ -356,19 +397,23 @@ def predict(
     x, y = _arc(pos[..., 0], pos[..., 1], psi, v * dt.type(duration) * c0, dpsi)
     x, y = terrain.bounds.clip(x, y)
     _, gx, gy = terrain.evaluate(x, y)
-    return np.stack([x, y], axis=-1), psi + dpsi, np.stack([gx, gy], axis=-1)
+    return _stack2(x, y), psi + dpsi, _stack2(gx, gy)
 
 
-def _body_axes(state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Forward e, right e_r (MODEL.md's definition), normal n, and the body's lateral
-    axis n x e (orthogonal to e; e_r is not, on a general slope)."""
+def body_axes(state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Unit vectors (..., 3): forward e, right e_r (MODEL.md's definition), normal n, and
+    the body's lateral axis e x n, orthogonal to e and pointing to the robot's right
+    (e_r is not orthogonal to e on a general slope)."""
     c, s = np.cos(state.psi), np.sin(state.psi)
-    fwd = _unit_tangent(c, s, state.grad)
-    right = _unit_tangent(s, -c, state.grad)
     gx, gy = state.grad[..., 0], state.grad[..., 1]
-    inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
-    normal = np.stack([-gx * inv, -gy * inv, inv], axis=-1)
-    # fwd x normal points to the robot's right (x forward, z up => y left; -y = right).
+    sf = gx * c + gy * s
+    sr = gx * s - gy * c
+    inv_f = 1.0 / np.sqrt(1.0 + sf * sf)
+    inv_r = 1.0 / np.sqrt(1.0 + sr * sr)
+    inv_n = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
+    fwd = np.stack([c * inv_f, s * inv_f, sf * inv_f], axis=-1)
+    right = np.stack([s * inv_r, -c * inv_r, sr * inv_r], axis=-1)
+    normal = np.stack([-gx * inv_n, -gy * inv_n, inv_n], axis=-1)
     lateral = np.cross(fwd, normal)
     return fwd, right, normal, lateral
 
@@ -379,38 +424,53 @@ def _margin_from_axes(fwd_z: np.ndarray, right_z: np.ndarray, normal_z: np.ndarr
     # Gravity (0, 0, -1) in body coordinates: -fwd_z along forward, -right_z along right,
     # -normal_z along the normal. Moving the CoG along gravity down to the support plane
     # shifts it by cog_height / normal_z times the in-plane components.
-    k = robot.cog_height / normal_z
-    f = robot.cog_offset - k * fwd_z
-    r = -k * right_z
+    dt = fwd_z.dtype.type
+    k = dt(robot.cog_height) / normal_z
+    f = dt(robot.cog_offset) - k * fwd_z
     half_l = 0.5 * robot.wheelbase
     half_w = 0.5 * robot.track_width
-    front = (half_l - f) / (half_l - robot.cog_offset)
-    rear = (half_l + f) / (half_l + robot.cog_offset)
-    side = (half_w - np.abs(r)) / half_w
+    front = (dt(half_l) - f) * dt(1.0 / (half_l - robot.cog_offset))
+    rear = (dt(half_l) + f) * dt(1.0 / (half_l + robot.cog_offset))
+    side = 1.0 - np.abs(k * right_z) * dt(1.0 / half_w)
     margin = np.minimum(np.minimum(front, rear), side)
-    return np.clip(margin, -1.0, 1.0).astype(fwd_z.dtype, copy=False)
+    return np.minimum(np.maximum(margin, dt(-1.0)), dt(1.0))
+
+
+def _pose(psi: np.ndarray, gx: np.ndarray, gy: np.ndarray, toppled: np.ndarray, robot: RobotConfig,
+          cos_psi: np.ndarray | None = None, sin_psi: np.ndarray | None = None) -> Pose:
+    """Pose from heading and gradient, with only the z components of the body axes:
+    e_z = s_f / sqrt(1 + s_f^2), n_z = 1 / sqrt(1 + |grad|^2) and
+    (e x n)_z = e_x n_y - e_y n_x = s_r e_n / (sqrt(1 + s_f^2)), where s_f and s_r are
+    the slopes along the heading and along the right direction. ``cos_psi`` and
+    ``sin_psi`` may be passed when the caller has them."""
+    c = np.cos(psi) if cos_psi is None else cos_psi
+    s = np.sin(psi) if sin_psi is None else sin_psi
+    sf = gx * c + gy * s
+    sr = gx * s - gy * c
+    inv_f = 1.0 / np.sqrt(1.0 + sf * sf)
+    nz = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
+    fz = sf * inv_f
+    lz = sr * inv_f * nz
+    margin = _margin_from_axes(fz, lz, nz, robot)
+    one = fz.dtype.type(1.0)
+    return Pose(
+        # Rounding can put |e_z| a hair above 1 on extreme slopes: clip before asin.
+        pitch=np.arcsin(np.minimum(np.maximum(fz, -one), one)),
+        roll=-np.arcsin(np.minimum(np.maximum(lz, -one), one)),
+        theta=np.abs(fz),
+        margin=margin,
+        toppled=toppled | (margin < 0),
+    )
 
 
 def stability_margin(state: RobotState, robot: RobotConfig) -> np.ndarray:
     """Static stability margin in [-1, 1]: 1 on flat ground, 0 at the tipping point."""
-    fwd, _, normal, lateral = _body_axes(state)
-    return _margin_from_axes(fwd[..., 2], lateral[..., 2], normal[..., 2], robot)
+    return pose(state, robot).margin
 
 
 def pose(state: RobotState, robot: RobotConfig) -> Pose:
-    """Forward/right/normal vectors, pitch, roll, theta and stability of every robot."""
-    fwd, right, normal, lateral = _body_axes(state)
-    margin = _margin_from_axes(fwd[..., 2], lateral[..., 2], normal[..., 2], robot)
-    return Pose(
-        forward=fwd,
-        right=right,
-        normal=normal,
-        pitch=np.arcsin(np.clip(fwd[..., 2], -1.0, 1.0)),
-        roll=-np.arcsin(np.clip(lateral[..., 2], -1.0, 1.0)),
-        theta=np.abs(fwd[..., 2]),
-        margin=margin,
-        toppled=state.toppled | (margin < 0),
-    )
+    """Pitch, roll, theta and stability of every robot (vectors: :func:`body_axes`)."""
+    return _pose(state.psi, state.grad[..., 0], state.grad[..., 1], state.toppled, robot)
 
 
 def theta_at(grad: np.ndarray, psi: np.ndarray) -> np.ndarray:

@@ -93,7 +93,8 @@ class Bounds:
 
     def clip(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nearest points inside the rectangle."""
-        return np.clip(x, self.xmin, self.xmax), np.clip(y, self.ymin, self.ymax)
+        return (np.minimum(np.maximum(x, self.xmin), self.xmax),
+                np.minimum(np.maximum(y, self.ymin), self.ymax))
 
 
 def _as_bounds(value: Any) -> Bounds:
@@ -257,17 +258,46 @@ class GaussianHillsTerrain(Terrain):
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
         dt = x.dtype
-        cx = self.centers[:, 0].astype(dt)
-        cy = self.centers[:, 1].astype(dt)
-        amp = self.heights.astype(dt)
-        inv2s2 = (0.5 / self.widths**2).astype(dt)
-        dx = x[..., None] - cx
-        dy = y[..., None] - cy
-        g = amp * np.exp(-(dx * dx + dy * dy) * inv2s2)
-        h = self.base + g.sum(axis=-1)
-        # d/dx of a exp(-r^2/(2s^2)) = -a exp(...) * dx / s^2 = -2 g dx inv2s2
-        k = -2.0 * g * inv2s2
-        return h.astype(dt, copy=False), (k * dx).sum(axis=-1), (k * dy).sum(axis=-1)
+        cache = self.__dict__.setdefault("_cast", {})
+        if dt not in cache:  # parameters in the query's dtype, made once per dtype
+            inv2s2 = 0.5 / self.widths**2
+            cache[dt] = (self.centers[:, 0].astype(dt), self.centers[:, 1].astype(dt),
+                         self.heights.astype(dt), (-inv2s2).astype(dt), (-2.0 * inv2s2).astype(dt))
+        cx, cy, amp, neg_inv, k_mul = cache[dt]
+        shape = x.shape
+        x, y = x.reshape(-1), y.reshape(-1)
+        # g_i = a_i exp(-r_i^2 / (2 s_i^2)); d g_i / dx = -2 g_i dx_i inv_i = g_i k_i dx_i.
+        # Two routes with the same operations in the same order (so bit-identical
+        # results whatever the batch size): one array op over all hills for few points,
+        # a loop over hills with in-place updates for many (no big temporaries).
+        if x.size < 2048:
+            dx = x[None, :] - cx[:, None]
+            dy = y[None, :] - cy[:, None]
+            g = np.exp((dx * dx + dy * dy) * neg_inv[:, None]) * amp[:, None]
+            k = g * k_mul[:, None]
+            h, hx, hy = g.sum(axis=0), (k * dx).sum(axis=0), (k * dy).sum(axis=0)
+        else:
+            dx, dy, g, tmp = (np.empty_like(x) for _ in range(4))
+            h = hx = hy = None
+            for i in range(len(cx)):
+                np.subtract(x, cx[i], out=dx)
+                np.subtract(y, cy[i], out=dy)
+                np.multiply(dx, dx, out=g)
+                np.multiply(dy, dy, out=tmp)
+                g += tmp
+                g *= neg_inv[i]
+                np.exp(g, out=g)
+                g *= amp[i]
+                h = g.copy() if h is None else np.add(h, g, out=h)
+                g *= k_mul[i]
+                np.multiply(g, dx, out=tmp)
+                hx = tmp.copy() if hx is None else np.add(hx, tmp, out=hx)
+                np.multiply(g, dy, out=tmp)
+                hy = tmp.copy() if hy is None else np.add(hy, tmp, out=hy)
+            if h is None:
+                h, hx, hy = np.zeros_like(x), np.zeros_like(x), np.zeros_like(x)
+        h = (h + dt.type(self.base)).astype(dt, copy=False)
+        return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -47,9 +47,9 @@ from undulating_marl._validation import (
     set_field,
 )
 from undulating_marl.controller import CONTROLLER_VARIANTS, control, steering_goals
-from undulating_marl.formation import Formation, collision_pairs, make_formation, pairwise_distances
+from undulating_marl.formation import Formation, make_formation, pairwise_distances
 from undulating_marl.rewards import REWARD_TERMS, RewardWeights, combine
-from undulating_marl.robot import RobotConfig, RobotState, SimConfig, init_state, pose, step
+from undulating_marl.robot import Pose, RobotConfig, RobotState, SimConfig, init_state, pose, step_with_pose
 from undulating_marl.task import DONE, TaskConfig, TaskState, init_task, update_task
 from undulating_marl.terrain import DEFAULT_BOUNDS, GaussianHillsTerrain, Terrain, make_terrain
 
@@ -182,6 +182,8 @@ class World:
         self.rng = np.random.default_rng()
         self.robots: RobotState | None = None
         self.task: TaskState | None = None
+        self.pose: Pose | None = None
+        self._pair: np.ndarray | None = None
         self.steps = np.zeros(batch, dtype=np.int64)
         self.alive = np.ones((batch, self.n), dtype=bool)
         self._leader_law = CONTROLLER_VARIANTS["paper_no_tilt"]
@@ -225,10 +227,9 @@ class World:
         fresh = init_state(pos, psi, self.terrain, self.sim)
         fresh_task = init_task(fresh.pos, fresh.psi, self.formation, self.task_cfg)
         if self.robots is None or envs is None:
-            self.robots, self.task = fresh, fresh_task
+            self._set_state(fresh, fresh_task)
         else:
-            self.robots = _scatter(self.robots, fresh, idx)
-            self.task = _scatter(self.task, fresh_task, idx)
+            self._set_state(_scatter(self.robots, fresh, idx), _scatter(self.task, fresh_task, idx))
         self.steps[idx] = 0
         self.alive[idx] = True
         zeros = np.zeros((self.batch, self.n), dtype=np.float32)
@@ -241,11 +242,34 @@ class World:
     # ------------------------------------------------------------------ step
     def scale_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Policy actions (B, n, 2) in [-1, 1] (clipped) or (B, n) discrete -> (v, omega)."""
-        if self.config.action_type == "discrete":
-            a = DISCRETE_ACTIONS[actions]
-        else:
-            a = np.clip(actions, -1.0, 1.0)
+        a = self.clip_actions(actions)
         return a[..., 0] * self.robot_cfg.v_max, a[..., 1] * self.robot_cfg.omega_max
+
+    def clip_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Actions as (B, n, 2) fractions of (v_max, omega_max) in [-1, 1]."""
+        if self.config.action_type == "discrete":
+            return DISCRETE_ACTIONS[actions]
+        return np.minimum(np.maximum(actions, -1.0), 1.0)
+
+    def step_actions(self, actions: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`step` from policy actions (see :meth:`scale_actions`); the control
+        term is half the squared norm of the clipped action."""
+        a = self.clip_actions(actions)
+        effort = 0.5 * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
+        return self.step(a[..., 0] * self.robot_cfg.v_max, a[..., 1] * self.robot_cfg.omega_max, effort)
+
+    def _set_state(self, robots: RobotState, task: TaskState, p: Pose | None = None) -> None:
+        self.robots, self.task = robots, task
+        self.pose = p if p is not None else pose(robots, self.robot_cfg)
+        self._pair: np.ndarray | None = None
+
+    def pairwise(self) -> np.ndarray:
+        """(B, n, n) inter-robot ground distances of the current state (diagonal inf),
+        computed once per step and shared by the collision term, Q and the neighbours."""
+        if self._pair is None:
+            assert self.robots is not None
+            self._pair = pairwise_distances(self.robots.pos)
+        return self._pair
 
     def step(self, v: np.ndarray, omega: np.ndarray, effort: np.ndarray) -> dict[str, np.ndarray]:
         """Advance every environment one control step under commands (B, n).
@@ -259,29 +283,35 @@ class World:
         if self.config.controlled == "followers":
             lv, lw = control(robots, task, self.terrain, self.robot_cfg, self.sim, self.task_cfg,
                              self._leader_law)
-            v = v.copy()
-            omega = omega.copy()
+            v = np.array(v, dtype=lv.dtype, copy=True)
+            omega = np.array(omega, dtype=lw.dtype, copy=True)
             v[:, 0], omega[:, 0] = lv[:, 0], lw[:, 0]
         goals_before, _ = steering_goals(robots, task, self.task_cfg)
-        dist_before = np.sqrt(((goals_before - robots.pos) ** 2).sum(-1))
-        new = step(robots, v, omega, self.terrain, self.robot_cfg, self.sim, active=self.alive)
+        d = goals_before - robots.pos
+        dist_before = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+        new, p = step_with_pose(robots, v, omega, self.terrain, self.robot_cfg, self.sim, active=self.alive)
         self.steps += 1
         new_task = update_task(task, new.pos, new.psi, self.formation, self.task_cfg, self.steps)
-        p = pose(new, self.robot_cfg)
-        dist_after = np.sqrt(((goals_before - new.pos) ** 2).sum(-1))
-        was_toppled = robots.toppled
+        d = goals_before - new.pos
+        dist_after = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+        self._set_state(new, new_task, p)
+        alive = self.alive.astype(np.float32)
+        toppled = p.margin < 0
+        if self.config.topple == "terminate":
+            toppled = toppled & ~robots.toppled
+        done_now = (new_task.phase == DONE) & (task.phase != DONE)
+        # float32 state gives float32 terms directly; float64 state is cast once here.
         terms = {
-            "formation": new_task.distances.astype(np.float32),
-            "progress": (dist_before - dist_after).astype(np.float32),
-            "tilt": p.theta.astype(np.float32),
-            "collision": collision_pairs(new.pos, self.robot_cfg.body_radius).any(-1).astype(np.float32),
-            "toppled": (p.margin < 0) & (~was_toppled if self.config.topple == "terminate" else True),
-            "control": effort.astype(np.float32),
-            "success": np.broadcast_to(((new_task.phase == DONE) & (task.phase != DONE))[:, None],
-                                       (self.batch, self.n)),
+            "formation": new_task.distances * alive,
+            "progress": (dist_before - dist_after) * alive,
+            "tilt": p.theta * alive,
+            "collision": (self.pairwise() < 2.0 * self.robot_cfg.body_radius).any(-1) * alive,
+            "toppled": toppled * alive,
+            "control": np.asarray(effort, dtype=np.float32) * alive,
+            "success": done_now[:, None] * alive,
         }
-        terms = {k: np.asarray(t, dtype=np.float32) * self.alive for k, t in terms.items()}
-        self.robots, self.task = new, new_task
+        if self.sim.np_dtype != np.float32:
+            terms = {k: t.astype(np.float32) for k, t in terms.items()}
         self.last_terms = terms
         return terms
 
@@ -291,67 +321,74 @@ class World:
     def done_flags(self) -> tuple[np.ndarray, np.ndarray]:
         """(terminated, truncated), each (B, n) bool, for robots alive before this step."""
         assert self.robots is not None and self.task is not None
-        term = np.broadcast_to((self.task.phase == DONE)[:, None], (self.batch, self.n)).copy()
+        term = np.broadcast_to((self.task.phase == DONE)[:, None], (self.batch, self.n))
         if self.config.topple == "terminate":
-            term |= self.robots.toppled
+            term = term | self.robots.toppled
         if self.sim.boundary == "terminate":
-            term |= self.robots.out_of_bounds
-        trunc = np.broadcast_to((self.steps >= self.config.max_cycles)[:, None], term.shape) & ~term
+            term = term | self.robots.out_of_bounds
+        term = np.array(term, copy=True)
+        trunc = (self.steps >= self.config.max_cycles)[:, None] & ~term
         return term, trunc
 
     # ------------------------------------------------------------------ observations
     def observations(self) -> np.ndarray:
-        """(B, n, obs_size) float32, laid out as in the module docstring."""
+        """(B, n, obs_size) float32, laid out as in the module docstring. A new array
+        on every call."""
         assert self.robots is not None and self.task is not None
-        r, cfg, rc = self.robots, self.config, self.robot_cfg
-        s = cfg.obs_scale
-        p = pose(r, rc)
+        r, cfg, rc, p = self.robots, self.config, self.robot_cfg, self.pose
+        inv_s = 1.0 / cfg.obs_scale
+        out = np.empty((self.batch, self.n, cfg.obs_size), dtype=np.float32)
         c, sn = np.cos(r.psi), np.sin(r.psi)
         goals, _ = steering_goals(r, self.task, self.task_cfg)
-        d = goals - r.pos
-        fwd = d[..., 0] * c + d[..., 1] * sn
-        rgt = d[..., 0] * sn - d[..., 1] * c
-        dist = np.sqrt(fwd * fwd + rgt * rgt)
-        safe = np.maximum(dist, 1e-6)
-        ux = np.where(dist > 1e-6, fwd / safe, 1.0)
-        uy = np.where(dist > 1e-6, -rgt / safe, 0.0)  # sin of the angle, + to the left
-        slope_f = r.grad[..., 0] * c + r.grad[..., 1] * sn
-        slope_r = r.grad[..., 0] * sn - r.grad[..., 1] * c
-        lp = r.pos[:, :1] - r.pos
-        l_f = lp[..., 0] * c + lp[..., 1] * sn
-        l_r = lp[..., 0] * sn - lp[..., 1] * c
+        dx = goals[..., 0] - r.pos[..., 0]
+        dy = goals[..., 1] - r.pos[..., 1]
+        fwd = dx * c + dy * sn
+        left = dy * c - dx * sn
+        dist = np.sqrt(fwd * fwd + left * left)
+        far = dist > 1e-6
+        safe = np.where(far, dist, 1.0)
+        out[..., 0] = r.v * (1.0 / rc.v_max)
+        out[..., 1] = r.omega * (1.0 / rc.omega_max)
+        out[..., 2] = np.where(far, fwd / safe, 1.0)
+        out[..., 3] = np.where(far, left / safe, 0.0)  # sin of the angle, + to the left
+        out[..., 4] = np.tanh(dist * inv_s)
+        out[..., 5] = p.pitch
+        out[..., 6] = p.roll
+        out[..., 7] = p.theta
+        out[..., 8] = p.margin
+        gx, gy = r.grad[..., 0], r.grad[..., 1]
+        out[..., 9] = np.arctan(gx * c + gy * sn)
+        out[..., 10] = np.arctan(gx * sn - gy * c)
+        lx = r.pos[:, :1, 0] - r.pos[..., 0]
+        ly = r.pos[:, :1, 1] - r.pos[..., 1]
+        out[..., 11] = np.tanh((lx * c + ly * sn) * inv_s)
+        out[..., 12] = np.tanh((lx * sn - ly * c) * inv_s)
         dpsi = r.psi[:, :1] - r.psi
-        phase = np.eye(3, dtype=np.float32)[self.task.phase][:, None, :]
-        cols = [
-            r.v / rc.v_max, r.omega / rc.omega_max, ux, uy, np.tanh(dist / s),
-            p.pitch, p.roll, p.theta, p.margin, np.arctan(slope_f), np.arctan(slope_r),
-            np.tanh(l_f / s), np.tanh(l_r / s), np.cos(dpsi), np.sin(dpsi),
-        ]
-        parts = [np.stack(cols, axis=-1).astype(np.float32),
-                 np.broadcast_to(phase, (self.batch, self.n, 3))]
+        out[..., 13] = np.cos(dpsi)
+        out[..., 14] = np.sin(dpsi)
+        out[..., 15:18] = _PHASE_ONE_HOT[self.task.phase][:, None, :]
         k = cfg.n_neighbours
         if k:
-            parts.append(self._neighbours(c, sn, k))
+            self._neighbours(out[..., 18:18 + 3 * k], c, sn, k)
         if cfg.heightmap_patch:
-            parts.append(self._patch(c, sn))
-        obs = np.concatenate(parts, axis=-1).astype(np.float32)
-        return obs
+            out[..., 18 + 3 * k:] = self._patch(c, sn)
+        return out
 
-    def _neighbours(self, c: np.ndarray, sn: np.ndarray, k: int) -> np.ndarray:
+    def _neighbours(self, out: np.ndarray, c: np.ndarray, sn: np.ndarray, k: int) -> None:
+        """Write the k nearest neighbours' features into ``out`` (B, n, 3k)."""
         r = self.robots
         assert r is not None
-        dm = pairwise_distances(r.pos)
         kk = min(k, self.n - 1)
-        order = np.argsort(dm, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
-        other = np.take_along_axis(r.pos[:, None, :, :], order[..., None], axis=2)
-        rel = other - r.pos[:, :, None, :]
-        f = rel[..., 0] * c[..., None] + rel[..., 1] * sn[..., None]
-        rt = rel[..., 0] * sn[..., None] - rel[..., 1] * c[..., None]
-        s = self.config.obs_scale
-        feats = np.stack([np.tanh(f / s), np.tanh(rt / s), np.ones_like(f)], axis=-1)
-        out = np.zeros((self.batch, self.n, k, 3), dtype=np.float32)
-        out[:, :, :kk] = feats
-        return out.reshape(self.batch, self.n, 3 * k)
+        order = np.argsort(self.pairwise(), axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
+        other = r.pos[np.arange(self.batch)[:, None, None], order]  # (B, n, kk, 2)
+        rx = other[..., 0] - r.pos[..., 0, None]
+        ry = other[..., 1] - r.pos[..., 1, None]
+        c, sn = c[..., None], sn[..., None]
+        inv_s = 1.0 / self.config.obs_scale
+        out[..., 0:3 * kk:3] = np.tanh((rx * c + ry * sn) * inv_s)
+        out[..., 1:3 * kk:3] = np.tanh((rx * sn - ry * c) * inv_s)
+        out[..., 2:3 * kk:3] = 1.0
+        out[..., 3 * kk:] = 0.0
 
     def _patch(self, c: np.ndarray, sn: np.ndarray) -> np.ndarray:
         r = self.robots
@@ -374,8 +411,7 @@ class World:
         then the phase one-hot and the current waypoint scaled to [-1, 1].
         """
         assert self.robots is not None and self.task is not None
-        r, b, s = self.robots, self.terrain.bounds, self.config.obs_scale
-        p = pose(r, self.robot_cfg)
+        r, b, s, p = self.robots, self.terrain.bounds, self.config.obs_scale, self.pose
         sx = 2.0 / (b.xmax - b.xmin)
         sy = 2.0 / (b.ymax - b.ymin)
         d = self.task.targets - r.pos
@@ -386,19 +422,21 @@ class World:
         ], axis=-1).reshape(self.batch, -1)
         wp = self.task_cfg.waypoints[self.task.waypoint]
         wps = np.clip(np.stack([(wp[:, 0] - b.xmin) * sx - 1.0, (wp[:, 1] - b.ymin) * sy - 1.0], -1), -1, 1)
-        phase = np.eye(3)[self.task.phase]
-        return np.concatenate([per, phase, wps], axis=-1).astype(np.float32)
+        phase = _PHASE_ONE_HOT[self.task.phase]
+        return np.concatenate([np.clip(per, -1.0, 1.0), phase, wps], axis=-1).astype(np.float32)
 
     def measures(self) -> dict[str, np.ndarray]:
-        """Team measures per environment (B,): P(k), Q(k), phase, waypoint, mean theta."""
+        """Team measures per environment (B,): P(k), Q(k), phase and waypoint."""
         assert self.robots is not None and self.task is not None
-        q = pairwise_distances(self.robots.pos).min(axis=(-2, -1))
         return {
             "P": self.task.distances.sum(-1).astype(np.float64),
-            "Q": q.astype(np.float64),
+            "Q": self.pairwise().min(axis=(-2, -1)).astype(np.float64),
             "phase": self.task.phase.astype(np.float64),
             "waypoint": self.task.waypoint.astype(np.float64),
         }
+
+
+_PHASE_ONE_HOT = np.eye(3, dtype=np.float32)
 
 
 def _scatter(old: Any, new: Any, idx: np.ndarray) -> Any:

@@ -4,14 +4,15 @@ import pickle
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test
-from pettingzoo.utils import parallel_to_aec
+from pettingzoo.test import max_cycles_test
 
 import undulating_marl as um
 from undulating_marl import formation_v0
+from undulating_marl.checks import run_checks
 from undulating_marl.policies import RandomPolicy, ScriptedPolicy
 from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.terrain import GaussianHillsTerrain, HeightmapTerrain
+from undulating_marl.wrappers import CostChannel, ReweightTerms, TeamReward
 
 CONFIGS = {
     "default": {},
@@ -22,25 +23,31 @@ CONFIGS = {
     "small": {"n_robots": 3, "formation": "wedge", "n_neighbours": 4},
 }
 
+WRAPPERS = {
+    "reweight": lambda e: ReweightTerms(e, {"tilt": -2.0, "collision": -5.0}),
+    "cost": lambda e: CostChannel(e, ("collision", "toppled")),
+    "team": lambda e: TeamReward(e),
+}
+
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
-def test_parallel_api(name):
-    parallel_api_test(um.parallel_env(max_cycles=60, **CONFIGS[name]), num_cycles=80)
+def test_full_battery_on_config(name):
+    # parallel_api_test, api_test(parallel_to_aec), seed_test via AEC, max_cycles_test,
+    # render_test and our own checks (undulating_marl.checks), all on this config.
+    steps = 20_000 if name == "default" else 3_000
+    report = run_checks(lambda **kw: um.parallel_env(**{**CONFIGS[name], **kw}), steps=steps)
+    report.raise_if_failed()
+    assert not [r for r in report.results if r.status == "skipped"], str(report)
 
 
-@pytest.mark.parametrize("name", sorted(CONFIGS))
-def test_aec_api_checks_spaces_and_flags(name):
-    api_test(parallel_to_aec(um.parallel_env(max_cycles=40, **CONFIGS[name])), num_cycles=60)
+@pytest.mark.parametrize("name", sorted(WRAPPERS))
+def test_full_battery_on_wrapper(name):
+    report = run_checks(lambda **kw: WRAPPERS[name](um.parallel_env(**kw)), steps=3_000)
+    report.raise_if_failed()
 
 
-@pytest.mark.parametrize("name", ["default", "discrete", "mission"])
-def test_seed_through_aec(name):
-    seed_test(lambda: formation_v0.env(max_cycles=40, **CONFIGS[name]), num_cycles=40)
-
-
-def test_max_cycles_and_render():
+def test_max_cycles_on_the_module():
     max_cycles_test(formation_v0)
-    render_test(lambda render_mode=None: formation_v0.env(render_mode=render_mode, max_cycles=5))
 
 
 def _rollout(env, policy, steps, seed):

@@ -1,4 +1,11 @@
-"""Command line: ``undulating-marl demo`` (also ``python -m undulating_marl.cli demo``).
+"""Command line: ``undulating-marl demo | check`` (also ``python -m undulating_marl.cli``).
+
+``check`` runs the shipped test battery (:mod:`undulating_marl.checks`) on the env
+built from ``--set key=value`` settings and ``--wrapper`` reward wrappers, prints a
+report and exits 1 if a check failed::
+
+    undulating-marl check --set task=mission --set terrain=procedural \
+        --wrapper reweight:tilt=-2 --wrapper cost:collision,toppled --wrapper team
 
 ``demo`` runs the random policy and the scripted controller variants through the
 ParallelEnv on the default scenario (gathering, 10 robots, the paper's formation,
@@ -130,6 +137,75 @@ def demo(out: str, seeds: tuple[int, ...] = DEMO_SEEDS, max_cycles: int = 600) -
     return summary
 
 
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_settings(pairs: list[str]) -> dict[str, Any]:
+    """``["n_robots=5", "task=mission"]`` -> ``{"n_robots": 5, "task": "mission"}`` (values
+    are read as JSON where they parse, else as strings)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set expects key=value, got {pair!r}")
+        out[key.strip()] = _parse_value(value.strip())
+    return out
+
+
+def build_wrappers(specs: list[str]):
+    """A function env -> wrapped env from specs like ``reweight:tilt=-2,collision=-5``,
+    ``cost`` / ``cost:collision,toppled`` and ``team`` / ``team:sum``, applied in order."""
+    from undulating_marl.wrappers import CostChannel, ReweightTerms, TeamReward
+
+    steps = []
+    for spec in specs:
+        name, _, arg = spec.partition(":")
+        if name == "reweight":
+            weights = parse_settings([p for p in arg.split(",") if p])
+            steps.append(lambda e, w=weights: ReweightTerms(e, w))
+        elif name == "cost":
+            terms = [t for t in arg.split(",") if t] or ["collision", "toppled"]
+            steps.append(lambda e, t=terms: CostChannel(e, t))
+        elif name == "team":
+            steps.append(lambda e, m=(arg or "mean"): TeamReward(e, m))
+        else:
+            raise ValueError(f"unknown wrapper {name!r}; use reweight:term=w,..., cost[:terms], team[:mean|sum]")
+
+    def wrap(env):
+        for f in steps:
+            env = f(env)
+        return env
+
+    return wrap
+
+
+def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[str] | None,
+          json_path: str | None) -> int:
+    import undulating_marl as um
+    from undulating_marl.checks import run_checks
+
+    wrap = build_wrappers(wrappers)
+    um.parallel_env(**settings)  # bad settings fail here, with the field named
+
+    def make_env(**kwargs: Any):
+        return wrap(um.parallel_env(**{**settings, **kwargs}))
+
+    print(f"checking parallel_env({settings}) with wrappers {wrappers or 'none'}", flush=True)
+    report = run_checks(make_env, checks=only, steps=steps, progress=lambda m: print("  " + m, flush=True))
+    print(report)
+    if json_path:
+        if os.path.exists(json_path):
+            raise SystemExit(f"{json_path} exists; not overwriting it")
+        with open(json_path, "w") as f:
+            json.dump({"settings": {k: repr(v) for k, v in settings.items()}, "wrappers": wrappers,
+                       **report.as_dict()}, f, indent=2)
+    return 0 if report.ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="undulating-marl", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -137,10 +213,25 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--out", default="out/demo", help="output folder")
     d.add_argument("--seeds", type=int, default=len(DEMO_SEEDS), help="number of seeds from 1000 on")
     d.add_argument("--max-cycles", type=int, default=600)
+    c = sub.add_parser("check", help="run the env test battery on a config")
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="an EnvConfig setting (value read as JSON if it parses), repeatable")
+    c.add_argument("--wrapper", action="append", default=[], metavar="SPEC",
+                   help="reweight:term=w,... | cost[:term,...] | team[:mean|sum], applied in order")
+    c.add_argument("--steps", type=int, default=20_000, help="robot-steps of the random_steps check")
+    c.add_argument("--only", default=None, help="comma-separated check names (default: all)")
+    c.add_argument("--json", default=None, help="also write the report to this JSON file (never overwritten)")
     args = ap.parse_args(argv)
     if args.command == "demo":
         demo(args.out, tuple(range(1000, 1000 + args.seeds)), args.max_cycles)
-    return 0
+        return 0
+    try:
+        settings = parse_settings(args.set)
+        return check(settings, args.wrapper, args.steps,
+                     args.only.split(",") if args.only else None, args.json)
+    except ValueError as exc:
+        print(f"undulating-marl check: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

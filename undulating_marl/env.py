@@ -50,6 +50,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
 
 __all__ = ["FormationEnv"]
@@ -95,6 +96,14 @@ class FormationEnv(ParallelEnv):
         self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (self.config.state_size,), np.float32)
         self._renderer = None
         self._needs_reset = True
+
+    @property
+    def reward_weights(self) -> dict[str, float]:
+        """Weight of each named reward term; the reward is their weighted sum."""
+        return self.config.reward_weights.as_dict()
+
+    #: Names of the terms in ``info[agent]["reward_terms"]``.
+    reward_terms = REWARD_TERMS
 
     def observation_space(self, agent: str) -> gymnasium.Space:
         return self.observation_spaces[agent]
@@ -212,6 +221,9 @@ class FormationEnv(ParallelEnv):
             return None
         if self.world.robots is None:
             raise RuntimeError("call reset() before render()")
+        if self._renderer is not None and self._renderer.terrain is not self.world.terrain:
+            self._renderer.close()  # a new terrain was drawn at reset
+            self._renderer = None
         if self._renderer is None:
             from undulating_marl.rendering import Renderer
 

@@ -3,7 +3,8 @@
 Shaded relief of the terrain with contours, robots as oriented triangles coloured by
 tilt theta, their targets, the waypoints and trails, and the current P(k), Q(k) and
 step. One figure is reused for every frame: artists are updated in place, so memory
-stays flat over long episodes. :func:`save_video` writes frames to a GIF or MP4.
+stays flat over long episodes. :class:`VideoWriter` streams frames to a GIF or MP4
+(:func:`save_video` for an iterable of frames).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Renderer", "save_video"]
+__all__ = ["Renderer", "VideoWriter", "save_video"]
 
 
 def _require(module: str, extra: str = "render") -> Any:
@@ -52,13 +53,18 @@ class Renderer:
         if world.task_cfg.kind == "mission":
             self.ax.plot(np.r_[wp[:, 0], wp[:1, 0]], np.r_[wp[:, 1], wp[:1, 1]], "w--", lw=0.8)
             self.ax.scatter(wp[:, 0], wp[:, 1], marker="x", c="w", s=25)
-        self.targets = self.ax.scatter([], [], marker="+", c="k", s=30)
+        # Moving parts are "animated": left out of the full draw, drawn over a cached
+        # background each frame (blitting), so a frame costs only what changes.
+        self.targets = self.ax.scatter([], [], marker="+", c="k", s=30, animated=True)
         self.robots = self.ax.scatter([], [], marker=(3, 0, 0), c=[], cmap="inferno", vmin=0, vmax=0.6,
-                                      s=70, edgecolors="w", linewidths=0.5)
-        self.trails = [self.ax.plot([], [], "-", lw=0.7, color="w", alpha=0.6)[0] for _ in range(world.n)]
+                                      s=70, edgecolors="w", linewidths=0.5, animated=True)
+        self.trails = [self.ax.plot([], [], "-", lw=0.7, color="w", alpha=0.6, animated=True)[0]
+                       for _ in range(world.n)]
         self.history: deque = deque(maxlen=trail)
         self.text = self.ax.text(0.02, 0.98, "", transform=self.ax.transAxes, va="top", fontsize=8,
-                                 color="w", family="monospace")
+                                 color="w", family="monospace", animated=True)
+        self._background: Any = None
+        self._terrain = world.terrain
         self.ax.set_xlim(b.xmin, b.xmax)
         self.ax.set_ylim(b.ymin, b.ymax)
         self.ax.set_xticks([])
@@ -94,29 +100,112 @@ class Renderer:
         m = w.measures()
         phase = ["gathering", "path following", "done"][int(m["phase"][0])]
         self.text.set_text(f"step {int(w.steps[0])}  {phase}\nP {m['P'][0]:7.2f} m\nQ {m['Q'][0]:7.2f} m")
-        self.fig.canvas.draw()
-        frame = np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+        canvas = self.fig.canvas
+        if self._terrain is not w.terrain:  # terrain redrawn at reset (terrain_randomize)
+            raise RuntimeError("the world's terrain changed; make a new Renderer")
+        if self._background is None:
+            canvas.draw()
+            self._background = canvas.copy_from_bbox(self.fig.bbox)
+        canvas.restore_region(self._background)
+        for artist in (*self.trails, self.targets, self.robots, self.text):
+            self.ax.draw_artist(artist)
+        frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
         if self.human:
-            self.fig.canvas.flush_events()
+            canvas.blit(self.fig.bbox)
+            canvas.flush_events()
         return frame
+
+    @property
+    def terrain(self) -> Any:
+        """The terrain drawn in the background."""
+        return self._terrain
 
     def close(self) -> None:
         self.plt.close(self.fig)
 
 
-def save_video(frames: list[np.ndarray], path: str | os.PathLike, fps: int = 10, overwrite: bool = False) -> str:
-    """Write RGB frames to ``path`` (.gif or .mp4). Refuses to replace a file unless asked."""
-    path = os.fspath(path)
-    if os.path.exists(path) and not overwrite:
-        raise ValueError(f"{path!r} exists; pass overwrite=True to replace it")
-    if not frames:
-        raise ValueError("save_video: no frames")
-    imageio = _require("imageio.v2")
-    if path.endswith(".gif"):
-        imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
-    elif path.endswith(".mp4"):
-        _require("imageio_ffmpeg", extra="render")
-        imageio.mimsave(path, frames, fps=fps)
-    else:
-        raise ValueError(f"video path must end in .gif or .mp4, got {path!r}")
-    return path
+class VideoWriter:
+    """Streams RGB frames to a GIF or MP4 file, one at a time, so memory stays flat
+    however long the episode (frames are never held in a list).
+
+    GIF frames share one 256-colour palette taken from the first frame (the terrain
+    dominates every frame, so it fits them all); MP4 needs ``imageio-ffmpeg``. Refuses
+    to replace an existing file unless ``overwrite=True``. Use as a context manager.
+    """
+
+    def __init__(self, path: str | os.PathLike, fps: int = 10, overwrite: bool = False):
+        self.path = os.fspath(path)
+        if not self.path.endswith((".gif", ".mp4")):
+            raise ValueError(f"video path must end in .gif or .mp4, got {self.path!r}")
+        if not isinstance(fps, int) or isinstance(fps, bool) or fps < 1:
+            raise ValueError(f"fps must be a positive int, got {fps!r}")
+        if os.path.exists(self.path) and not overwrite:
+            raise ValueError(f"{self.path!r} exists; pass overwrite=True to replace it")
+        self.fps = fps
+        self.frames = 0
+        self._shape: tuple[int, ...] | None = None
+        self._file: Any = None
+        self._palette: Any = None
+        self._mp4: Any = None
+        if self.path.endswith(".mp4"):
+            _require("imageio_ffmpeg", extra="render")
+            self._mp4 = _require("imageio.v2").get_writer(self.path, fps=fps, macro_block_size=1)
+        else:
+            self._image = _require("PIL.Image")
+            self._gif = _require("PIL.GifImagePlugin")
+
+    def add(self, frame: np.ndarray) -> None:
+        frame = np.asarray(frame)
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError(f"frames must be (H, W, 3) uint8 arrays, got {frame.shape} {frame.dtype}")
+        if self._shape is None:
+            self._shape = frame.shape
+        elif frame.shape != self._shape:
+            raise ValueError(f"frame {self.frames} has shape {frame.shape}, the first had {self._shape}")
+        if self._mp4 is not None:
+            self._mp4.append_data(frame)
+        else:
+            self._add_gif(frame)
+        self.frames += 1
+
+    def _add_gif(self, frame: np.ndarray) -> None:
+        img = self._image.fromarray(frame, "RGB")
+        ms = max(int(round(1000 / self.fps)), 10)
+        if self._palette is None:
+            self._palette = img.quantize(colors=256, dither=self._image.Dither.NONE)
+            q = self._palette
+            header, _ = self._gif.getheader(q, info={"loop": 0, "duration": ms})
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            for chunk in header:
+                self._file.write(chunk)
+        else:
+            q = img.quantize(palette=self._palette, dither=self._image.Dither.NONE)
+        for chunk in self._gif.getdata(q, duration=ms):
+            self._file.write(chunk)
+
+    def close(self) -> str:
+        if self._mp4 is not None:
+            self._mp4.close()
+            self._mp4 = None
+        elif self._file is not None:
+            self._file.write(b";")  # GIF trailer
+            self._file.close()
+            self._file = None
+        return self.path
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def save_video(frames: Any, path: str | os.PathLike, fps: int = 10, overwrite: bool = False) -> str:
+    """Write RGB frames (any iterable, e.g. a generator) to ``path`` (.gif or .mp4),
+    streaming them through :class:`VideoWriter`. Refuses to replace a file unless asked."""
+    with VideoWriter(path, fps=fps, overwrite=overwrite) as w:
+        for f in frames:
+            w.add(f)
+        if w.frames == 0:
+            raise ValueError("save_video: no frames")
+    return w.path

@@ -184,6 +184,7 @@ class World:
         self.task: TaskState | None = None
         self.pose: Pose | None = None
         self._pair: np.ndarray | None = None
+        self._goals: np.ndarray | None = None
         self.steps = np.zeros(batch, dtype=np.int64)
         self.alive = np.ones((batch, self.n), dtype=bool)
         self._leader_law = CONTROLLER_VARIANTS["paper_no_tilt"]
@@ -261,7 +262,15 @@ class World:
     def _set_state(self, robots: RobotState, task: TaskState, p: Pose | None = None) -> None:
         self.robots, self.task = robots, task
         self.pose = p if p is not None else pose(robots, self.robot_cfg)
-        self._pair: np.ndarray | None = None
+        self._pair = None
+        self._goals: np.ndarray | None = None
+
+    def goals(self) -> np.ndarray:
+        """(B, n, 2) steering goals of the current state (see module docstring), cached."""
+        if self._goals is None:
+            assert self.robots is not None and self.task is not None
+            self._goals = steering_goals(self.robots, self.task, self.task_cfg)[0]
+        return self._goals
 
     def pairwise(self) -> np.ndarray:
         """(B, n, n) inter-robot ground distances of the current state (diagonal inf),
@@ -286,7 +295,7 @@ class World:
             v = np.array(v, dtype=lv.dtype, copy=True)
             omega = np.array(omega, dtype=lw.dtype, copy=True)
             v[:, 0], omega[:, 0] = lv[:, 0], lw[:, 0]
-        goals_before, _ = steering_goals(robots, task, self.task_cfg)
+        goals_before = self.goals()
         d = goals_before - robots.pos
         dist_before = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
         new, p = step_with_pose(robots, v, omega, self.terrain, self.robot_cfg, self.sim, active=self.alive)
@@ -295,7 +304,7 @@ class World:
         d = goals_before - new.pos
         dist_after = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
         self._set_state(new, new_task, p)
-        alive = self.alive.astype(np.float32)
+        alive = self.alive.astype(np.float32) if not self.alive.all() else np.float32(1.0)
         toppled = p.margin < 0
         if self.config.topple == "terminate":
             toppled = toppled & ~robots.toppled
@@ -308,7 +317,7 @@ class World:
             "collision": (self.pairwise() < 2.0 * self.robot_cfg.body_radius).any(-1) * alive,
             "toppled": toppled * alive,
             "control": np.asarray(effort, dtype=np.float32) * alive,
-            "success": done_now[:, None] * alive,
+            "success": np.broadcast_to(done_now[:, None], self.alive.shape) * alive,
         }
         if self.sim.np_dtype != np.float32:
             terms = {k: t.astype(np.float32) for k, t in terms.items()}
@@ -339,7 +348,7 @@ class World:
         inv_s = 1.0 / cfg.obs_scale
         out = np.empty((self.batch, self.n, cfg.obs_size), dtype=np.float32)
         c, sn = np.cos(r.psi), np.sin(r.psi)
-        goals, _ = steering_goals(r, self.task, self.task_cfg)
+        goals = self.goals()
         dx = goals[..., 0] - r.pos[..., 0]
         dy = goals[..., 1] - r.pos[..., 1]
         fwd = dx * c + dy * sn

@@ -8,12 +8,14 @@ PY := $(VENV)/bin/python
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[test,render]"
+	# torch first, pinned: a bare torch (or SB3 before torch) pulls a multi-GB CUDA build
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[test,render,training]"
 	touch $@
 
-## Run the main job: a scripted rollout on the default scenario, writing its outputs to out/demo.
+## Run the main job: the baseline evaluation on the default scenario (quick seed set), into out/demo.
 demo: $(VENV)/.installed
-	$(PY) -m undulating_marl.cli demo --out out/demo
+	$(PY) -m undulating_marl.cli evaluate --out out/demo --overwrite
 
 ## Lint and run the test suite.
 test: $(VENV)/.installed

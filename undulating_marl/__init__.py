@@ -9,8 +9,11 @@ from typing import Any
 from undulating_marl import formation_v0
 from undulating_marl.env import FormationEnv
 from undulating_marl.formation import Formation, make_formation
+from undulating_marl.gym_env import ENV_ID, CentralisedFormationEnv
+from undulating_marl.gym_env import register as _register_gymnasium
 from undulating_marl.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.terrain import Terrain, make_terrain
+from undulating_marl.vector import FormationVecEnv
 
 __version__ = "0.1.0"
 
@@ -20,8 +23,13 @@ def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEn
     return formation_v0.parallel_env(render_mode=render_mode, **settings)
 
 
+_register_gymnasium()  # gymnasium.make("UndulatingFormation-v0") after import
+
 __all__ = [
     "FormationEnv",
+    "FormationVecEnv",
+    "CentralisedFormationEnv",
+    "ENV_ID",
     "formation_v0",
     "parallel_env",
     "Formation",

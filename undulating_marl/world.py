@@ -200,6 +200,7 @@ class World:
         half = 0.5 * min(self.config.start_spread, *self.terrain.bounds.size)
         min_d = 3.0 * self.robot_cfg.body_radius
         pos = np.empty((count, self.n, 2))
+        psi = np.empty((count, self.n))
         for b in range(count):
             pts: list[np.ndarray] = []
             for _ in range(1000 * self.n):  # capped rejection sampling
@@ -214,7 +215,8 @@ class World:
                     "raise start_spread"
                 )
             pos[b] = pts
-        psi = self.rng.uniform(-np.pi, np.pi, (count, self.n))
+            # drawn per environment, so environment 0 of a batch starts like a single env
+            psi[b] = self.rng.uniform(-np.pi, np.pi, self.n)
         return pos, psi
 
     def reset(self, seed: int | None = None, envs: np.ndarray | None = None) -> None:
@@ -236,9 +238,10 @@ class World:
         zeros = np.zeros((self.batch, self.n), dtype=np.float32)
         if not self.last_terms:
             self.last_terms = {k: zeros.copy() for k in REWARD_TERMS}
-        else:
-            for k in REWARD_TERMS:
-                self.last_terms[k][idx] = 0.0
+        else:  # new arrays: the old ones may have been handed out in infos
+            keep = np.ones((self.batch, 1), dtype=np.float32)
+            keep[idx] = 0.0
+            self.last_terms = {k: v * keep for k, v in self.last_terms.items()}
 
     # ------------------------------------------------------------------ step
     def scale_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,17 @@
+"""Compare policies on a fixed, named seed set: the main job.
+
+    python baselines/evaluate.py                      # quick: 10 seeds, default scenario
+    python baselines/evaluate.py --full               # the full 100-seed set
+    python baselines/evaluate.py --model runs/ppo/final_model.zip --scenario gathering
+
+Also ``undulating-marl evaluate ...`` and ``make demo``. Policies: random, the paper's
+controller with and without tilt stabilisation, the improved ``lookahead`` variant,
+the shipped PPO model and any SB3 model given. Writes results.md/json, episodes.csv,
+marl_eval.json, measures.png, traces.png and one GIF per policy to ``--out``. The
+logic lives in :mod:`undulating_marl.evaluation`.
+"""
+
+from undulating_marl.evaluation import main
+
+if __name__ == "__main__":
+    raise SystemExit(main())

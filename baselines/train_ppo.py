@@ -1,0 +1,229 @@
+"""Train PPO with parameter sharing on the formation task (Stable-Baselines3).
+
+Every (environment, robot) pair is one SB3 slot of :class:`undulating_marl.sb3.SB3VecEnv`,
+so one MLP policy drives all robots from their own egocentric observations. One
+readable file; every argument is documented where it is declared (``--help`` lists
+them). Outputs, under ``--out``:
+
+* ``config.json``: the exact arguments, env settings, seed and library versions;
+* ``tb/``: TensorBoard logs (``tensorboard --logdir <out>/tb``);
+* ``checkpoints/ppo_<steps>_steps.zip``: periodic checkpoints;
+* ``final_model.zip``: the final model (the config travels with it in ``config.json``);
+* ``learning_curve.csv`` / ``.png``: timesteps, mean episode return and mean final
+  formation error (mean follower distance to its slot, m) of the episodes ending in
+  each rollout.
+
+Resume with ``--resume <checkpoint.zip>``: it continues the step count and appends to
+the same TensorBoard run. Run ``python baselines/train_ppo.py --help``, or
+``undulating-marl train ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Args:
+    total_timesteps: int = dataclasses.field(default=5_000_000, metadata={
+        "help": "SB3 timesteps (robot-steps) to train for; the default takes about 2 minutes on 2 CPU cores"})
+    num_envs: int = dataclasses.field(default=32, metadata={
+        "help": "environments stepped together; SB3 sees num_envs x controlled robots slots"})
+    n_steps: int = dataclasses.field(default=64, metadata={"help": "rollout length per slot and update"})
+    n_minibatches: int = dataclasses.field(default=4, metadata={
+        "help": "minibatches per epoch; the minibatch is n_steps x slots / n_minibatches"})
+    n_epochs: int = dataclasses.field(default=5, metadata={"help": "PPO epochs per update"})
+    learning_rate: float = dataclasses.field(default=3e-4, metadata={"help": "Adam learning rate"})
+    gamma: float = dataclasses.field(default=0.98, metadata={"help": "discount factor"})
+    gae_lambda: float = dataclasses.field(default=0.95, metadata={"help": "GAE lambda"})
+    clip_range: float = dataclasses.field(default=0.2, metadata={"help": "PPO clipping"})
+    ent_coef: float = dataclasses.field(default=0.0, metadata={"help": "entropy bonus"})
+    net_arch: str = dataclasses.field(default="64,64", metadata={
+        "help": "hidden layer sizes of the policy and value MLPs, comma-separated"})
+    seed: int = dataclasses.field(default=0, metadata={"help": "seeds PPO, torch and the env batch"})
+    scenario: str = dataclasses.field(default="gathering", metadata={
+        "help": "named scenario (undulating_marl.scenarios): gathering, gathering_all or mission"})
+    env: str = dataclasses.field(default="{}", metadata={
+        "help": 'EnvConfig settings over the scenario\'s, as JSON, e.g. \'{"n_robots": 5}\''})
+    out: str = dataclasses.field(default="runs/ppo", metadata={"help": "output folder (must not hold a run)"})
+    checkpoint_every: int = dataclasses.field(default=500_000, metadata={"help": "timesteps between checkpoints"})
+    resume: str = dataclasses.field(default="", metadata={"help": "checkpoint .zip to continue from"})
+    progress_bar: bool = dataclasses.field(default=True, metadata={"help": "show a progress bar"})
+    device: str = dataclasses.field(default="cpu", metadata={"help": "torch device"})
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in (bool, "bool"):
+            ap.add_argument(flag, default=f.default, action=argparse.BooleanOptionalAction, help=f.metadata["help"])
+        else:
+            typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+            ap.add_argument(flag, type=typ, default=f.default, help=f.metadata["help"])
+    ns = ap.parse_args(argv)
+    args = Args(**vars(ns))
+    for name in ("total_timesteps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "checkpoint_every"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    return args
+
+
+def env_settings(args: Args) -> dict[str, Any]:
+    try:
+        extra = json.loads(args.env)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--env must be a JSON object, got {args.env!r}") from exc
+    if not isinstance(extra, dict):
+        raise ValueError(f"--env must be a JSON object, got {args.env!r}")
+    from undulating_marl.scenarios import scenario_settings
+
+    return scenario_settings(args.scenario, **extra)
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import pettingzoo
+    import stable_baselines3
+    import torch
+
+    import undulating_marl
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
+            "pettingzoo": pettingzoo.__version__, "undulating_marl": undulating_marl.__version__}
+
+
+def make_callbacks(args: Args, out: str, n_slots: int, n_robots: int):
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    class Curve(BaseCallback):
+        """Per rollout: mean return and final formation error of the episodes that ended."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.returns: list[float] = []
+            self.errors: list[float] = []
+            self.path = os.path.join(out, "learning_curve.csv")
+            if not os.path.exists(self.path):
+                with open(self.path, "w") as f:
+                    f.write("timesteps,episodes,mean_return,mean_final_formation_error_m\n")
+
+        def _on_step(self) -> bool:
+            for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+                if done:
+                    self.returns.append(info["episode"]["r"])
+                    # mean follower distance to its slot at the episode's end
+                    self.errors.append(info["final_measures"]["P"] / n_followers)
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self.returns:
+                r, e = float(np.mean(self.returns)), float(np.mean(self.errors))
+                self.logger.record("rollout/ep_return_mean", r)
+                self.logger.record("rollout/final_formation_error_m", e)
+                with open(self.path, "a") as f:
+                    f.write(f"{self.num_timesteps},{len(self.returns)},{r:.4f},{e:.4f}\n")
+            self.returns, self.errors = [], []
+
+    n_followers = max(n_robots - 1, 1)
+    every = max(args.checkpoint_every // n_slots, 1)
+    ckpt = CheckpointCallback(every, os.path.join(out, "checkpoints"), name_prefix="ppo")
+    return CallbackList([Curve(), ckpt])
+
+
+def plot_curve(csv_path: str, png_path: str) -> None:
+    """Learning curve (mean return and final formation error per rollout) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = np.genfromtxt(csv_path, delimiter=",", names=True)
+    if data.size == 0:
+        return
+    data = np.atleast_1d(data)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    a1.plot(data["timesteps"], data["mean_return"])
+    a1.set_ylabel("mean episode return")
+    a2.plot(data["timesteps"], data["mean_final_formation_error_m"])
+    a2.set_ylabel("final formation error (m)")
+    a2.set_xlabel("timesteps (robot-steps)")
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+def train(args: Args) -> str:
+    """Train; returns the path of the final model."""
+    from stable_baselines3 import PPO
+
+    from undulating_marl.sb3 import SB3VecEnv
+
+    settings = env_settings(args)
+    out = args.out
+    final = os.path.join(out, "final_model.zip")
+    if os.path.exists(final) and not args.resume:
+        raise SystemExit(f"{out} already holds a finished run; choose another --out or --resume")
+    os.makedirs(out, exist_ok=True)
+    env = SB3VecEnv(args.num_envs, **settings)
+    config = {"args": dataclasses.asdict(args), "env_settings": settings, "seed": args.seed,
+              "n_slots": env.num_envs, "versions": versions(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+              "command": " ".join(sys.argv)}
+    cfg_path = os.path.join(out, "config.json")
+    if args.resume and os.path.exists(cfg_path):
+        cfg_path = os.path.join(out, f"config_resume_{int(time.time())}.json")
+    with open(cfg_path, "w") as f:
+        json.dump(config, f, indent=2)
+    if args.resume:
+        model = PPO.load(args.resume, env=env, device=args.device)
+        reset = False
+    else:
+        arch = [int(x) for x in args.net_arch.split(",") if x]
+        batch = max(args.n_steps * env.num_envs // args.n_minibatches, 2)
+        model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=batch, n_epochs=args.n_epochs,
+                    learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                    clip_range=args.clip_range, ent_coef=args.ent_coef, seed=args.seed, device=args.device,
+                    policy_kwargs={"net_arch": arch}, tensorboard_log=os.path.join(out, "tb"), verbose=0)
+        reset = True
+    remaining = args.total_timesteps - (model.num_timesteps if args.resume else 0)
+    if remaining <= 0:
+        raise SystemExit(f"the checkpoint is already at {model.num_timesteps} >= --total-timesteps")
+    t0 = time.perf_counter()
+    model.learn(remaining, callback=make_callbacks(args, out, env.num_envs, env.config.n_robots), progress_bar=args.progress_bar,
+                reset_num_timesteps=reset, tb_log_name="ppo")
+    seconds = time.perf_counter() - t0
+    model.save(final)
+    with open(os.path.join(out, "timing.json"), "w") as f:
+        json.dump({"timesteps": remaining, "seconds": seconds, "timesteps_per_s": remaining / seconds}, f, indent=2)
+    try:
+        plot_curve(os.path.join(out, "learning_curve.csv"), os.path.join(out, "learning_curve.png"))
+    except ImportError:
+        print("matplotlib missing: no learning_curve.png (pip install 'undulating_marl[render]')")
+    print(f"trained {remaining:,} timesteps in {seconds:.0f} s ({remaining / seconds:,.0f}/s); model: {final}")
+    return final
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse_args(argv)
+        env_settings(args)
+    except ValueError as exc:
+        print(f"train_ppo: {exc}", file=sys.stderr)
+        return 2
+    train(args)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,130 @@
+"""Stable-Baselines3 adapter: parameter sharing over the batched env.
+
+:class:`SB3VecEnv` is an SB3 ``VecEnv`` in which every (environment, controlled
+robot) pair is one SB3 slot, so one SB3 policy is shared by all robots. It is built
+directly on :class:`~undulating_marl.vector.FormationVecEnv`: no SuperSuit, no
+subprocesses, one array operation per step for all slots.
+
+Episodes: a slot's episode is its environment's episode (see
+:mod:`undulating_marl.vector`): ``dones[k]`` is True when the environment of slot k
+ends, for every slot of that environment, with ``infos[k]["terminal_observation"]``
+and ``infos[k]["TimeLimit.truncated"]`` (True when the end was the ``max_cycles``
+limit and the robot had not terminated, so SB3 bootstraps its value). A robot that
+topples before its team ends sits in an absorbing state with reward 0 until then,
+which is the return a terminal state would give. ``infos[k]["episode"]`` carries the
+slot's return and length at its end (what ``VecMonitor`` would record), and
+``infos[k]["terms"]`` its named reward terms at every step; ``final_measures`` at
+the end holds its environment's last P, Q and phase.
+
+Seeding: ``PPO(..., seed=s)`` calls :meth:`seed` and then :meth:`reset`, which seeds
+the batch's generator with ``s``; nothing else is random.
+
+Requires the ``training`` extra (``pip install torch==2.13.0`` first on CPU machines,
+then ``pip install 'undulating_marl[training]'``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+except ImportError as exc:  # pragma: no cover - depends on the install
+    raise ImportError(
+        "undulating_marl.sb3 needs stable-baselines3: pip install torch==2.13.0 "
+        "&& pip install 'undulating_marl[training]'"
+    ) from exc
+
+from undulating_marl.rewards import REWARD_TERMS
+from undulating_marl.vector import FormationVecEnv
+from undulating_marl.world import EnvConfig
+
+__all__ = ["SB3VecEnv"]
+
+
+class SB3VecEnv(VecEnv):
+    """``num_envs`` environments x controlled robots as SB3 slots (parameter sharing)."""
+
+    def __init__(self, num_envs: int = 16, config: EnvConfig | None = None, **settings: Any):
+        self.vec = FormationVecEnv(num_envs, config=config, **settings)
+        self.config = self.vec.config
+        self.cols = np.flatnonzero(self.vec.agent_mask)
+        self.n_envs, self.n_agents = self.vec.num_envs, len(self.cols)
+        super().__init__(self.n_envs * self.n_agents, self.vec.single_observation_space,
+                         self.vec.single_action_space)
+        self._actions: np.ndarray | None = None
+        self.render_mode = None
+
+    # ------------------------------------------------------------------ helpers
+    def _flat(self, a: np.ndarray) -> np.ndarray:
+        return a[:, self.cols].reshape(self.num_envs, *a.shape[2:])
+
+    def _full_actions(self, actions: np.ndarray) -> np.ndarray:
+        a = np.asarray(actions)
+        if self.config.action_type == "discrete":
+            a = a.reshape(self.n_envs, self.n_agents)
+            full = np.zeros((self.n_envs, self.vec.n), dtype=np.intp)
+        else:
+            a = a.reshape(self.n_envs, self.n_agents, 2)
+            full = np.zeros((self.n_envs, self.vec.n, 2), dtype=np.float32)
+        full[:, self.cols] = a
+        return full
+
+    # ------------------------------------------------------------------ VecEnv API
+    def reset(self) -> np.ndarray:
+        seed = self._seeds[0]
+        obs, _ = self.vec.reset(seed=seed)
+        self._reset_seeds()
+        self._reset_options()
+        return self._flat(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        if self._actions is None:
+            raise RuntimeError("step_async() must come before step_wait()")
+        obs, rew, _term, _trunc, info = self.vec.step(self._full_actions(self._actions))
+        self._actions = None
+        dones = np.repeat(info["_final"], self.n_agents)
+        names = list(REWARD_TERMS)
+        term_rows = np.stack([self._flat(info["terms"][k]) for k in names], axis=-1).astype(np.float64).tolist()
+        infos: list[dict[str, Any]] = [{"terms": dict(zip(names, row, strict=True))} for row in term_rows]
+        if dones.any():
+            final_obs = self._flat(info["final_observation"])
+            ep_ret = self._flat(info["episode_return"])
+            ep_len = np.repeat(info["episode_length"], self.n_agents)
+            terminated = self._flat(info["episode_terminated"])
+            env_of = np.repeat(np.arange(self.n_envs), self.n_agents)
+            fm = info["final_measures"]
+            for k in np.flatnonzero(dones):
+                e = env_of[k]
+                infos[k]["final_measures"] = {"P": float(fm["P"][e]), "Q": float(fm["Q"][e]),
+                                              "phase": float(fm["phase"][e])}
+                infos[k]["terminal_observation"] = final_obs[k]
+                # truncated: the time limit ended it while this robot had not terminated
+                infos[k]["TimeLimit.truncated"] = bool(not terminated[k])
+                infos[k]["episode"] = {"r": float(ep_ret[k]), "l": int(ep_len[k])}
+        return self._flat(obs), self._flat(rew), dones, infos
+
+    def close(self) -> None:
+        self.vec.close()
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self.vec, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self.vec, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list:
+        out = getattr(self.vec, method_name)(*method_args, **method_kwargs)
+        return [out] * len(self._get_indices(indices))
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False] * len(self._get_indices(indices))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None] * self.num_envs

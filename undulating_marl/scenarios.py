@@ -1,0 +1,45 @@
+"""Named scenarios: the env settings that the evaluation, the training baseline and
+the paper reproduction run on, so that their numbers refer to one thing.
+
+==================  =============================================================
+name                settings (on top of :class:`~undulating_marl.world.EnvConfig`)
+==================  =============================================================
+``gathering``       the default scenario. The paper's Section 4 gathering: 10 robots,
+                    the paper's formation, the default hills, random start poses,
+                    dt 1.2 s. The leader runs the paper's leader law (it has no goal
+                    while gathering, so it holds still) and the policy drives the nine
+                    followers. 300 steps (6 minutes) at most.
+``gathering_all``   the same with every robot, the leader included, an agent.
+``mission``         gathering, then path following along 8 waypoints on a 40 m
+                    circle (Figure 2's two phases), followers controlled; 1500 steps.
+==================  =============================================================
+
+``scenario_settings(name, **overrides)`` returns the settings dict; unknown names and
+unknown overrides raise ``ValueError``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["SCENARIOS", "DEFAULT_SCENARIO", "scenario_settings"]
+
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "gathering": {"task": "gathering", "controlled": "followers", "max_cycles": 300},
+    "gathering_all": {"task": "gathering", "controlled": "all", "max_cycles": 300},
+    "mission": {"task": "mission", "controlled": "followers", "max_cycles": 1500},
+}
+
+DEFAULT_SCENARIO = "gathering"
+
+
+def scenario_settings(name: str = DEFAULT_SCENARIO, **overrides: Any) -> dict[str, Any]:
+    """Settings of scenario ``name`` with ``overrides`` applied (validated by EnvConfig)."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; known: {sorted(SCENARIOS)}")
+    settings = {**SCENARIOS[name], **overrides}
+    from undulating_marl._validation import from_mapping
+    from undulating_marl.world import EnvConfig
+
+    from_mapping(EnvConfig, settings)  # unknown keys and bad values fail here, named
+    return settings

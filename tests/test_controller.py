@@ -98,3 +98,37 @@ def test_scripted_policy_returns_actions_in_space_for_discrete_env():
     acts = ScriptedPolicy(env, "paper")(obs)
     assert set(acts) == set(env.agents)
     assert all(env.action_space(a).contains(x) for a, x in acts.items())
+
+
+def test_leader_holds_still_while_the_mission_gathers():
+    env, _, _ = _run("paper", seed=1, steps=1, task="mission")
+    start = env.world.robots.pos[0, 0].copy()
+    pol = ScriptedPolicy(env, "paper")
+    obs = {a: None for a in env.agents}
+    for _ in range(40):
+        if env.world.task.phase[0] != 0 or not env.agents:
+            break
+        obs, *_ = env.step(pol(obs))
+        np.testing.assert_allclose(env.world.robots.pos[0, 0], start)
+
+
+def test_clearance_makes_a_blocked_robot_wait_and_others_detour():
+    from undulating_marl.controller import control
+    from undulating_marl.robot import init_state
+    from undulating_marl.task import init_task
+
+    env = um.parallel_env(terrain="flat", n_robots=3, formation=[[0, 0], [10, 0], [-10, 0]])
+    w = env.world
+    # robot 1 heads +x to its slot 10 m ahead; robot 2 stands 1.5 m in front of it
+    robots = init_state(np.array([[[-20.0, 0.0], [0.0, 0.0], [1.5, 0.0]]]), np.zeros((1, 3)), w.terrain, w.sim)
+    task = init_task(robots.pos, robots.psi, w.formation, w.task_cfg)
+    task = task.__class__(**{**task.__dict__, "targets": np.array([[[-20.0, 0.0], [10.0, 0.0], [1.5, 0.0]]],
+                                                                    dtype=np.float32),
+                             "distances": np.array([[0.0, 10.0, 0.0]], dtype=np.float32)})
+    args = (robots, task, w.terrain, w.robot_cfg, w.sim, w.task_cfg)
+    v_paper, _ = control(*args, controller_variant("paper"))
+    v_safe, _ = control(*args, controller_variant("safe_lookahead"))
+    assert v_paper[0, 1] > 0.5 and v_safe[0, 1] == 0.0
+    assert controller_variant("safe_lookahead").clearance == 2.5
+    with pytest.raises(ValueError, match="clearance"):
+        ControllerConfig(clearance=-1.0)

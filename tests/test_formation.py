@@ -123,3 +123,44 @@ def test_swap_list_route_equals_vectorised_route():
                              for b in range(pos.shape[0])])
     np.testing.assert_array_equal(batched, looped)
     assert np.any(batched != start)
+
+
+def test_neighbour_restricted_swap():
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(-50, 50, (3, 40, 2))
+    slots = rng.uniform(-50, 50, (3, 40, 2))
+    start = np.tile(np.arange(40), (3, 1))
+    full = allocate_pairwise_swap(pos, slots, start)
+    np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start, neighbours=39), full)
+    near = allocate_pairwise_swap(pos, slots, start, neighbours=6)
+    total = {k: target_distances(pos, assigned_targets(slots, a)).sum(-1)
+             for k, a in (("fixed", start), ("near", near), ("full", full))}
+    assert np.all(total["near"] < total["fixed"])  # it still untangles
+    assert np.all(near[:, 0] == 0)
+    np.testing.assert_array_equal(np.sort(near, axis=1), start)
+
+
+@pytest.mark.parametrize("spread", [2.0, 60.0])
+def test_pass_for_many_robots_matches_the_plain_sequential_pass(spread):
+    rng = np.random.default_rng(3)
+    n = 60
+    slots = rng.uniform(-50, 50, (2, n, 2))
+    pos = slots + rng.normal(0, spread, (2, n, 2))
+    start = np.stack([np.concatenate([[0], 1 + rng.permutation(n - 1)]) for _ in range(2)])
+    d = pos[:, :, None, :] - slots[:, None, :, :]
+    dm = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    want = start.copy()
+    for b in range(2):  # the plain sequential pass, written out
+        a = want[b]
+        for i in range(1, n):
+            for j in range(i + 1, n):
+                ai, aj = a[i], a[j]
+                if dm[b, i, aj] + dm[b, j, ai] < dm[b, i, ai] + dm[b, j, aj]:
+                    a[i], a[j] = aj, ai
+    np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start), want)  # n > 24: list route
+    from undulating_marl.formation import _swap_pass_pairs
+
+    pi, pj = np.triu_indices(n, 1)
+    keep = pi >= 1
+    got = [_swap_pass_pairs(pos[b], slots[b], start[b], pi[keep], pj[keep]) for b in range(2)]
+    np.testing.assert_array_equal(np.stack(got), want)  # the pair route of the neighbour pass

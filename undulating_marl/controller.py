@@ -7,16 +7,20 @@ its own: the tilt stabiliser's one-step look-ahead calls :func:`robot.predict`, 
 same motion model the env steps with.
 
 Steering goal of each robot: a follower chases its allocated slot; the leader chases
-the current waypoint (mission task) or holds still (gathering task, where the
-formation gathers around it).
+the current waypoint while path following (mission task) and holds still while the
+formation gathers around it.
 
 Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
 
 * ``"paper"``: the paper's controller exactly, tilt stabilisation during gathering only.
 * ``"paper_no_tilt"``: the same without tilt stabilisation (the paper's Fig. 5).
-* ``"lookahead"``: beyond the paper (its conclusion names both limits): candidate yaw
-  rates are judged by the worst tilt over a 3-step look-ahead instead of the next
-  step only, and tilt stabilisation stays on during path following.
+* Beyond the paper (its conclusion names the limits):
+
+  - ``"lookahead"``: candidate yaw rates are judged by the worst tilt over a 3-step
+    look-ahead instead of the next step only;
+  - ``"lookahead_pf"``: the same, kept on while path following;
+  - ``"safe_lookahead"``: ``lookahead`` plus collision awareness: candidates must keep
+    2.5 m from the other robots, and a robot with none waits.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import dataclasses
 
 import numpy as np
 
-from undulating_marl._validation import check_bool, check_int, check_positive, set_field
+from undulating_marl._validation import check_bool, check_int, check_positive, check_real, set_field
 from undulating_marl.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
 from undulating_marl.task import GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
 from undulating_marl.terrain import Terrain
@@ -60,6 +64,11 @@ class ControllerConfig:
     """Candidate yaw rates, evenly over [-omega_max, omega_max], plus the eq. (1) rate."""
     lookahead: int = 1
     """Steps a candidate yaw rate is held for when its tilt is predicted (paper: 1)."""
+    clearance: float = 0.0
+    """Collision awareness (not in the paper; 0 turns it off): a candidate yaw rate must
+    keep the robot's predicted position at least this far (m) from every other robot's
+    current position. Where no approaching candidate does, the robot turns by eq. (1)
+    and waits (v = 0) if that step would break the clearance."""
 
     def __post_init__(self) -> None:
         set_field(self, "sigma", check_positive("ControllerConfig", "sigma", self.sigma))
@@ -70,12 +79,22 @@ class ControllerConfig:
         check_bool("ControllerConfig", "tilt_in_path_following", self.tilt_in_path_following)
         check_int("ControllerConfig", "tilt_candidates", self.tilt_candidates, minimum=2)
         check_int("ControllerConfig", "lookahead", self.lookahead, minimum=1)
+        set_field(self, "clearance", check_real("ControllerConfig", "clearance", self.clearance))
+        if self.clearance < 0:
+            raise ValueError(f"ControllerConfig.clearance must be >= 0, got {self.clearance}")
 
 
+#: Named variants. ``paper`` is the paper's controller exactly (the default baseline);
+#: ``paper_no_tilt`` is it without eq. (3). Beyond the paper: ``lookahead`` scores a
+#: candidate by its worst tilt over 3 steps; ``lookahead_pf`` keeps that on while path
+#: following too; ``safe_lookahead`` adds collision awareness (2.5 m clearance) to
+#: ``lookahead``. ``baselines/reproduce_paper.py`` measures where each helps.
 CONTROLLER_VARIANTS: dict[str, ControllerConfig] = {
     "paper": ControllerConfig(),
     "paper_no_tilt": ControllerConfig(tilt=False),
-    "lookahead": ControllerConfig(lookahead=3, tilt_in_path_following=True),
+    "lookahead": ControllerConfig(lookahead=3),
+    "lookahead_pf": ControllerConfig(lookahead=3, tilt_in_path_following=True),
+    "safe_lookahead": ControllerConfig(lookahead=3, clearance=2.5),
 }
 
 
@@ -116,14 +135,18 @@ def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) 
 
 
 def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Each robot's steering goal (B, n, 2) and whether it has one (B, n)."""
+    """Each robot's steering goal (B, n, 2) and whether it has one (B, n).
+
+    Followers steer to their allocated slots. The leader steers to the current
+    waypoint while path following and has no goal otherwise (Figure 2: the followers
+    gather around a leader that waits; its "goal" is then its own position)."""
     goals = task.targets.copy()
     has = np.ones(task.distances.shape, dtype=bool)
-    if task_cfg.kind == "mission":
+    following = task.phase == PATH_FOLLOWING
+    if task_cfg.kind == "mission" and following.any():
         wp = task_cfg.waypoints[task.waypoint].astype(goals.dtype)
-        goals[:, 0] = wp
-    else:
-        has[:, 0] = False
+        goals[following, 0] = wp[following]
+    has[:, 0] = following
     return goals, has
 
 
@@ -136,11 +159,17 @@ def tilt_stabilise(
     robot: RobotConfig,
     sim: SimConfig,
     cfg: ControllerConfig,
-) -> np.ndarray:
+    use_tilt: np.ndarray | bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (3), minimising theta: among candidate yaw rates (a grid over the allowed
     range plus the eq. (1) rate), keep those whose predicted distance to the goal one
     step ahead is no larger than now; take the one with the smallest predicted theta
     (worst over ``cfg.lookahead`` steps). Where none qualifies, keep eq. (1).
+
+    With ``cfg.clearance`` > 0 a candidate must also keep that distance from the other
+    robots; where ``use_tilt`` is False the qualifying candidate nearest the eq. (1)
+    rate is taken instead of the least tilted. Returns the yaw rates and a mask of the
+    robots that should wait (v = 0) because even eq. (1) breaks the clearance.
     """
     dt = robots.psi.dtype
     grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
@@ -161,6 +190,7 @@ def tilt_stabilise(
     now = np.sqrt(d0[..., 0] * d0[..., 0] + d0[..., 1] * d0[..., 1])[..., None]
     worst = None
     ok = None
+    clear = None
     for k in range(cfg.lookahead):
         pos, psi, grad = predict(pos, psi, grad, vv, cand, terrain, sim.dt)
         th = theta_at(grad, psi)
@@ -168,10 +198,30 @@ def tilt_stabilise(
         if k == 0:
             dx, dy = pos[..., 0] - gx, pos[..., 1] - gy
             ok = np.sqrt(dx * dx + dy * dy) <= now + 1e-6
-    score = np.where(ok, worst, np.inf)
+            if cfg.clearance > 0:
+                clear = _clear_of_others(pos, robots.pos, cfg.clearance)
+                ok = ok & clear
+    score = np.where(use_tilt if np.ndim(use_tilt) == 0 else np.asarray(use_tilt)[..., None],
+                     worst, np.abs(cand - cand[..., :1]))
+    score = np.where(ok, score, np.inf)
     best = np.argmin(score, axis=-1)
     chosen = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
-    return np.where(ok.any(axis=-1), chosen, omega_chase)
+    any_ok = ok.any(axis=-1)
+    omega = np.where(any_ok, chosen, omega_chase)
+    wait = np.zeros(robots.psi.shape, dtype=bool) if clear is None else ~any_ok & ~clear[..., 0]
+    return omega, wait
+
+
+def _clear_of_others(pred: np.ndarray, pos: np.ndarray, clearance: float) -> np.ndarray:
+    """(B, n, C): predicted positions (B, n, C, 2) at least ``clearance`` from every other
+    robot's current position (B, n, 2)."""
+    n = pos.shape[-2]
+    dx = pred[:, :, :, None, 0] - pos[:, None, None, :, 0]  # (B, n, C, n)
+    dy = pred[:, :, :, None, 1] - pos[:, None, None, :, 1]
+    d2 = dx * dx + dy * dy
+    eye = np.eye(n, dtype=bool)[None, :, None, :]
+    d2 = np.where(eye, np.inf, d2)
+    return d2.min(axis=-1) >= clearance * clearance
 
 
 def control(
@@ -203,7 +253,9 @@ def control(
         if cfg.tilt_in_path_following:
             use_tilt |= phase == PATH_FOLLOWING
     use_tilt &= has_goal
-    if use_tilt.any():
-        stab = tilt_stabilise(robots, goals, v, omega, terrain, robot, sim, cfg)
-        omega = np.where(use_tilt, stab, omega)
+    use_cand = use_tilt | (has_goal if cfg.clearance > 0 else False)
+    if use_cand.any():
+        stab, wait = tilt_stabilise(robots, goals, v, omega, terrain, robot, sim, cfg, use_tilt)
+        omega = np.where(use_cand, stab, omega)
+        v = np.where(use_cand & wait, dt.type(0.0), v)
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)

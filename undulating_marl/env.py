@@ -126,7 +126,8 @@ class FormationEnv(ParallelEnv):
         unknown = [a for a in actions if a not in self._index]
         if unknown:
             raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")
-        dead = [a for a in actions if a not in self.agents]
+        live = set(self.agents)
+        dead = [a for a in actions if a not in live]
         if dead:
             raise ValueError(f"action for agent(s) {dead} whose episode has ended")
         missing = [a for a in self.agents if a not in actions]

@@ -4,7 +4,8 @@ Each episode runs through the PettingZoo env (the interface a user's policy sees
 one env per seed, so a policy's numbers do not depend on what else was evaluated.
 
 Policies by name (:func:`make_policy`): ``random``, the scripted variants
-(``paper``, ``paper_no_tilt``, ``lookahead``; see :mod:`undulating_marl.controller`),
+(``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``; see
+:mod:`undulating_marl.controller`),
 or the path of a saved Stable-Baselines3 model (``.zip``; PPO unless written
 ``a2c:path.zip`` and so on). A model acts deterministically on each robot's own observation.
 
@@ -116,11 +117,12 @@ def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:
 
 
 def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: bool = False,
-                ) -> dict[str, Any]:
+                keep_positions: bool = False) -> dict[str, Any]:
     """One episode of ``policy_spec`` on ``parallel_env(**settings)`` from ``seed``.
 
-    Returns the measures, the reward-term sums, traces of P, Q and mean theta per step,
-    and (with ``render``) the list of RGB frames."""
+    Returns the measures, the reward-term sums, traces of P, Q, mean theta, phase and
+    waypoint per step, with ``keep_positions`` the robots' positions and headings
+    (steps + 1, n, ...) from the start on, and with ``render`` the RGB frames."""
     import undulating_marl as um
     from undulating_marl.task import DONE, PATH_FOLLOWING
 
@@ -129,7 +131,9 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     obs, info = env.reset(seed=seed)
     w = env.world
     frames = [env.render()] if render else []
-    P, Q, theta_trace = [], [], []
+    P, Q, theta_trace, phases, wps = [], [], [], [], []
+    positions = [w.robots.pos[0].astype(float).copy()] if keep_positions else []
+    headings = [w.robots.psi[0].astype(float).copy()] if keep_positions else []
     thetas: list[float] = []
     ret = 0.0
     terms = dict.fromkeys(REWARD_TERMS, 0.0)
@@ -150,6 +154,11 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
             for t in REWARD_TERMS:
                 terms[t] += float(np.mean([info[a]["reward_terms"][t] for a in acted]))
         collisions += int(Q[-1] < r2)
+        phases.append(int(w.task.phase[0]))
+        wps.append(int(w.task.waypoint[0]))
+        if keep_positions:
+            positions.append(w.robots.pos[0].astype(float).copy())
+            headings.append(w.robots.psi[0].astype(float).copy())
         if w.task_cfg.kind == "mission" and int(w.task.phase[0]) == PATH_FOLLOWING:
             cross.append(_cross_track(w.robots.pos[0, 0].astype(float), w.task_cfg.waypoints))
         if done_step is None and int(w.task.phase[0]) == DONE:
@@ -176,8 +185,11 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
         "cross_track_m": float(np.mean(cross)) if cross else None,
         "return": ret,
         **{f"term/{t}": v for t, v in terms.items()},
-        "trace": {"P": P, "Q": Q, "theta": theta_trace},
+        "trace": {"P": P, "Q": Q, "theta": theta_trace, "phase": phases, "waypoint": wps},
     }
+    if keep_positions:
+        out["positions"] = np.array(positions)
+        out["headings"] = np.array(headings)
     if render:
         out["frames"] = frames
     return out
@@ -281,7 +293,8 @@ def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequenc
     paths["markdown"] = os.path.join(out, "results.md")
     with open(paths["markdown"], "w") as f:
         f.write(table)
-    slim = {p: [{k: v for k, v in e.items() if k not in ("trace", "frames")} for e in eps]
+    slim = {p: [{k: v for k, v in e.items() if k not in ("trace", "frames", "positions", "headings")}
+                for e in eps]
             for p, eps in result.episodes.items()}
     paths["json"] = os.path.join(out, "results.json")
     with open(paths["json"], "w") as f:
@@ -369,8 +382,9 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
 
 
 def default_policies() -> list[str]:
-    """random, the three scripted variants, and the shipped PPO model when present."""
-    pols = ["random", "paper_no_tilt", "paper", "lookahead"]
+    """random, the paper's controller with and without tilt stabilisation, the
+    ``lookahead`` and ``safe_lookahead`` variants, and the shipped PPO model when present."""
+    pols = ["random", "paper_no_tilt", "paper", "lookahead", "safe_lookahead"]
     if os.path.exists(SHIPPED_MODEL):
         try:
             import stable_baselines3  # noqa: F401
@@ -398,8 +412,8 @@ def main(argv: list[str] | None = None) -> int:
                                  description="Compare policies on a fixed seed set of a named scenario.")
     ap.add_argument("--scenario", default=DEFAULT_SCENARIO, choices=sorted(SCENARIOS))
     ap.add_argument("--policies", default=None,
-                    help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead and the "
-                         "shipped PPO model); a .zip path is an SB3 model")
+                    help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead, "
+                         "safe_lookahead and the shipped PPO model); a .zip path is an SB3 model")
     ap.add_argument("--model", action="append", default=[], help="add a saved SB3 model (.zip), repeatable")
     ap.add_argument("--full", action="store_true", help=f"the full seed set ({len(EVAL_SEEDS)} seeds) "
                     f"instead of the quick one ({len(QUICK_SEEDS)})")

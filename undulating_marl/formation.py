@@ -13,6 +13,7 @@ offset 0 is the leader's and must be (0, 0).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -190,8 +191,9 @@ def formation_targets(leader_pos: np.ndarray, leader_psi: np.ndarray, offsets: n
 
 def distance_matrix(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """(B, n, m) ground-plane distances from each robot to each slot."""
-    d = pos[..., :, None, :] - slots[..., None, :, :]
-    return np.sqrt((d * d).sum(axis=-1))
+    dx = pos[..., :, None, 0] - slots[..., None, :, 0]
+    dy = pos[..., :, None, 1] - slots[..., None, :, 1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def assigned_targets(slots: np.ndarray, assignment: np.ndarray) -> np.ndarray:
@@ -207,7 +209,8 @@ def target_distances(pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
     return np.sqrt((d * d).sum(axis=-1))
 
 
-def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.ndarray) -> np.ndarray:
+def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.ndarray,
+                           neighbours: int = 0) -> np.ndarray:
     """Eq. (4): one pass over follower pairs (i, j), i < j in a fixed order; swap their
     slots where that makes the sum of their two distances strictly smaller.
 
@@ -215,14 +218,25 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     the input. The leader (robot 0) keeps slot 0. Batched over B. The pass is
     sequential (a swap changes the later comparisons), so it is O(n^2) per environment:
     small batches run it on Python lists, large ones vectorise it over B. Distances are
-    compared in float64 on both routes, so they agree exactly.
+    compared in float64 on every route, so they agree exactly.
+
+    ``neighbours`` = k > 0 restricts the pass to pairs of robots among each other's k
+    nearest (by ground distance), in the same order: O(n k) instead of O(n^2), for
+    swarms of hundreds. With k >= n - 1 it is the full pass.
     """
     asg = np.array(assignment, dtype=np.intp, copy=True)
     n = asg.shape[-1]
     if n < 3:
         return asg
-    dm = distance_matrix(np.asarray(pos, dtype=np.float64), np.asarray(slots, dtype=np.float64))
-    if asg.shape[0] * n <= 320:
+    pos64 = np.asarray(pos, dtype=np.float64)
+    slots64 = np.asarray(slots, dtype=np.float64)
+    if 0 < neighbours < n - 1:
+        for b in range(asg.shape[0]):
+            pi, pj = _neighbour_pairs(pos64[b], neighbours)
+            asg[b] = _swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
+        return asg
+    dm = distance_matrix(pos64, slots64)
+    if asg.shape[0] * n <= 320 or n > 24:
         rows = asg.tolist()
         for b, (d, a) in enumerate(zip(dm.tolist(), rows, strict=True)):
             changed = False
@@ -253,6 +267,40 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     return asg
 
 
+def _neighbour_pairs(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Follower pairs (i, j), i < j, in lexicographic order, where j is among i's ``k``
+    nearest robots or i among j's."""
+    n = len(pos)
+    gx = pos[:, None, 0] - pos[None, :, 0]
+    gy = pos[:, None, 1] - pos[None, :, 1]
+    gap = gx * gx + gy * gy
+    np.fill_diagonal(gap, np.inf)
+    near = np.argpartition(gap, k - 1, axis=1)[:, :k]
+    pair = np.zeros((n, n), dtype=bool)
+    pair[np.repeat(np.arange(n), k), near.ravel()] = True
+    pair |= pair.T
+    pair[0, :] = False  # the leader keeps slot 0
+    pair[:, 0] = False
+    i, j = np.nonzero(np.triu(pair, 1))
+    return i, j
+
+
+def _swap_pass_pairs(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, pi: np.ndarray,
+                     pj: np.ndarray) -> np.ndarray:
+    """The eq. (4) pass over the pairs (pi[p], pj[p]) in order, for one environment.
+    Distances are ``sqrt(dx*dx + dy*dy)`` in float64, as in :func:`distance_matrix`."""
+    a = asg.tolist()
+    P, S = pos.tolist(), slots.tolist()
+    sqrt = math.sqrt
+    for i, j in zip(pi.tolist(), pj.tolist(), strict=True):
+        x, y = a[i], a[j]
+        (xi, yi), (xj, yj), (ux, uy), (vx, vy) = P[i], P[j], S[x], S[y]
+        if (sqrt((xi - vx) * (xi - vx) + (yi - vy) * (yi - vy)) + sqrt((xj - ux) * (xj - ux) + (yj - uy) * (yj - uy))
+                < sqrt((xi - ux) * (xi - ux) + (yi - uy) * (yi - uy)) + sqrt((xj - vx) * (xj - vx) + (yj - vy) * (yj - vy))):
+            a[i], a[j] = y, x
+    return np.asarray(a, dtype=np.intp)
+
+
 def allocate_optimal(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """Minimum-total-distance assignment of followers to slots 1..n-1 (Hungarian)."""
     from scipy.optimize import linear_sum_assignment
@@ -271,13 +319,15 @@ def allocate_optimal(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:
 ALLOCATION_KINDS = ("fixed", "swap", "optimal")
 
 
-def allocate(kind: str, pos: np.ndarray, slots: np.ndarray, assignment: np.ndarray) -> np.ndarray:
-    """New assignment by ``kind``: ``"fixed"`` (keep), ``"swap"`` (eq. 4), ``"optimal"``."""
+def allocate(kind: str, pos: np.ndarray, slots: np.ndarray, assignment: np.ndarray,
+             neighbours: int = 0) -> np.ndarray:
+    """New assignment by ``kind``: ``"fixed"`` (keep), ``"swap"`` (eq. 4; ``neighbours``
+    as in :func:`allocate_pairwise_swap`), ``"optimal"``."""
     check_choice("allocate", "kind", kind, ALLOCATION_KINDS)
     if kind == "fixed":
         return np.array(assignment, dtype=np.intp, copy=True)
     if kind == "swap":
-        return allocate_pairwise_swap(pos, slots, assignment)
+        return allocate_pairwise_swap(pos, slots, assignment, neighbours)
     return allocate_optimal(pos, slots)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from undulating_marl._validation import (
     check_array,
     check_choice,
+    check_int,
     check_positive,
     set_field,
 )
@@ -77,10 +78,14 @@ class TaskConfig:
     """Distance (m) at which the leader has reached a waypoint."""
     waypoints: Any = None
     """(W, 2) waypoints for the mission; default: 8 on a 40 m circle around (0, 0)."""
+    swap_neighbours: int = 0
+    """Eq. (4) over every follower pair (0, the paper), or only over pairs among each
+    other's k nearest robots (k > 0): O(n k) per step, for hundreds of robots."""
 
     def __post_init__(self) -> None:
         check_choice("TaskConfig", "kind", self.kind, ("gathering", "mission"))
         check_choice("TaskConfig", "allocation", self.allocation, ALLOCATION_KINDS)
+        check_int("TaskConfig", "swap_neighbours", self.swap_neighbours, minimum=0)
         set_field(self, "formation_tolerance",
                   check_positive("TaskConfig", "formation_tolerance", self.formation_tolerance))
         set_field(self, "waypoint_radius", check_positive("TaskConfig", "waypoint_radius", self.waypoint_radius))
@@ -125,7 +130,7 @@ def init_task(pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskC
         raise ValueError(f"formation has {formation.n} slots but there are {n} robots")
     fixed = np.tile(np.arange(n, dtype=np.intp), (bsz, 1))
     slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
-    asg = allocate(cfg.allocation, pos, slots, fixed)
+    asg = allocate(cfg.allocation, pos, slots, fixed, cfg.swap_neighbours)
     targets = assigned_targets(slots, asg)
     d = target_distances(pos, targets)
     return TaskState(
@@ -148,7 +153,7 @@ def update_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Fo
     to record the first step at which the formation was reached).
     """
     slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
-    asg = allocate(cfg.allocation, pos, slots, task.assignment)
+    asg = allocate(cfg.allocation, pos, slots, task.assignment, cfg.swap_neighbours)
     targets = assigned_targets(slots, asg)
     d = target_distances(pos, targets)
     small = _small(d, cfg)

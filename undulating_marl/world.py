@@ -85,6 +85,8 @@ class EnvConfig:
     task: str = "gathering"
     waypoints: Any = None
     allocation: str = "swap"
+    swap_neighbours: int = 0
+    """Eq. (4) over all follower pairs (0) or over k-nearest pairs (see TaskConfig)."""
     formation_tolerance: float = 1.0
     waypoint_radius: float = 3.0
     controlled: str = "all"
@@ -137,6 +139,7 @@ class EnvConfig:
         set_field(self, "sim", SimConfig(dt=self.dt, substeps=self.substeps, boundary=self.boundary,
                                          dtype=self.dtype, freeze_toppled=self.topple == "terminate"))
         set_field(self, "task_config", TaskConfig(kind=self.task, allocation=self.allocation,
+                                                  swap_neighbours=self.swap_neighbours,
                                                   formation_tolerance=self.formation_tolerance,
                                                   waypoint_radius=self.waypoint_radius,
                                                   waypoints=self.waypoints))
@@ -391,7 +394,13 @@ class World:
         r = self.robots
         assert r is not None
         kk = min(k, self.n - 1)
-        order = np.argsort(self.pairwise(), axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
+        pair = self.pairwise()
+        if 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
+            part = np.argpartition(pair, kk - 1, axis=-1)[..., :kk]
+            near = np.take_along_axis(pair, part, axis=-1)
+            order = np.take_along_axis(part, np.argsort(near, axis=-1, kind="stable"), axis=-1)
+        else:
+            order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
         other = r.pos[np.arange(self.batch)[:, None, None], order]  # (B, n, kk, 2)
         rx = other[..., 0] - r.pos[..., 0, None]
         ry = other[..., 1] - r.pos[..., 1, None]

@@ -1,0 +1,326 @@
+"""Reproduce the paper's Section 4 experiment ("Optimized Formation Control in Undulating
+Fields"): 10 robots, the paper's formation, sampling interval 1.2 s, the default
+undulating field, random start poses; gathering with and without tilt stabilisation,
+then path following along 8 waypoints on a 40 m circle.
+
+    python baselines/reproduce_paper.py --out out/paper          # 10 seeds, ~6 minutes
+    undulating-marl reproduce --seeds 20 --out out/paper20
+
+Writes to ``--out``:
+
+* ``fig3_gathering_PQ.png``: P(k) and Q(k) while gathering, with and without tilt
+  stabilisation (the paper's Figure 3);
+* ``fig4_paths_tilt.png`` / ``fig5_paths_no_tilt.png``: the gathering paths over the
+  shaded relief with contours (Figures 4 and 5);
+* ``fig6_path_following.png``: the paths while following the circle, with formation
+  snapshots (Figure 6);
+* ``fig7_path_following_PQ.png``: P(k) and Q(k) while following the path, new waypoints
+  marked (Figure 7);
+* ``fig_allocation.png``: gathering paths under fixed, pairwise-swap and optimal
+  allocation, with their path crossings;
+* ``results.md`` / ``results.json``: the tables over the seeds (mean and 95% t-interval):
+  each controller variant (the paper's with and without tilt stabilisation, and our
+  ``lookahead``, ``lookahead_pf`` and ``safe_lookahead``), and each allocation kind with
+  the paper's controller.
+
+Every robot runs the named controller (``controlled="all"``), so a variant's leader
+law applies to the leader too. The seeds (20000...) are disjoint from the evaluation's
+and the training's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from undulating_marl.evaluation import mean_ci, run_episode
+from undulating_marl.scenarios import scenario_settings
+
+SEEDS = tuple(range(20_000, 20_100))
+VARIANTS = ("paper_no_tilt", "paper", "lookahead", "lookahead_pf", "safe_lookahead")
+ALLOCATIONS = ("fixed", "swap", "optimal")
+PAPER_MINUTES = {"paper": 188.0, "paper_no_tilt": 111.0}  # the paper's whole-operation times
+
+
+def experiment_settings(allocation: str = "swap", **overrides: Any) -> dict[str, Any]:
+    return scenario_settings("mission", controlled="all", allocation=allocation, **overrides)
+
+
+def _segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Proper intersections between every segment a (K, 2) and every segment b (L, 2)."""
+    def orient(p, q, r):
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+
+    A0, A1 = a0[:, None], a1[:, None]
+    B0, B1 = b0[None], b1[None]
+    d1 = orient(A0, A1, B0)
+    d2 = orient(A0, A1, B1)
+    d3 = orient(B0, B1, A0)
+    d4 = orient(B0, B1, A1)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+def path_crossings(positions: np.ndarray, steps: int) -> int:
+    """How often two robots' paths cross over the first ``steps`` steps (each
+    intersection of a segment of one robot's path with one of another's counts once)."""
+    p = positions[: steps + 1]
+    n = p.shape[1]
+    total = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            total += int(_segments_cross(p[:-1, i], p[1:, i], p[:-1, j], p[1:, j]).sum())
+    return total
+
+
+def gathering_steps(ep: dict[str, Any]) -> int:
+    ph = ep["trace"]["phase"]
+    return next((k + 1 for k, v in enumerate(ph) if v != 0), len(ph))
+
+
+def run(seeds: tuple[int, ...], progress: bool = True) -> dict[str, Any]:
+    jobs = [("variant", v, "swap") for v in VARIANTS] + [("allocation", "paper", a) for a in ALLOCATIONS]
+    episodes: dict[str, list[dict[str, Any]]] = {}
+    t0 = time.perf_counter()
+    total, done = len(jobs) * len(seeds), 0
+    for kind, policy, alloc in jobs:
+        key = f"{kind}:{policy}:{alloc}"
+        if kind == "allocation" and alloc == "swap" and f"variant:{policy}:swap" in episodes:
+            episodes[key] = episodes[f"variant:{policy}:swap"]  # the same runs
+            done += len(seeds)
+            continue
+        episodes[key] = []
+        for s in seeds:
+            ep = run_episode(experiment_settings(alloc), policy, s, keep_positions=True)
+            g = gathering_steps(ep)
+            th = np.asarray(ep["trace"]["theta"][:g])
+            ep["gathering_mean_theta"] = float(np.nanmean(th)) if len(th) else None
+            ep["gathering_max_theta"] = None  # per-robot max is in max_theta (whole episode)
+            ep["path_crossings"] = float(path_crossings(ep["positions"], g))
+            ep["gathering_collision_steps"] = float(np.sum(np.asarray(ep["trace"]["Q"][:g]) < 2.0))
+            episodes[key].append(ep)
+            done += 1
+            if progress:
+                print(f"\r[{'#' * int(30 * done / total):30s}] {done}/{total} {key} seed {s} "
+                      f"{time.perf_counter() - t0:5.0f} s", end="", flush=True)
+    if progress:
+        print()
+    return episodes
+
+
+ROWS = (("success", "mission completed", "{:.2f}"), ("time_to_formation_s", "time to formation (s)", "{:.0f}"),
+        ("mission_time_s", "mission time (s)", "{:.0f}"), ("gathering_mean_theta", "mean theta, gathering", "{:.4f}"),
+        ("mean_theta", "mean theta, mission", "{:.4f}"), ("max_theta", "max theta", "{:.3f}"),
+        ("min_Q_m", "min Q (m)", "{:.2f}"), ("collision_steps", "collision steps", "{:.1f}"),
+        ("path_crossings", "path crossings, gathering", "{:.1f}"),
+        ("final_formation_error_m", "final formation error (m)", "{:.2f}"),
+        ("cross_track_m", "leader cross-track (m)", "{:.2f}"))
+
+
+def _fmt(stat: dict[str, Any], fmt: str, n: int) -> str:
+    if stat["n"] == 0:
+        return "-"
+    s = fmt.format(stat["mean"])
+    if not math.isnan(stat["ci95"]):
+        s += " ± " + fmt.format(stat["ci95"])
+    return s + (f" (n={stat['n']})" if stat["n"] < n else "")
+
+
+def tables(episodes: dict[str, list[dict[str, Any]]], seeds: tuple[int, ...]) -> tuple[str, dict[str, Any]]:
+    n = len(seeds)
+    summary = {k: {r[0]: mean_ci([e[r[0]] for e in eps]) for r in ROWS} for k, eps in episodes.items()}
+    md = ["# Reproduction of the paper's Section 4 experiment", "",
+          f"{n} seeds ({seeds[0]}..{seeds[-1]}), 10 robots, the paper's formation, dt = 1.2 s, the default "
+          "hills, gathering then 8 waypoints on a 40 m circle (at most 1500 steps). Mean ± 95% t-interval "
+          "over seeds; (n=k): the measure exists in k episodes only.", "",
+          "## Tilt stabilisation (pairwise-swap allocation)", "",
+          "| measure | " + " | ".join(VARIANTS) + " |", "|---|" + "---:|" * len(VARIANTS)]
+    for key, label, fmt in ROWS:
+        md.append(f"| {label} | " + " | ".join(_fmt(summary[f'variant:{v}:swap'][key], fmt, n)
+                                              for v in VARIANTS) + " |")
+    md += ["", "## Allocation (the paper's controller, tilt stabilisation on)", "",
+           "| measure | " + " | ".join(ALLOCATIONS) + " |", "|---|" + "---:|" * len(ALLOCATIONS)]
+    for key, label, fmt in ROWS:
+        if key in ("path_crossings", "collision_steps", "min_Q_m", "time_to_formation_s", "mission_time_s",
+                   "success"):
+            md.append(f"| {label} | " + " | ".join(_fmt(summary[f'allocation:paper:{a}'][key], fmt, n)
+                                                  for a in ALLOCATIONS) + " |")
+    t_tilt = summary["variant:paper:swap"]["time_to_formation_s"]["mean"]
+    t_none = summary["variant:paper_no_tilt:swap"]["time_to_formation_s"]["mean"]
+    md += ["", "## Against the paper", "",
+           f"Gathering time with tilt stabilisation over without: {t_tilt / t_none:.2f}x here "
+           f"({t_tilt:.0f} s against {t_none:.0f} s); the paper: "
+           f"{PAPER_MINUTES['paper'] / PAPER_MINUTES['paper_no_tilt']:.2f}x (188 against 111 minutes, on "
+           "its own field, which it does not specify)."]
+    return "\n".join(md) + "\n", summary
+
+
+# ---------------------------------------------------------------------- figures
+def _relief(ax: Any, terrain: Any) -> None:
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LightSource
+
+    b = terrain.bounds
+    xs, ys, z = terrain.sample_grid(200, 200)
+    shade = LightSource(azdeg=315, altdeg=45).shade(z, cmap=plt.cm.gist_earth, vert_exag=3, blend_mode="soft")
+    ax.imshow(shade, origin="lower", extent=(b.xmin, b.xmax, b.ymin, b.ymax))
+    cs = ax.contour(xs, ys, z, levels=14, colors="k", linewidths=0.35, alpha=0.6)
+    ax.clabel(cs, fontsize=5, fmt="%.0f")
+
+
+def _paths(ax: Any, pos: np.ndarray, upto: int, title: str) -> None:
+    p = pos[: upto + 1]
+    for i in range(p.shape[1]):
+        ax.plot(p[:, i, 0], p[:, i, 1], "-", lw=0.9, color=f"C{i % 10}")
+        ax.plot(p[0, i, 0], p[0, i, 1], "o", ms=3, color=f"C{i % 10}")
+        ax.plot(p[-1, i, 0], p[-1, i, 1], "s", ms=3, mec="k", color=f"C{i % 10}")
+    ax.set_title(title, fontsize=9)
+    lo, hi = p.reshape(-1, 2).min(0) - 8, p.reshape(-1, 2).max(0) + 8
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+
+
+def figures(episodes: dict[str, list[dict[str, Any]]], out: str) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import undulating_marl as um
+
+    terrain = um.parallel_env(**experiment_settings()).world.terrain
+    paths = []
+    tilt, none = episodes["variant:paper:swap"][0], episodes["variant:paper_no_tilt:swap"][0]
+    dt = 1.2
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for ep, label, c in ((tilt, "with tilt stabilisation", "C0"), (none, "without", "C1")):
+        g = gathering_steps(ep)
+        t = np.arange(1, g + 1) * dt
+        a1.plot(t, ep["trace"]["P"][:g], color=c, label=label)
+        a2.plot(t, ep["trace"]["Q"][:g], color=c)
+    a2.axhline(2.0, color="r", ls="--", lw=0.8, label="collision distance (2 body radii)")
+    a1.set_ylabel("P(k): formation error (m)")
+    a2.set_ylabel("Q(k): shortest distance (m)")
+    a2.set_xlabel("time (s)")
+    a1.legend(fontsize=8)
+    a2.legend(fontsize=8)
+    a1.set_title(f"Gathering, seed {tilt['seed']} (cf. the paper's Figure 3)", fontsize=9)
+    fig.tight_layout()
+    paths.append(os.path.join(out, "fig3_gathering_PQ.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    for ep, name, label in ((tilt, "fig4_paths_tilt.png", "with tilt stabilisation (cf. Figure 4)"),
+                            (none, "fig5_paths_no_tilt.png", "without tilt stabilisation (cf. Figure 5)")):
+        fig, ax = plt.subplots(figsize=(6.5, 6.5))
+        _relief(ax, terrain)
+        g = gathering_steps(ep)
+        _paths(ax, ep["positions"], g, f"Gathering paths {label}; seed {ep['seed']}, "
+                                       f"{g * dt:.0f} s, mean theta {ep['gathering_mean_theta']:.3f}")
+        fig.tight_layout()
+        paths.append(os.path.join(out, name))
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
+    ep = tilt
+    g = gathering_steps(ep)
+    end = ep["steps"]
+    fig, ax = plt.subplots(figsize=(7, 7))
+    _relief(ax, terrain)
+    wp = experiment_settings().get("waypoints")
+    wp = np.asarray(wp) if wp is not None else um.parallel_env(**experiment_settings()).world.task_cfg.waypoints
+    ax.plot(np.r_[wp[:, 0], wp[:1, 0]], np.r_[wp[:, 1], wp[:1, 1]], "w--", lw=0.8)
+    ax.plot(wp[:, 0], wp[:, 1], "wx", ms=6)
+    p = ep["positions"]
+    for i in range(p.shape[1]):
+        ax.plot(p[g:end + 1, i, 0], p[g:end + 1, i, 1], "-", lw=0.7, color=f"C{i % 10}")
+    for k in np.linspace(g, end, 7).astype(int):
+        ax.scatter(p[k, :, 0], p[k, :, 1], s=14, c="k", marker="o", zorder=3)
+        ax.plot(p[k, 0, 0], p[k, 0, 1], "r*", ms=9, zorder=4)
+    lo, hi = p[g:].reshape(-1, 2).min(0) - 15, p[g:].reshape(-1, 2).max(0) + 15
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(f"Path following with snapshots (leader: red star), paper's controller, seed {ep['seed']} "
+                 "(cf. Figure 6)", fontsize=8)
+    fig.tight_layout()
+    paths.append(os.path.join(out, "fig6_path_following.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    t = np.arange(1, end + 1) * dt
+    a1.plot(t[g:], ep["trace"]["P"][g:end], color="C0")
+    a2.plot(t[g:], ep["trace"]["Q"][g:end], color="C0")
+    wps = np.asarray(ep["trace"]["waypoint"])
+    for k in np.flatnonzero(np.diff(wps) > 0) + 1:
+        a1.axvline(t[k], color="grey", lw=0.6, ls=":")
+    a2.axhline(2.0, color="r", ls="--", lw=0.8)
+    a1.set_ylabel("P(k): formation error (m)")
+    a2.set_ylabel("Q(k): shortest distance (m)")
+    a2.set_xlabel("time (s); dotted: a new waypoint")
+    a1.set_title(f"Path following, seed {ep['seed']} (cf. Figure 7)", fontsize=9)
+    fig.tight_layout()
+    paths.append(os.path.join(out, "fig7_path_following_PQ.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.2))
+    for ax, a in zip(axes, ALLOCATIONS, strict=True):
+        ep = episodes[f"allocation:paper:{a}"][0]
+        _relief(ax, terrain)
+        g = gathering_steps(ep)
+        _paths(ax, ep["positions"], g, f"{a}: {int(ep['path_crossings'])} path crossings, "
+                                       f"{g * dt:.0f} s to formation")
+    fig.tight_layout()
+    paths.append(os.path.join(out, "fig_allocation.png"))
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10, help="number of seeds from 20000 on (at least 10 for the "
+                    "tables the issue asks for)")
+    ap.add_argument("--out", default="out/paper", help="output folder")
+    ap.add_argument("--overwrite", action="store_true", help="replace results already in --out")
+    args = ap.parse_args(argv)
+    if not 1 <= args.seeds <= len(SEEDS):
+        print(f"reproduce_paper: --seeds must be in [1, {len(SEEDS)}]", file=sys.stderr)
+        return 2
+    if os.path.exists(os.path.join(args.out, "results.json")) and not args.overwrite:
+        print(f"reproduce_paper: {args.out} already holds results; pass --overwrite", file=sys.stderr)
+        return 2
+    os.makedirs(args.out, exist_ok=True)
+    seeds = SEEDS[: args.seeds]
+    t0 = time.perf_counter()
+    episodes = run(seeds)
+    md, summary = tables(episodes, seeds)
+    with open(os.path.join(args.out, "results.md"), "w") as f:
+        f.write(md)
+    slim = {k: [{kk: vv for kk, vv in e.items() if kk not in ("positions", "headings", "trace")} for e in eps]
+            for k, eps in episodes.items()}
+    with open(os.path.join(args.out, "results.json"), "w") as f:
+        json.dump({"seeds": list(seeds), "summary": summary, "episodes": slim}, f, indent=1)
+    try:
+        written = figures(episodes, args.out)
+    except ImportError as exc:
+        written = []
+        print(f"no figures: {exc} (pip install 'undulating_marl[render]')")
+    print(md)
+    print("wrote", ", ".join([os.path.join(args.out, "results.md"), *written]))
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -251,20 +251,24 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
             if changed:
                 asg[b] = a
         return asg
-    rows = np.arange(asg.shape[0])
+    # Vectorised over B. Work on robot-major columns: col[i] is robot i's assignment
+    # (B,), cur[i] its current distance; d(i, slot) is gathered from the flat matrix.
+    bsz = asg.shape[0]
+    flat = dm.reshape(-1)
+    base = np.arange(bsz) * (n * n)
+    cols = [asg[:, i].copy() for i in range(n)]
+    rowoff = [base + i * n for i in range(n)]
+    cur = [flat[rowoff[i] + cols[i]] for i in range(n)]
     for i in range(1, n):
-        di = dm[:, i, :]
         for j in range(i + 1, n):
-            dj = dm[:, j, :]
-            a = asg[:, i].copy()
-            c = asg[:, j].copy()
-            now = di[rows, a] + dj[rows, c]
-            swapped = di[rows, c] + dj[rows, a]
-            swap = swapped < now
+            a, c = cols[i], cols[j]
+            swapped = flat[rowoff[i] + c] + flat[rowoff[j] + a]
+            swap = swapped < cur[i] + cur[j]
             if swap.any():
-                asg[:, i] = np.where(swap, c, a)
-                asg[:, j] = np.where(swap, a, c)
-    return asg
+                cols[i], cols[j] = np.where(swap, c, a), np.where(swap, a, c)
+                cur[i] = flat[rowoff[i] + cols[i]]
+                cur[j] = flat[rowoff[j] + cols[j]]
+    return np.stack(cols, axis=1).astype(np.intp, copy=False)
 
 
 def _neighbour_pairs(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -47,7 +47,7 @@ from undulating_marl._validation import (
     set_field,
 )
 from undulating_marl.controller import CONTROLLER_VARIANTS, control, steering_goals
-from undulating_marl.formation import Formation, make_formation, pairwise_distances
+from undulating_marl.formation import Formation, make_formation
 from undulating_marl.rewards import REWARD_TERMS, RewardWeights, combine
 from undulating_marl.robot import Pose, RobotConfig, RobotState, SimConfig, init_state, pose, step_with_pose
 from undulating_marl.task import DONE, TaskConfig, TaskState, init_task, update_task
@@ -278,13 +278,24 @@ class World:
             self._goals = steering_goals(self.robots, self.task, self.task_cfg)[0]
         return self._goals
 
-    def pairwise(self) -> np.ndarray:
-        """(B, n, n) inter-robot ground distances of the current state (diagonal inf),
-        computed once per step and shared by the collision term, Q and the neighbours."""
+    def _pairwise_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(dx, dy, d2), each (B, n, n): x_j - x_i, y_j - y_i and the squared distance
+        (diagonal inf) of the current state, computed once per step and shared by the
+        collision term, Q and the neighbour features."""
         if self._pair is None:
             assert self.robots is not None
-            self._pair = pairwise_distances(self.robots.pos)
+            pos = self.robots.pos
+            dx = pos[:, None, :, 0] - pos[:, :, None, 0]
+            dy = pos[:, None, :, 1] - pos[:, :, None, 1]
+            d2 = dx * dx + dy * dy
+            idx = np.arange(self.n)
+            d2[:, idx, idx] = np.inf
+            self._pair = (dx, dy, d2)
         return self._pair
+
+    def pairwise(self) -> np.ndarray:
+        """(B, n, n) inter-robot ground distances of the current state (diagonal inf)."""
+        return np.sqrt(self._pairwise_parts()[2])
 
     def step(self, v: np.ndarray, omega: np.ndarray, effort: np.ndarray) -> dict[str, np.ndarray]:
         """Advance every environment one control step under commands (B, n).
@@ -320,7 +331,7 @@ class World:
             "formation": new_task.distances * alive,
             "progress": (dist_before - dist_after) * alive,
             "tilt": p.theta * alive,
-            "collision": (self.pairwise() < 2.0 * self.robot_cfg.body_radius).any(-1) * alive,
+            "collision": (self._pairwise_parts()[2] < (2.0 * self.robot_cfg.body_radius) ** 2).any(-1) * alive,
             "toppled": toppled * alive,
             "control": np.asarray(effort, dtype=np.float32) * alive,
             "success": np.broadcast_to(done_now[:, None], self.alive.shape) * alive,
@@ -394,16 +405,15 @@ class World:
         r = self.robots
         assert r is not None
         kk = min(k, self.n - 1)
-        pair = self.pairwise()
+        dx, dy, pair = self._pairwise_parts()
         if 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
             part = np.argpartition(pair, kk - 1, axis=-1)[..., :kk]
             near = np.take_along_axis(pair, part, axis=-1)
             order = np.take_along_axis(part, np.argsort(near, axis=-1, kind="stable"), axis=-1)
         else:
-            order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
-        other = r.pos[np.arange(self.batch)[:, None, None], order]  # (B, n, kk, 2)
-        rx = other[..., 0] - r.pos[..., 0, None]
-        ry = other[..., 1] - r.pos[..., 1, None]
+            order = np.argsort(pair, axis=-1)[..., :kk]  # (B, n, kk)
+        rx = np.take_along_axis(dx, order, axis=-1)
+        ry = np.take_along_axis(dy, order, axis=-1)
         c, sn = c[..., None], sn[..., None]
         inv_s = 1.0 / self.config.obs_scale
         out[..., 0:3 * kk:3] = np.tanh((rx * c + ry * sn) * inv_s)
@@ -451,7 +461,7 @@ class World:
         assert self.robots is not None and self.task is not None
         return {
             "P": self.task.distances.sum(-1).astype(np.float64),
-            "Q": self.pairwise().min(axis=(-2, -1)).astype(np.float64),
+            "Q": np.sqrt(self._pairwise_parts()[2].min(axis=(-2, -1))).astype(np.float64),
             "phase": self.task.phase.astype(np.float64),
             "waypoint": self.task.waypoint.astype(np.float64),
         }

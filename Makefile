@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench reproduce train clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,10 +25,19 @@ test: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(PY) -m ruff check undulating_marl tests benchmarks baselines
 
-## Speed benchmarks (see benchmarks/README.md).
+## Speed benchmarks against peers (see benchmarks/README.md); writes benchmarks/RESULTS.md.
 bench: $(VENV)/.installed
+	$(PY) -m pip install -q -e ".[benchmarks]"
 	$(PY) benchmarks/bench_core.py
-	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_suite.py
+
+## The paper's Section 4 experiment (baselines/reproduce_paper.py) into out/paper.
+reproduce: $(VENV)/.installed
+	$(PY) baselines/reproduce_paper.py --out out/paper --overwrite
+
+## Train the PPO baseline with its defaults into runs/ppo.
+train: $(VENV)/.installed
+	$(PY) baselines/train_ppo.py --out runs/ppo
 
 clean:
 	rm -rf $(VENV) out

@@ -67,8 +67,8 @@ class ControllerConfig:
     clearance: float = 0.0
     """Collision awareness (not in the paper; 0 turns it off): a candidate yaw rate must
     keep the robot's predicted position at least this far (m) from every other robot's
-    current position. Where no approaching candidate does, the robot turns by eq. (1)
-    and waits (v = 0) if that step would break the clearance."""
+    current position. Where no approaching candidate does, the robot steps aside with
+    the clear candidate nearest the eq. (1) rate, and waits (v = 0) if none is clear."""
 
     def __post_init__(self) -> None:
         set_field(self, "sigma", check_positive("ControllerConfig", "sigma", self.sigma))
@@ -168,8 +168,10 @@ def tilt_stabilise(
 
     With ``cfg.clearance`` > 0 a candidate must also keep that distance from the other
     robots; where ``use_tilt`` is False the qualifying candidate nearest the eq. (1)
-    rate is taken instead of the least tilted. Returns the yaw rates and a mask of the
-    robots that should wait (v = 0) because even eq. (1) breaks the clearance.
+    rate is taken instead of the least tilted. A robot with no approaching candidate
+    that keeps the clearance steps aside (the clear candidate nearest eq. (1)). Returns
+    the yaw rates and a mask of the robots that should wait (v = 0): no candidate at
+    all keeps the clearance.
     """
     dt = robots.psi.dtype
     grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
@@ -208,7 +210,15 @@ def tilt_stabilise(
     chosen = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
     any_ok = ok.any(axis=-1)
     omega = np.where(any_ok, chosen, omega_chase)
-    wait = np.zeros(robots.psi.shape, dtype=bool) if clear is None else ~any_ok & ~clear[..., 0]
+    if clear is None:
+        return omega, np.zeros(robots.psi.shape, dtype=bool)
+    # Blocked: no approaching candidate keeps the clearance. Step aside instead, with the
+    # clear candidate nearest the eq. (1) rate; wait only if no candidate is clear.
+    aside = np.where(clear, np.abs(cand - cand[..., :1]), np.inf)
+    aside_rate = np.take_along_axis(cand, np.argmin(aside, axis=-1)[..., None], axis=-1)[..., 0]
+    any_clear = clear.any(axis=-1)
+    omega = np.where(any_ok, omega, np.where(any_clear, aside_rate, omega_chase))
+    wait = ~any_ok & ~any_clear
     return omega, wait
 
 

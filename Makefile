@@ -17,10 +17,21 @@ $(VENV)/.installed: pyproject.toml
 demo: $(VENV)/.installed
 	$(PY) -m undulating_marl.cli evaluate --out out/demo --overwrite
 
-## Lint and run the test suite.
-test: $(VENV)/.installed
+# A second environment with Ray RLlib 2.60, which pins gymnasium 1.2.2: the whole suite
+# runs there too, with the RLlib test that the first environment skips.
+RLLIB_VENV ?= .venv-rllib
+$(RLLIB_VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/python -m pip install -q --upgrade pip
+	$(RLLIB_VENV)/bin/python -m pip install -q torch==2.13.0
+	$(RLLIB_VENV)/bin/python -m pip install -q -e ".[test,render,training,rllib]"
+	touch $@
+
+## Lint and run the test suite (latest dependencies, then the RLlib / gymnasium 1.2.2 environment).
+test: $(VENV)/.installed $(RLLIB_VENV)/.installed
 	$(PY) -m ruff check undulating_marl tests benchmarks baselines
 	$(PY) -m pytest -q
+	$(RLLIB_VENV)/bin/python -m pytest -q -p no:cacheprovider
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check undulating_marl tests benchmarks baselines
@@ -40,4 +51,4 @@ train: $(VENV)/.installed
 	$(PY) baselines/train_ppo.py --out runs/ppo
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) $(RLLIB_VENV) out

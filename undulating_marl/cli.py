@@ -6,6 +6,8 @@
 ``train``
     The PPO training baseline, ``baselines/train_ppo.py`` (needs the repository
     checkout and the ``training`` extra).
+``train-rllib``
+    Multi-agent PPO on Ray RLlib, ``baselines/train_rllib.py`` (the ``rllib`` extra).
 ``reproduce``
     The paper's Section 4 experiment, ``baselines/reproduce_paper.py``.
 ``check``
@@ -118,9 +120,10 @@ def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"evaluate", "train", "reproduce", "check"}
+    commands = {"evaluate", "train", "train-rllib", "reproduce", "check"}
     if not argv or argv[0] not in commands:
-        print("usage: undulating-marl {evaluate,train,reproduce,check} [options]   (--help after a command)",
+        print("usage: undulating-marl {evaluate,train,train-rllib,reproduce,check} [options]   "
+              "(--help after a command)",
               file=sys.stderr)
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     command, rest = argv[0], argv[1:]
@@ -130,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         return evaluate_main(rest)
     if command == "train":
         return run_baseline("train_ppo.py", rest)
+    if command == "train-rllib":
+        return run_baseline("train_rllib.py", rest)
     if command == "reproduce":
         return run_baseline("reproduce_paper.py", rest)
     ap = argparse.ArgumentParser(prog="undulating-marl check", description="Run the env test battery on a config.")

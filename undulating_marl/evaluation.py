@@ -7,7 +7,9 @@ Policies by name (:func:`make_policy`): ``random``, the scripted variants
 (``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``; see
 :mod:`undulating_marl.controller`),
 or the path of a saved Stable-Baselines3 model (``.zip``; PPO unless written
-``a2c:path.zip`` and so on). A model acts deterministically on each robot's own observation.
+``a2c:path.zip`` and so on), or ``rllib:<checkpoint folder>`` for an RLlib checkpoint
+(:mod:`undulating_marl.rllib`). A model acts deterministically on each robot's own
+observation.
 
 Measures of one episode (:data:`MEASURES`), then every reward term's episode sum:
 
@@ -97,13 +99,17 @@ def make_policy(spec: str, env: Any, seed: int = 0) -> Callable[..., dict[str, A
         return RandomPolicy(env, seed=seed)
     if spec in CONTROLLER_VARIANTS:
         return ScriptedPolicy(env, spec)
+    if spec.startswith("rllib:"):
+        from undulating_marl.rllib import RLlibPolicy
+
+        return RLlibPolicy(spec[len("rllib:"):])
     if spec.endswith(".zip"):
         algo, sep, path = spec.partition(":")
         pol = SB3Policy(path, algo) if sep and not os.path.exists(spec) else SB3Policy(spec)
         pol.check_env(env)
         return pol
-    raise ValueError(f"unknown policy {spec!r}: use random, {', '.join(sorted(CONTROLLER_VARIANTS))} "
-                     "or the path of a saved SB3 model (.zip)")
+    raise ValueError(f"unknown policy {spec!r}: use random, {', '.join(sorted(CONTROLLER_VARIANTS))}, "
+                     "the path of a saved SB3 model (.zip) or rllib:<checkpoint folder>")
 
 
 def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:
@@ -277,6 +283,8 @@ def markdown_table(result: EvalResult, title: str) -> str:
 
 
 def _label(policy: str) -> str:
+    if policy.startswith("rllib:"):
+        return "rllib_" + os.path.basename(policy.rstrip("/"))
     return os.path.splitext(os.path.basename(policy))[0] if policy.endswith(".zip") else policy
 
 

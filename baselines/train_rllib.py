@@ -1,0 +1,113 @@
+"""Multi-agent PPO with Ray RLlib on a named scenario, on this machine or a Ray cluster.
+
+    python baselines/train_rllib.py --iterations 50 --out runs/rllib              # local Ray
+    RAY_ADDRESS=ray://head:10001 python baselines/train_rllib.py --num-env-runners 32 \\
+        --num-envs-per-env-runner 4 --out /shared/runs/rllib                       # a cluster
+
+Locally Ray listens on 127.0.0.1 only, with its session files under ``--temp-dir``.
+With ``--address`` (or ``RAY_ADDRESS``) it joins that cluster instead and the env runners
+spread over its nodes; every node needs this package installed (``pip install
+'undulating_marl[rllib]'``). Writes to ``--out``: ``config.json`` (arguments, env
+settings, versions), ``progress.csv`` (per iteration: env steps, timesteps/s, mean
+return), and a checkpoint per ``--checkpoint-every`` iterations plus the final one,
+each with ``undulating_marl.json`` so that ``undulating-marl evaluate --policies
+rllib:<checkpoint>`` can load it. Also ``undulating-marl train-rllib``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--scenario", default="gathering", help="named scenario (undulating_marl.scenarios)")
+    ap.add_argument("--env", default="{}", help="EnvConfig settings over the scenario's, as JSON")
+    ap.add_argument("--mapping", default="shared", choices=("shared", "leader_followers"),
+                    help="one policy for all robots, or leader and followers separately (needs gathering_all)")
+    ap.add_argument("--iterations", type=int, default=20, help="RLlib training iterations")
+    ap.add_argument("--num-env-runners", type=int, default=1, help="env runner actors (0: sample in the driver)")
+    ap.add_argument("--num-envs-per-env-runner", type=int, default=1, help="envs each runner steps")
+    ap.add_argument("--train-batch-size", type=int, default=4000, help="env steps per iteration")
+    ap.add_argument("--minibatch-size", type=int, default=500)
+    ap.add_argument("--num-epochs", type=int, default=5)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS, else local)")
+    ap.add_argument("--num-cpus", type=int, default=None, help="CPUs for a local Ray instance")
+    ap.add_argument("--temp-dir", default=None, help="local Ray's session folder (default: <out>/ray)")
+    ap.add_argument("--checkpoint-every", type=int, default=10, help="iterations between checkpoints")
+    ap.add_argument("--out", default="runs/rllib", help="output folder (must not hold a run)")
+    args = ap.parse_args(argv)
+    from undulating_marl.scenarios import scenario_settings
+
+    try:
+        extra = json.loads(args.env)
+        if not isinstance(extra, dict):
+            raise ValueError("--env must be a JSON object")
+        settings = scenario_settings(args.scenario, **extra)
+        if args.iterations < 1 or args.num_env_runners < 0 or args.num_envs_per_env_runner < 1:
+            raise ValueError("--iterations and --num-envs-per-env-runner must be >= 1, --num-env-runners >= 0")
+    except (ValueError, json.JSONDecodeError) as exc:
+        print(f"train_rllib: {exc}", file=sys.stderr)
+        return 2
+    if os.path.exists(os.path.join(args.out, "config.json")):
+        print(f"train_rllib: {args.out} already holds a run; choose another --out", file=sys.stderr)
+        return 2
+    os.makedirs(args.out, exist_ok=True)
+
+    import ray
+
+    from undulating_marl import rllib as um_rllib
+
+    temp_dir = args.temp_dir or os.path.join(args.out, "ray")
+    um_rllib.init_ray(address=args.address, temp_dir=temp_dir, num_cpus=args.num_cpus)
+    try:
+        config = um_rllib.ppo_config(settings, mapping=args.mapping, num_env_runners=args.num_env_runners,
+                                     num_envs_per_env_runner=args.num_envs_per_env_runner,
+                                     train_batch_size=args.train_batch_size, minibatch_size=args.minibatch_size,
+                                     num_epochs=args.num_epochs, lr=args.lr, seed=args.seed)
+        import gymnasium
+
+        import undulating_marl
+
+        with open(os.path.join(args.out, "config.json"), "w") as f:
+            json.dump({"args": vars(args), "env_settings": settings,
+                       "versions": {"ray": ray.__version__, "gymnasium": gymnasium.__version__,
+                                    "undulating_marl": undulating_marl.__version__},
+                       "command": " ".join(sys.argv)}, f, indent=2)
+        algo = config.build_algo()
+        meta = {"mapping": args.mapping, "env_settings": settings}
+        progress = open(os.path.join(args.out, "progress.csv"), "w")
+        progress.write("iteration,env_steps,seconds,env_steps_per_s,agent_steps_per_s,mean_return\n")
+        for it in range(1, args.iterations + 1):
+            t0 = time.perf_counter()
+            res = algo.train()
+            dt = time.perf_counter() - t0
+            runners = res.get("env_runners", {})
+            steps = float(runners.get("num_env_steps_sampled", 0.0))
+            agent_steps = sum(float(v) for v in runners.get("num_agent_steps_sampled", {}).values())
+            ret = runners.get("episode_return_mean", float("nan"))
+            progress.write(f"{it},{steps:.0f},{dt:.3f},{steps / dt:.1f},{agent_steps / dt:.1f},{ret}\n")
+            progress.flush()
+            print(f"iteration {it}: {steps:.0f} env steps in {dt:.1f} s ({agent_steps / dt:,.0f} agent-steps/s), "
+                  f"mean return {ret}", flush=True)
+            if it % args.checkpoint_every == 0 or it == args.iterations:
+                path = algo.save(os.path.abspath(os.path.join(args.out, f"checkpoint_{it:05d}"))).checkpoint.path
+                with open(os.path.join(path, "undulating_marl.json"), "w") as f:
+                    json.dump(meta, f, indent=2)
+                print(f"checkpoint: {path}", flush=True)
+        progress.close()
+        algo.stop()
+    finally:
+        ray.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -40,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.evaluation import mean_ci, run_episode
+from undulating_marl.evaluation import format_stat, mean_ci, run_episode
 from undulating_marl.scenarios import scenario_settings
 
 SEEDS = tuple(range(20_000, 20_100))
@@ -123,15 +122,6 @@ ROWS = (("success", "mission completed", "{:.2f}"), ("time_to_formation_s", "tim
         ("cross_track_m", "leader cross-track (m)", "{:.2f}"))
 
 
-def _fmt(stat: dict[str, Any], fmt: str, n: int) -> str:
-    if stat["n"] == 0:
-        return "-"
-    s = fmt.format(stat["mean"])
-    if not math.isnan(stat["ci95"]):
-        s += " ± " + fmt.format(stat["ci95"])
-    return s + (f" (n={stat['n']})" if stat["n"] < n else "")
-
-
 def tables(episodes: dict[str, list[dict[str, Any]]], seeds: tuple[int, ...]) -> tuple[str, dict[str, Any]]:
     n = len(seeds)
     summary = {k: {r[0]: mean_ci([e[r[0]] for e in eps]) for r in ROWS} for k, eps in episodes.items()}
@@ -142,14 +132,14 @@ def tables(episodes: dict[str, list[dict[str, Any]]], seeds: tuple[int, ...]) ->
           "## Tilt stabilisation (pairwise-swap allocation)", "",
           "| measure | " + " | ".join(VARIANTS) + " |", "|---|" + "---:|" * len(VARIANTS)]
     for key, label, fmt in ROWS:
-        md.append(f"| {label} | " + " | ".join(_fmt(summary[f'variant:{v}:swap'][key], fmt, n)
+        md.append(f"| {label} | " + " | ".join(format_stat(summary[f'variant:{v}:swap'][key], fmt, n)
                                               for v in VARIANTS) + " |")
     md += ["", "## Allocation (the paper's controller, tilt stabilisation on)", "",
            "| measure | " + " | ".join(ALLOCATIONS) + " |", "|---|" + "---:|" * len(ALLOCATIONS)]
     for key, label, fmt in ROWS:
         if key in ("path_crossings", "collision_steps", "min_Q_m", "time_to_formation_s", "mission_time_s",
                    "success"):
-            md.append(f"| {label} | " + " | ".join(_fmt(summary[f'allocation:paper:{a}'][key], fmt, n)
+            md.append(f"| {label} | " + " | ".join(format_stat(summary[f'allocation:paper:{a}'][key], fmt, n)
                                                   for a in ALLOCATIONS) + " |")
     t_tilt = summary["variant:paper:swap"]["time_to_formation_s"]["mean"]
     t_none = summary["variant:paper_no_tilt:swap"]["time_to_formation_s"]["mean"]

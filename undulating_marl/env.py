@@ -50,13 +50,14 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from undulating_marl.rendering import RenderMixin
 from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
 
 __all__ = ["FormationEnv"]
 
 
-class FormationEnv(ParallelEnv):
+class FormationEnv(RenderMixin, ParallelEnv):
     """See the module docstring."""
 
     metadata = {"name": "formation_v0", "render_modes": ["human", "rgb_array"],
@@ -215,29 +216,3 @@ class FormationEnv(ParallelEnv):
         if self.world.robots is None:
             raise RuntimeError("call reset() before state()")
         return self.world.state()[0]
-
-    def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
-            return None
-        if self.world.robots is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is not None and self._renderer.terrain is not self.world.terrain:
-            self._renderer.close()  # a new terrain was drawn at reset
-            self._renderer = None
-        if self._renderer is None:
-            from undulating_marl.rendering import Renderer
-
-            self._renderer = Renderer(self.world, human=self.render_mode == "human")
-        frame = self._renderer.draw()
-        return frame if self.render_mode == "rgb_array" else None
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict:
-        state = dict(self.__dict__)
-        state["_renderer"] = None
-        return state

@@ -254,7 +254,8 @@ TABLE = (("success", "success", "{:.2f}"), ("time_to_formation_s", "time to form
          ("cross_track_m", "leader cross-track (m)", "{:.2f}"), ("return", "return", "{:.1f}"))
 
 
-def _cell(stat: dict[str, Any], fmt: str, n_total: int) -> str:
+def format_stat(stat: dict[str, Any], fmt: str, n_total: int) -> str:
+    """``mean ± ci95`` of a :func:`mean_ci` result, with ``(n=k)`` when values are missing."""
     if stat["n"] == 0:
         return "-"
     text = fmt.format(stat["mean"])
@@ -273,11 +274,11 @@ def markdown_table(result: EvalResult, title: str) -> str:
              "(n=k): the measure exists in k episodes only.", "",
              "| policy | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---:|" * len(cols)]
     for p, summ in result.summary.items():
-        lines.append(f"| {_label(p)} | " + " | ".join(_cell(summ[c[0]], c[2], n) for c in cols) + " |")
+        lines.append(f"| {_label(p)} | " + " | ".join(format_stat(summ[c[0]], c[2], n) for c in cols) + " |")
     lines += ["", "Reward terms (episode sums, mean over agents):", "",
               "| policy | " + " | ".join(REWARD_TERMS) + " |", "|---|" + "---:|" * len(REWARD_TERMS)]
     for p, summ in result.summary.items():
-        lines.append(f"| {_label(p)} | " + " | ".join(_cell(summ[f"term/{t}"], "{:.2f}", n)
+        lines.append(f"| {_label(p)} | " + " | ".join(format_stat(summ[f"term/{t}"], "{:.2f}", n)
                                                       for t in REWARD_TERMS) + " |")
     return "\n".join(lines) + "\n"
 

@@ -29,6 +29,7 @@ import gymnasium
 import numpy as np
 
 from undulating_marl._validation import from_mapping
+from undulating_marl.rendering import RenderMixin
 from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.task import DONE
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
@@ -38,7 +39,7 @@ __all__ = ["CentralisedFormationEnv", "ENV_ID"]
 ENV_ID = "UndulatingFormation-v0"
 
 
-class CentralisedFormationEnv(gymnasium.Env):
+class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
     """See the module docstring."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -125,30 +126,6 @@ class CentralisedFormationEnv(gymnasium.Env):
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
-
-    def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
-            return None
-        if self._renderer is not None and self._renderer.terrain is not self.world.terrain:
-            self._renderer.close()
-            self._renderer = None
-        if self._renderer is None:
-            from undulating_marl.rendering import Renderer
-
-            self._renderer = Renderer(self.world, human=self.render_mode == "human")
-        frame = self._renderer.draw()
-        return frame if self.render_mode == "rgb_array" else None
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict:
-        state = dict(self.__dict__)
-        state["_renderer"] = None
-        return state
 
 
 def register() -> None:

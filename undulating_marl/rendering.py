@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Renderer", "VideoWriter", "save_video"]
+__all__ = ["Renderer", "RenderMixin", "VideoWriter", "save_video"]
 
 
 def _require(module: str, extra: str = "render") -> Any:
@@ -122,6 +122,41 @@ class Renderer:
 
     def close(self) -> None:
         self.plt.close(self.fig)
+
+
+class RenderMixin:
+    """``render()``, ``close()`` and pickling for an env that has ``world``,
+    ``render_mode`` and ``_renderer`` (the PettingZoo and the Gymnasium env)."""
+
+    world: Any
+    render_mode: str | None
+    _renderer: Any
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.world.robots is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is not None and self._renderer.terrain is not self.world.terrain:
+            self._renderer.close()  # a new terrain was drawn at reset
+            self._renderer = None
+        if self._renderer is None:
+            self._renderer = Renderer(self.world, human=self.render_mode == "human")
+        frame = self._renderer.draw()
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_renderer"] = None  # a figure does not pickle; a new one is made on demand
+        return state
 
 
 class VideoWriter:

@@ -25,7 +25,8 @@ from __future__ import annotations
 from typing import Any
 
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from undulating_marl.wrappers import ParallelWrapper
 
 __all__ = ["FlatInfos", "make_torchrl_env"]
 
@@ -41,31 +42,9 @@ def _flatten(info: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-class FlatInfos(BaseParallelWrapper):
+class FlatInfos(ParallelWrapper):
     """Flattens nested info dicts (``{"reward_terms": {"tilt": x}}`` becomes
     ``{"reward_terms_tilt": x}``); everything else passes through."""
-
-    def __init__(self, env: ParallelEnv):
-        if not isinstance(env, ParallelEnv):
-            raise ValueError(f"FlatInfos wraps a PettingZoo ParallelEnv, got {type(env).__name__}")
-        super().__init__(env)
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "env":
-            raise AttributeError(name)
-        return super().__getattr__(name)
-
-    @property
-    def possible_agents(self) -> list:  # type: ignore[override]
-        return self.env.possible_agents
-
-    @property
-    def agents(self) -> list:  # type: ignore[override]
-        return self.env.agents
-
-    @property
-    def metadata(self) -> dict:  # type: ignore[override]
-        return self.env.metadata
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, infos = self.env.reset(seed=seed, options=options)

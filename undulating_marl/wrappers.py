@@ -30,16 +30,17 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from undulating_marl.rewards import REWARD_TERMS
 
-__all__ = ["RewardTermsWrapper", "ReweightTerms", "CostChannel", "TeamReward"]
+__all__ = ["ParallelWrapper", "RewardTermsWrapper", "ReweightTerms", "CostChannel", "TeamReward"]
 
 
 def _known_terms(env: Any) -> tuple[str, ...]:
     return tuple(getattr(env, "reward_terms", REWARD_TERMS))
 
 
-class RewardTermsWrapper(BaseParallelWrapper):
-    """Base class: passes everything through and lets :meth:`rewards` rewrite the
-    rewards of each step from the infos. :meth:`reset_info` adds keys at reset."""
+class ParallelWrapper(BaseParallelWrapper):
+    """PettingZoo's base parallel wrapper with the env checked, ``agents``,
+    ``possible_agents`` and ``metadata`` explicit (its ``__getattr__`` hides them from
+    checkers), and safe to unpickle."""
 
     def __init__(self, env: ParallelEnv):
         if not isinstance(env, ParallelEnv):
@@ -51,7 +52,6 @@ class RewardTermsWrapper(BaseParallelWrapper):
             raise AttributeError(name)
         return super().__getattr__(name)
 
-    # pettingzoo's base wrapper hides these behind __getattr__; make them explicit.
     @property
     def possible_agents(self) -> list:  # type: ignore[override]
         return self.env.possible_agents
@@ -63,6 +63,11 @@ class RewardTermsWrapper(BaseParallelWrapper):
     @property
     def metadata(self) -> dict:  # type: ignore[override]
         return self.env.metadata
+
+
+class RewardTermsWrapper(ParallelWrapper):
+    """Base class: passes everything through and lets :meth:`rewards` rewrite the
+    rewards of each step from the infos. :meth:`reset_info` adds keys at reset."""
 
     @property
     def reward_weights(self) -> dict[str, float] | None:

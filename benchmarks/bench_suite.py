@@ -51,12 +51,18 @@ TARGETS = {
 
 def _versions() -> dict[str, str | None]:
     out = {}
-    for pkg in ("numpy", "torch", "stable_baselines3", "supersuit", "mpe2", "vmas", "pettingzoo", "gymnasium"):
+    for pkg in ("numpy", "numba", "torch", "stable_baselines3", "supersuit", "mpe2", "vmas", "pettingzoo", "gymnasium"):
         try:
             out[pkg] = metadata.version(pkg.replace("_", "-"))
         except metadata.PackageNotFoundError:
             out[pkg] = None
     return out
+
+
+def _kernels_on() -> bool:
+    from undulating_marl import _kernels
+
+    return _kernels.HAVE_NUMBA
 
 
 def _skip(name: str, exc: BaseException) -> dict[str, Any]:
@@ -128,6 +134,21 @@ def section_single(repeats: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- batched
+class _numpy_routes:
+    """Within the block, run without the compiled kernels (undulating_marl._kernels)."""
+
+    def __enter__(self) -> None:
+        from undulating_marl import _kernels
+
+        self._was = _kernels.HAVE_NUMBA
+        _kernels.HAVE_NUMBA = False
+
+    def __exit__(self, *exc: Any) -> None:
+        from undulating_marl import _kernels
+
+        _kernels.HAVE_NUMBA = self._was
+
+
 def _ours_batched(batch: int, n: int, repeats: int, **settings: Any) -> dict[str, Any]:
     from undulating_marl.vector import FormationVecEnv
 
@@ -149,6 +170,9 @@ def section_batched(repeats: int, batches: tuple[int, ...]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for b in batches:
         row: dict[str, Any] = {"ours": _ours_batched(b, 10, repeats)}
+        if b == 1024 and _kernels_on():
+            with _numpy_routes():
+                row["ours_numpy"] = _ours_batched(b, 10, repeats)
         for scen in ("diff_drive", "navigation"):
             if scen == "navigation" and b > 1024:
                 row[f"vmas_{scen}"] = {"skipped": "navigation's lidar makes B=8192 take minutes per repeat here"}
@@ -253,6 +277,12 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
         r = _pz_rate(env, repeats)
         out["single_env"][label] = r
         print(f"  300 robots, one ParallelEnv, allocation {label}: {r['median']:,.0f} env-steps/s", flush=True)
+        if _kernels_on() and label in ("swap", "fixed"):
+            with _numpy_routes():
+                env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0, **extra)
+                r = _pz_rate(env, repeats)
+            out["single_env_numpy"] = {**out.get("single_env_numpy", {}), label: r}
+            print(f"  300 robots, {label}, numpy routes: {r['median']:,.0f} env-steps/s", flush=True)
     base = GaussianHillsTerrain.random(seed=0, n_hills=14)
     for side in (64, 256, 1024) if quick else (64, 256, 1024, 4096):
         hm = HeightmapTerrain.from_terrain(base, side)
@@ -327,6 +357,10 @@ def report(res: dict[str, Any]) -> str:
             o, v, nv = _m(row["ours"]), _m(row.get("vmas_diff_drive")), _m(row.get("vmas_navigation"))
             lines.append(f"| {b} | {o:,.0f} | {v:,.0f} | {o / v:.2f}x | {nv:,.0f} |")
         r1024 = res["batched"].get("1024", {})
+        if "ours_numpy" in r1024:
+            o, v = _m(r1024["ours_numpy"]), _m(r1024.get("vmas_diff_drive"))
+            lines += ["", f"Without the compiled kernels (numpy routes, `UNDULATING_MARL_NO_NUMBA=1`), B=1024: "
+                      f"{o:,.0f} robot-steps/s, {o / v:.2f}x VMAS diff-drive."]
         targets.append(("batched B=1024 >= 2,000,000 robot-steps/s (issues 5, 6)",
                         _verdict(_m(r1024.get("ours")), TARGETS["batched_robot_steps"])))
         targets.append(("batched B=1024 >= 1.5x VMAS diff-drive (issue 6)",
@@ -362,6 +396,8 @@ def report(res: dict[str, Any]) -> str:
         lines += ["", "One ParallelEnv with 300 robots (env-steps/s):", "", "| allocation | env-steps/s |", "|---|---:|"]
         for k, r in g["single_env"].items():
             lines.append(f"| {k} | {_m(r):,.0f} |")
+        for k, r in g.get("single_env_numpy", {}).items():
+            lines.append(f"| {k}, numpy routes (no compiled kernels) | {_m(r):,.0f} |")
         best = max((_m(r) for r in g["single_env"].values()), default=float("nan"))
         targets.append(("300 robots in one env >= 500 env-steps/s (issue 6), best allocation",
                         _verdict(best, TARGETS["single_300_robots"])))
@@ -377,7 +413,35 @@ def report(res: dict[str, Any]) -> str:
             lines.append(f"| {b} | {r['peak_kb_per_env']:.1f} | {r['held_kb_per_env']:.1f} |")
         lines.append("")
     lines += ["## Targets", "", "| target | result |", "|---|---|"] + [f"| {a} | {b} |" for a, b in targets]
+    spread = _m(res.get("single", {}).get("mpe2_simple_spread_v3"))
+    if spread == spread:  # not NaN
+        lines += ["", f"The absolute targets (5,000 env-steps/s, 2 M robot-steps/s, 500 env-steps/s) were set on "
+                  f"the machine of the issues, where mpe2 `simple_spread_v3` ran about 550 env-steps/s; on this "
+                  f"machine it ran {spread:,.0f}, so absolute figures here are {550 / spread:.1f}x slower for the "
+                  "same code. The ratio targets compare like with like on any machine."]
+    lines += ["", "## What is in the way of the missed targets", "", *_IN_THE_WAY]
     return "\n".join(lines) + "\n"
+
+
+_IN_THE_WAY = [
+    "- One environment (B = 1): a step is about 100 small numpy calls (two terrain lookups with their "
+    "gradients, the Heun slope factor, pose, tilt and stability margin, eq. (2) targets, eq. (4), "
+    "observations with the nearest neighbours, seven reward terms, the info dicts). Each costs a few "
+    "microseconds of call overhead whatever the array size, so the step is bounded by the number of "
+    "calls, not by arithmetic. Measured on the AMD machine of 2026-12-13 (930 us per step): the "
+    "physics step with its pose 345 us, observations 145, eq. (2) + (4) + phases 79, infos 41, action "
+    "checks 25, the rest (terms, flags, goals) about 300. Tried: the "
+    "pose once per step, shared pairwise distances, lists for eq. (4), one block for the reward terms, "
+    "compiled kernels for eq. (4) and the neighbours (a few per cent at B = 1). Not done: compiling the "
+    "physics itself, because numba's float32 sin/cos/asin are not bit-identical to numpy's, so results "
+    "would depend on whether numba is installed.",
+    "- Batched (B = 1024): numpy runs each operation on one core; VMAS's torch uses both cores. The "
+    "compiled eq. (4) pass and neighbour selection removed the two sequential parts; what is left is "
+    "elementwise work over (B, n) and (B, n, n) arrays (terrain, pose, pairwise distances).",
+    "- 300 robots: eq. (4) over all pairs is O(n^2) sequential comparisons per step (compiled now); the "
+    "pairwise distances, collisions and Q are O(n^2) per step too. `swap_neighbours=k` makes eq. (4) "
+    "O(n k); a neighbour grid for the pairwise terms is the next step if that is not enough.",
+]
 
 
 def main(argv: list[str] | None = None) -> int:

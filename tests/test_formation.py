@@ -164,3 +164,36 @@ def test_pass_for_many_robots_matches_the_plain_sequential_pass(spread):
     keep = pi >= 1
     got = [_swap_pass_pairs(pos[b], slots[b], start[b], pi[keep], pj[keep]) for b in range(2)]
     np.testing.assert_array_equal(np.stack(got), want)  # the pair route of the neighbour pass
+
+
+def _plain_pass(pos, slots, start):
+    """Eq. (4) written out: the sequential pass over follower pairs, float64."""
+    d = pos[:, :, None, :] - slots[:, None, :, :]
+    dm = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    want = start.copy()
+    n = start.shape[1]
+    for b in range(len(want)):
+        a = want[b]
+        for i in range(1, n):
+            for j in range(i + 1, n):
+                ai, aj = a[i], a[j]
+                if dm[b, i, aj] + dm[b, j, ai] < dm[b, i, ai] + dm[b, j, aj]:
+                    a[i], a[j] = aj, ai
+    return want
+
+
+@pytest.mark.parametrize("n", [3, 4, 10, 24, 25, 40])
+@pytest.mark.parametrize("b", [1, 7, 40, 130])
+def test_every_swap_route_equals_the_plain_pass(n, b):
+    # Small batches take the list route, large ones test all pairs first and then run
+    # the lists, the vectorised pass or the jumping pass on the environments that gain.
+    rng = np.random.default_rng(100 * n + b)
+    slots = rng.uniform(-50, 50, (b, n, 2))
+    spread = rng.choice([0.3, 3.0, 40.0], size=(b, 1, 1))  # few, some and many swaps
+    pos = slots + rng.normal(0, 1, (b, n, 2)) * spread
+    start = np.stack([np.concatenate([[0], 1 + rng.permutation(n - 1)]) for _ in range(b)])
+    start[: b // 3] = np.arange(n)  # some environments already sorted
+    got = allocate_pairwise_swap(pos, slots, start)
+    np.testing.assert_array_equal(got, _plain_pass(pos, slots, start))
+    # a second pass from a settled assignment changes nothing in most environments
+    np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, got), _plain_pass(pos, slots, got))

@@ -205,8 +205,8 @@ class FormationEnv(RenderMixin, ParallelEnv):
     def _infos(self) -> dict[str, dict]:
         w = self.world
         m = {k: float(v[0]) for k, v in w.measures().items()}
-        names = list(w.last_terms)
-        cols = np.stack([w.last_terms[k][0] for k in names], axis=-1).astype(np.float64).tolist()
+        names = REWARD_TERMS
+        cols = w.terms_block[:, 0].T.astype(np.float64).tolist()  # (n, terms)
         out = {}
         for a in self.agents:
             out[a] = {"reward_terms": dict(zip(names, cols[self._index[a]], strict=True)), **m}

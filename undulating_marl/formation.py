@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl import _kernels
 from undulating_marl._validation import check_array, check_choice, check_int, check_positive, set_field
 
 __all__ = [
@@ -223,6 +224,8 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     ``neighbours`` = k > 0 restricts the pass to pairs of robots among each other's k
     nearest (by ground distance), in the same order: O(n k) instead of O(n^2), for
     swarms of hundreds. With k >= n - 1 it is the full pass.
+
+    With numba installed (extra ``fast``) the pass runs compiled, with the same result.
     """
     asg = np.array(assignment, dtype=np.intp, copy=True)
     n = asg.shape[-1]
@@ -233,7 +236,13 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     if 0 < neighbours < n - 1:
         for b in range(asg.shape[0]):
             pi, pj = _neighbour_pairs(pos64[b], neighbours)
-            asg[b] = _swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
+            if _kernels.HAVE_NUMBA:
+                _kernels.swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
+            else:
+                asg[b] = _swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
+        return asg
+    if _kernels.HAVE_NUMBA:  # the same pass, compiled (see undulating_marl._kernels)
+        _kernels.swap_pass(pos64, slots64, asg)
         return asg
     dm = distance_matrix(pos64, slots64)
     if asg.shape[0] * n <= 320 or n > 24:

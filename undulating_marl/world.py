@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl import _kernels
 from undulating_marl._validation import (
     check_bool,
     check_choice,
@@ -192,6 +193,7 @@ class World:
         self.alive = np.ones((batch, self.n), dtype=bool)
         self._leader_law = CONTROLLER_VARIANTS["paper_no_tilt"]
         self.last_terms: dict[str, np.ndarray] = {}
+        self._terms_block: np.ndarray | None = None
 
     # ------------------------------------------------------------------ reset
     def seed(self, seed: int | None) -> None:
@@ -238,13 +240,20 @@ class World:
             self._set_state(_scatter(self.robots, fresh, idx), _scatter(self.task, fresh_task, idx))
         self.steps[idx] = 0
         self.alive[idx] = True
-        zeros = np.zeros((self.batch, self.n), dtype=np.float32)
-        if not self.last_terms:
-            self.last_terms = {k: zeros.copy() for k in REWARD_TERMS}
-        else:  # new arrays: the old ones may have been handed out in infos
+        if self._terms_block is None:
+            block = np.zeros((len(REWARD_TERMS), self.batch, self.n), dtype=np.float32)
+        else:  # a new block: the old one may have been handed out in infos
             keep = np.ones((self.batch, 1), dtype=np.float32)
             keep[idx] = 0.0
-            self.last_terms = {k: v * keep for k, v in self.last_terms.items()}
+            block = self._terms_block * keep
+        self._terms_block = block
+        self.last_terms = dict(zip(REWARD_TERMS, block, strict=True))
+
+    @property
+    def terms_block(self) -> np.ndarray:
+        """(terms, B, n) float32: the rows of :attr:`last_terms` in ``REWARD_TERMS`` order."""
+        assert self._terms_block is not None, "reset first"
+        return self._terms_block
 
     # ------------------------------------------------------------------ step
     def scale_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -326,18 +335,23 @@ class World:
         if self.config.topple == "terminate":
             toppled = toppled & ~robots.toppled
         done_now = (new_task.phase == DONE) & (task.phase != DONE)
-        # float32 state gives float32 terms directly; float64 state is cast once here.
-        terms = {
-            "formation": new_task.distances * alive,
-            "progress": (dist_before - dist_after) * alive,
-            "tilt": p.theta * alive,
-            "collision": (self._pairwise_parts()[2] < (2.0 * self.robot_cfg.body_radius) ** 2).any(-1) * alive,
-            "toppled": toppled * alive,
-            "control": np.asarray(effort, dtype=np.float32) * alive,
-            "success": np.broadcast_to(done_now[:, None], self.alive.shape) * alive,
+        collision = (self._pairwise_parts()[2] < (2.0 * self.robot_cfg.body_radius) ** 2).any(-1)
+        # One fresh float32 block (terms, B, n) per step; each term is a row of it,
+        # computed in the state's dtype and rounded once to float32 on the way in.
+        block = np.empty((len(REWARD_TERMS), self.batch, self.n), dtype=np.float32)
+        parts = {
+            "formation": new_task.distances,
+            "progress": dist_before - dist_after,
+            "tilt": p.theta,
+            "collision": collision,
+            "toppled": toppled,
+            "control": effort,
+            "success": done_now[:, None],
         }
-        if self.sim.np_dtype != np.float32:
-            terms = {k: t.astype(np.float32) for k, t in terms.items()}
+        for row, name in zip(block, REWARD_TERMS, strict=True):
+            np.multiply(parts[name], alive, out=row)
+        terms = dict(zip(REWARD_TERMS, block, strict=True))
+        self._terms_block = block
         self.last_terms = terms
         return terms
 
@@ -406,14 +420,18 @@ class World:
         assert r is not None
         kk = min(k, self.n - 1)
         dx, dy, pair = self._pairwise_parts()
-        if 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
+        if _kernels.HAVE_NUMBA:  # compiled selection (ties by lower index)
+            order = _kernels.nearest(pair, kk)
+        elif 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
             part = np.argpartition(pair, kk - 1, axis=-1)[..., :kk]
             near = np.take_along_axis(pair, part, axis=-1)
             order = np.take_along_axis(part, np.argsort(near, axis=-1, kind="stable"), axis=-1)
         else:
-            order = np.argsort(pair, axis=-1)[..., :kk]  # (B, n, kk)
-        rx = np.take_along_axis(dx, order, axis=-1)
-        ry = np.take_along_axis(dy, order, axis=-1)
+            order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
+        # gather from the flat (B * n, n) rows: quicker than take_along_axis
+        flat = order.reshape(-1, kk) + (np.arange(self.batch * self.n) * self.n)[:, None]
+        rx = dx.reshape(-1)[flat].reshape(order.shape)
+        ry = dy.reshape(-1)[flat].reshape(order.shape)
         c, sn = c[..., None], sn[..., None]
         inv_s = 1.0 / self.config.obs_scale
         out[..., 0:3 * kk:3] = np.tanh((rx * c + ry * sn) * inv_s)

@@ -415,7 +415,8 @@ def report(res: dict[str, Any]) -> str:
     lines += ["## Targets", "", "| target | result |", "|---|---|"] + [f"| {a} | {b} |" for a, b in targets]
     spread = _m(res.get("single", {}).get("mpe2_simple_spread_v3"))
     if spread == spread:  # not NaN
-        lines += ["", f"The absolute targets (5,000 env-steps/s, 2 M robot-steps/s, 500 env-steps/s) were set on "
+        lines += ["", f"The absolute targets (5,000 env-steps/s, 2 M robot-steps/s, 500 k controller robot-steps/s, "
+                  f"500 env-steps/s) were set on "
                   f"the machine of the issues, where mpe2 `simple_spread_v3` ran about 550 env-steps/s; on this "
                   f"machine it ran {spread:,.0f}, so absolute figures here are {550 / spread:.1f}x slower for the "
                   "same code. The ratio targets compare like with like on any machine."]

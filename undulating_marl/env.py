@@ -97,6 +97,7 @@ class FormationEnv(RenderMixin, ParallelEnv):
         self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (self.config.state_size,), np.float32)
         self._renderer = None
         self._needs_reset = True
+        self._live: tuple[list[str], list[int]] | None = None
 
     @property
     def reward_weights(self) -> dict[str, float]:
@@ -177,40 +178,44 @@ class FormationEnv(RenderMixin, ParallelEnv):
         term, trunc = term[0].tolist(), trunc[0].tolist()
         obs = self._observations()
         infos = self._infos()
-        rewards, terminations, truncations = {}, {}, {}
-        for a in self.agents:
-            i = self._index[a]
-            rewards[a] = rewards_arr[i]
-            terminations[a] = term[i]
-            truncations[a] = trunc[i]
-        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
-        alive = np.zeros(self.config.n_robots, dtype=bool)
-        for a in self.agents:
-            alive[self._index[a]] = True
-        if self.config.controlled == "followers":
-            alive[0] = bool(self.agents)
-        w.alive[0] = alive
+        agents, idx = self.agents, self._live_index()
+        rewards = {a: rewards_arr[i] for a, i in zip(agents, idx, strict=True)}
+        terminations = {a: term[i] for a, i in zip(agents, idx, strict=True)}
+        truncations = {a: trunc[i] for a, i in zip(agents, idx, strict=True)}
+        if True in term or True in trunc:  # someone's episode ended: agents and alive change
+            self.agents = [a for a, i in zip(agents, idx, strict=True) if not (term[i] or trunc[i])]
+            self._live = None
+            alive = np.zeros(self.config.n_robots, dtype=bool)
+            alive[self._live_index()] = True
+            if self.config.controlled == "followers":
+                alive[0] = bool(self.agents)
+            w.alive[0] = alive
         if not self.agents:
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
 
+    def _live_index(self) -> list[int]:
+        """Robot index of each agent in ``self.agents``, in order (cached until they change)."""
+        live = self._live
+        if live is None or live[0] is not self.agents or len(live[1]) != len(self.agents):
+            self._live = (self.agents, [self._index[a] for a in self.agents])
+        return self._live[1]
+
     def _observations(self) -> dict[str, np.ndarray]:
         # A fresh array per step; each agent gets its own row (no memory shared with
         # earlier steps or with other agents' rows that could change later).
         o = self.world.observations()[0]
-        return {a: o[self._index[a]] for a in self.agents}
+        return {a: o[i] for a, i in zip(self.agents, self._live_index(), strict=True)}
 
     def _infos(self) -> dict[str, dict]:
         w = self.world
         m = {k: float(v[0]) for k, v in w.measures().items()}
         names = REWARD_TERMS
         cols = w.terms_block[:, 0].T.astype(np.float64).tolist()  # (n, terms)
-        out = {}
-        for a in self.agents:
-            out[a] = {"reward_terms": dict(zip(names, cols[self._index[a]], strict=True)), **m}
-        return out
+        return {a: {"reward_terms": dict(zip(names, cols[i], strict=True)), **m}
+                for a, i in zip(self.agents, self._live_index(), strict=True)}
 
     def state(self) -> np.ndarray:
         if self.world.robots is None:

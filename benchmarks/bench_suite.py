@@ -264,13 +264,18 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
     from undulating_marl.terrain import GaussianHillsTerrain, HeightmapTerrain
 
     print("growth", flush=True)
-    out: dict[str, Any] = {"robots": {}, "single_env": {}, "heightmap": {}, "memory": {}}
-    for n in (3, 10, 30, 100, 300):
+    out: dict[str, Any] = {"robots": {}, "robots_near": {}, "single_env": {}, "heightmap": {}, "memory": {}}
+    for n in (3, 10, 30, 100, 300, 1000):
         b = max(1, 3000 // n)
         spread = max(60.0, 6.0 * np.sqrt(n))
         r = _ours_batched(b, n, repeats, formation="grid", start_spread=spread)
         out["robots"][str(n)] = {"batch": b, "robot_steps_per_s": r["median"], "us_per_robot_step": 1e6 / r["median"]}
         print(f"  n={n} (B={b}): {1e6 / r['median']:.2f} us per robot-step", flush=True)
+        if n >= 30:  # eq. (4) over each robot's 8 nearest only: the neighbour structure end to end
+            r = _ours_batched(b, n, repeats, formation="grid", start_spread=spread, swap_neighbours=8)
+            out["robots_near"][str(n)] = {"batch": b, "robot_steps_per_s": r["median"],
+                                          "us_per_robot_step": 1e6 / r["median"]}
+            print(f"  n={n} (B={b}), swap_neighbours=8: {1e6 / r['median']:.2f} us per robot-step", flush=True)
     for label, extra in (("swap", {}), ("swap_neighbours=8", {"swap_neighbours": 8}),
                          ("fixed", {"allocation": "fixed"})):
         env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0, **extra)
@@ -388,11 +393,18 @@ def report(res: dict[str, Any]) -> str:
         lines.append("")
     if "growth" in res:
         g = res["growth"]
+        near = g.get("robots_near", {})
         lines += ["## Growth", "", "Cost per robot-step against robots per environment (B x n ~ 3000 robots, "
-                  "random actions, default allocation = eq. (4) over all pairs):", "",
-                  "| robots n | B | us per robot-step |", "|---:|---:|---:|"]
+                  "random actions; default allocation = eq. (4) over all pairs, and eq. (4) over each "
+                  "robot's 8 nearest, `swap_neighbours=8`):", "",
+                  "| robots n | B | us per robot-step, eq. (4) all pairs | us per robot-step, swap_neighbours=8 |",
+                  "|---:|---:|---:|---:|"]
         for n, r in g["robots"].items():
-            lines.append(f"| {n} | {r['batch']} | {r['us_per_robot_step']:.2f} |")
+            nr = f"{near[n]['us_per_robot_step']:.2f}" if n in near else ""
+            lines.append(f"| {n} | {r['batch']} | {r['us_per_robot_step']:.2f} | {nr} |")
+        lines += ["", "Eq. (4) over all pairs. " + " ".join(_growth_fit(g["robots"]))]
+        if near:
+            lines += ["", "With `swap_neighbours=8` (n >= 30). " + " ".join(_growth_fit(near))]
         lines += ["", "One ParallelEnv with 300 robots (env-steps/s):", "", "| allocation | env-steps/s |", "|---|---:|"]
         for k, r in g["single_env"].items():
             lines.append(f"| {k} | {_m(r):,.0f} |")
@@ -424,6 +436,26 @@ def report(res: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _growth_fit(robots: dict[str, Any]) -> list[str]:
+    """Least-squares fit of the cost per robot-step c(n) = a + b n (a per-robot part and
+    a part per other robot, i.e. pairwise), and what it says about growth."""
+    ns = np.array([float(n) for n in robots])
+    us = np.array([r["us_per_robot_step"] for r in robots.values()])
+    if len(ns) < 3:
+        return []
+    b, a = np.polyfit(ns, us, 1)
+    worst = float(np.max(np.abs(a + b * ns - us) / us))
+    head = (f"Fit of the cost per robot-step c(n) = a + b n: a = {a:.2f} us, b = {1000 * b:.2f} ns per other "
+            f"robot; largest relative misfit {100 * worst:.0f}%.")
+    if b <= 0 or a <= 0:
+        return [head + " No pairwise growth is visible over this range."]
+    half = a / b
+    return [head + f" A step of one environment costs n (a + b n): linear while n << a / b = {half:,.0f}, "
+            f"quadratic beyond (the pairwise part then more than half). By the fit, 1,000 robots cost "
+            f"{a + b * 1000:.1f} us per robot-step ({a + b * 1000:.0f} ms per environment step) and 3,000 "
+            f"robots {a + b * 3000:.1f} us ({(a + b * 3000) * 3:.0f} ms)."]
+
+
 _IN_THE_WAY = [
     "- One environment (B = 1): a step is about 100 small numpy calls (two terrain lookups with their "
     "gradients, the Heun slope factor, pose, tilt and stability margin, eq. (2) targets, eq. (4), "
@@ -439,9 +471,12 @@ _IN_THE_WAY = [
     "- Batched (B = 1024): numpy runs each operation on one core; VMAS's torch uses both cores. The "
     "compiled eq. (4) pass and neighbour selection removed the two sequential parts; what is left is "
     "elementwise work over (B, n) and (B, n, n) arrays (terrain, pose, pairwise distances).",
-    "- 300 robots: eq. (4) over all pairs is O(n^2) sequential comparisons per step (compiled now); the "
-    "pairwise distances, collisions and Q are O(n^2) per step too. `swap_neighbours=k` makes eq. (4) "
-    "O(n k); a neighbour grid for the pairwise terms is the next step if that is not enough.",
+    "- 300 robots in one env: eq. (4) over all pairs is O(n^2) sequential comparisons per step by its "
+    "definition (compiled now). With numba the neighbour features, the collision term and Q(k) come from a "
+    "cell-grid neighbour search (about O(n k)), and `swap_neighbours=k` restricts eq. (4) to pairs found "
+    "the same way, so the whole step is near-linear. What remains is the PettingZoo API's per-agent "
+    "plumbing: under cProfile (2026-12-13) building the 300 info dicts of named terms took 0.9 ms of a "
+    "4.6 ms profiled step, the observation, reward and flag dicts another 0.45 ms.",
 ]
 
 

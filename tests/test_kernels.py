@@ -34,18 +34,43 @@ def test_swap_kernel_equals_numpy_routes(monkeypatch, n, b):
         np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start, neighbours=k), slow_k)
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("n,k", [(2, 1), (5, 4), (10, 4), (10, 9), (40, 6)])
-def test_nearest_kernel_is_a_stable_sort(dtype, n, k):
-    rng = np.random.default_rng(n + k)
-    d2 = rng.integers(0, 6, (30, n, n)).astype(dtype)  # many exact ties
-    idx = np.arange(n)
+def _all_pairs_nearest(pos, k):
+    """The numpy route: all n^2 offsets, a stable sort of each row."""
+    dx = pos[:, None, :, 0] - pos[:, :, None, 0]
+    dy = pos[:, None, :, 1] - pos[:, :, None, 1]
+    d2 = dx * dx + dy * dy
+    idx = np.arange(pos.shape[1])
     d2[:, idx, idx] = np.inf
-    want = np.argsort(d2, axis=-1, kind="stable")[..., :k]
-    np.testing.assert_array_equal(_kernels.nearest(d2, k), want)
+    order = np.argsort(d2, axis=-1, kind="stable")[..., :k]
+    return order, *(np.take_along_axis(a, order, axis=-1) for a in (dx, dy, d2))
+
+
+@pytest.mark.parametrize("layout", ["uniform", "cluster", "ties", "line", "tiny"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_neighbour_search_equals_all_pairs(layout, dtype):
+    rng = np.random.default_rng(sum(map(ord, layout)))
+    for n in (2, 3, 10, 32, 33, 90, 400):
+        b = 3
+        if layout == "uniform":
+            pos = rng.uniform(-100, 100, (b, n, 2))
+        elif layout == "cluster":  # a dense clump plus outliers: uneven cells
+            pos = np.concatenate([rng.normal(0, 0.5, (b, n - n // 4, 2)), rng.uniform(-90, 90, (b, n // 4, 2))], 1)
+        elif layout == "ties":  # integer grid points: many equal distances and duplicates
+            pos = np.round(rng.uniform(-4, 4, (b, n, 2)))
+        elif layout == "line":  # zero-area bounding box
+            pos = np.stack([np.linspace(-50, 50, n), np.full(n, 3.0)], -1)[None].repeat(b, 0)
+        else:
+            pos = rng.uniform(-1e-3, 1e-3, (b, n, 2))
+        pos = pos.astype(dtype)
+        for k in sorted({1, min(4, n - 1), n - 1}):
+            got = _kernels.nearest_from_positions(pos, k)
+            for g, w in zip(got, _all_pairs_nearest(pos, k), strict=True):
+                np.testing.assert_array_equal(g, w, err_msg=f"{layout} n={n} k={k}")
+                assert g.dtype == w.dtype
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"n_robots": 30, "formation": "grid", "n_neighbours": 5, "start_spread": 80.0},
+                                    {"n_robots": 60, "formation": "grid", "n_neighbours": 0, "start_spread": 40.0},
                                     {"task": "mission", "controlled": "followers", "swap_neighbours": 4}])
 def test_rollout_is_identical_with_and_without_kernels(monkeypatch, kwargs):
     def rollout():

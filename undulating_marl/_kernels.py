@@ -1,18 +1,20 @@
 """Compiled kernels for the sequential parts of the core, when numba is installed.
 
 Two parts of a step do not vectorise well in numpy: the eq. (4) swap pass (each swap
-changes the later comparisons, so it is a loop over pairs) and picking the k nearest
-neighbours of every robot (a sort of many short rows). With the optional extra
-``fast`` (``pip install "undulating_marl[fast]"``, i.e. numba) they run as compiled
-loops; without it the callers in :mod:`undulating_marl.formation` and
-:mod:`undulating_marl.world` take their numpy / Python routes.
+changes the later comparisons, so it is a loop over pairs) and finding every robot's k
+nearest neighbours (the numpy route builds all n^2 distances and sorts many short
+rows). With the optional extra ``fast`` (``pip install "undulating_marl[fast]"``, i.e.
+numba) they run as compiled loops, the neighbour search through a cell grid for more
+than 32 robots (about O(n k) instead of O(n^2)); the collision term and Q(k) then come
+from each robot's nearest neighbour. Without numba the callers in
+:mod:`undulating_marl.formation` and :mod:`undulating_marl.world` take their numpy /
+Python routes.
 
 The kernels give the same results as those routes, bit for bit: they do the same
 float64 (or float32) operations in the same order, numba compiles without fast-math
 (no reassociation, no fused multiply-add), and ``tests/test_kernels.py`` compares the
-two on random cases. The one documented difference: among neighbours at exactly the
-same distance, the kernel lists the lower index first, where ``np.argsort`` leaves the
-order unspecified.
+two on random cases (ties, duplicates, lines of robots) and whole rollouts. Among
+neighbours at exactly the same distance both list the lower index first.
 
 Set the environment variable ``UNDULATING_MARL_NO_NUMBA=1`` before import to use the
 numpy routes even where numba is installed (for comparison, or to skip compilation).
@@ -27,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "swap_pass", "swap_pass_pairs", "nearest"]
+__all__ = ["HAVE_NUMBA", "swap_pass", "swap_pass_pairs", "nearest_from_positions"]
 
 
 def _load() -> Any:
@@ -91,29 +93,133 @@ if _numba is not None:
                 asg[j] = x
 
     @_jit
-    def _nearest(d2: np.ndarray, k: int, out: np.ndarray) -> None:  # pragma: no cover
-        bsz, n, _ = d2.shape
-        best = np.empty(k, dtype=d2.dtype)
+    def _before(v: Any, j: int, w: Any, i: int) -> bool:  # pragma: no cover
+        """(v, j) < (w, i): by distance, then by index (a stable sort's order)."""
+        return v < w or (v == w and j < i)
+
+    @_jit
+    def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
+                  dk: np.ndarray) -> None:  # pragma: no cover
+        bsz, n, _ = pos.shape
+        best = np.empty(k, dtype=pos.dtype)
+        cell = np.empty(n, dtype=np.int64)
+        items = np.empty(n, dtype=np.int64)
         for b in range(bsz):
-            for i in range(n):
-                m = 0  # insertion into the k best so far, ascending; ties keep index order
-                for j in range(n):
-                    if j == i:
-                        continue
-                    v = d2[b, i, j]
-                    if m == k:
-                        if not v < best[k - 1]:
+            if n <= 32:  # few robots: all pairs, in index order
+                for i in range(n):
+                    xi, yi = pos[b, i, 0], pos[b, i, 1]
+                    m = 0
+                    for j in range(n):
+                        if j == i:
                             continue
-                        q = k - 1  # the worst kept one drops out
-                    else:
-                        q = m
-                        m += 1
-                    while q > 0 and v < best[q - 1]:
-                        best[q] = best[q - 1]
-                        out[b, i, q] = out[b, i, q - 1]
-                        q -= 1
-                    best[q] = v
-                    out[b, i, q] = j
+                        ddx = pos[b, j, 0] - xi
+                        ddy = pos[b, j, 1] - yi
+                        v = ddx * ddx + ddy * ddy
+                        if m == k:
+                            if not v < best[k - 1]:
+                                continue
+                            q = k - 1
+                        else:
+                            q = m
+                            m += 1
+                        while q > 0 and v < best[q - 1]:
+                            best[q] = best[q - 1]
+                            order[b, i, q] = order[b, i, q - 1]
+                            q -= 1
+                        best[q] = v
+                        order[b, i, q] = j
+                    for q in range(k):
+                        j = order[b, i, q]
+                        rx[b, i, q] = pos[b, j, 0] - xi
+                        ry[b, i, q] = pos[b, j, 1] - yi
+                        dk[b, i, q] = best[q]
+                continue
+            x0, x1 = np.float64(pos[b, 0, 0]), np.float64(pos[b, 0, 0])
+            y0, y1 = np.float64(pos[b, 0, 1]), np.float64(pos[b, 0, 1])
+            for i in range(1, n):
+                x0 = min(x0, np.float64(pos[b, i, 0]))
+                x1 = max(x1, np.float64(pos[b, i, 0]))
+                y0 = min(y0, np.float64(pos[b, i, 1]))
+                y1 = max(y1, np.float64(pos[b, i, 1]))
+            # square cells of side s, about one robot per cell over the bounding box
+            # (a long thin box gets cells of its length / n: still about one robot each)
+            s = max(np.sqrt((x1 - x0) * (y1 - y0) / n), max(x1 - x0, y1 - y0) / n, 1e-9)
+            gx = min(int((x1 - x0) / s) + 1, 4096)
+            gy = min(int((y1 - y0) / s) + 1, 4096)
+            start = np.zeros(gx * gy + 1, dtype=np.int64)
+            for i in range(n):
+                cx = min(int((np.float64(pos[b, i, 0]) - x0) / s), gx - 1)
+                cy = min(int((np.float64(pos[b, i, 1]) - y0) / s), gy - 1)
+                cell[i] = cy * gx + cx
+                start[cell[i] + 1] += 1
+            for c in range(gx * gy):
+                start[c + 1] += start[c]
+            fill = start[:-1].copy()
+            for i in range(n):
+                items[fill[cell[i]]] = i
+                fill[cell[i]] += 1
+            for i in range(n):
+                xi, yi = pos[b, i, 0], pos[b, i, 1]
+                cxi, cyi = cell[i] % gx, cell[i] // gx
+                m = 0
+                r = 0
+                while True:
+                    for cy in range(max(cyi - r, 0), min(cyi + r, gy - 1) + 1):
+                        # a ring's top and bottom rows whole, its inner rows' two end cells
+                        if cy == cyi - r or cy == cyi + r:
+                            lo, hi, step = max(cxi - r, 0), min(cxi + r, gx - 1), 1
+                        else:
+                            lo, hi, step = cxi - r, cxi + r, 2 * r
+                        for cx in range(lo, hi + 1, step):
+                            if cx < 0 or cx >= gx:
+                                continue
+                            c = cy * gx + cx
+                            for t in range(start[c], start[c + 1]):
+                                j = items[t]
+                                if j == i:
+                                    continue
+                                ddx = pos[b, j, 0] - xi
+                                ddy = pos[b, j, 1] - yi
+                                v = ddx * ddx + ddy * ddy
+                                if m == k:
+                                    if not _before(v, j, best[k - 1], order[b, i, k - 1]):
+                                        continue
+                                    q = k - 1
+                                else:
+                                    q = m
+                                    m += 1
+                                while q > 0 and _before(v, j, best[q - 1], order[b, i, q - 1]):
+                                    best[q] = best[q - 1]
+                                    order[b, i, q] = order[b, i, q - 1]
+                                    q -= 1
+                                best[q] = v
+                                order[b, i, q] = j
+                    if r >= max(cxi, gx - 1 - cxi, cyi, gy - 1 - cyi):
+                        break  # every cell scanned
+                    # Robots outside rings 0..r are at least r * s away; stop when the k-th
+                    # best is clearly nearer (the margin covers rounding of cells and d2).
+                    if m == k and np.float64(best[k - 1]) < (r * s) * (r * s) * (1.0 - 1e-4):
+                        break
+                    r += 1
+                for q in range(k):
+                    j = order[b, i, q]
+                    rx[b, i, q] = pos[b, j, 0] - xi
+                    ry[b, i, q] = pos[b, j, 1] - yi
+                    dk[b, i, q] = best[q]
+
+
+def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each robot's k nearest others from positions (B, n, 2): all pairs for n <= 32,
+    through a cell grid above (about O(n k) per environment instead of O(n^2)). Returns ``order`` (B, n, k) intp,
+    nearest first, ties by lower index, and the neighbours' ``x_j - x_i``, ``y_j - y_i``
+    and squared distance, each (B, n, k) in the dtype of ``pos``, computed exactly as
+    the all-pairs route computes them. Needs 1 <= k <= n - 1. Compiled route only."""
+    pos = np.ascontiguousarray(pos)
+    shape = pos.shape[:2] + (k,)
+    order = np.empty(shape, dtype=np.intp)
+    rx, ry, dk = (np.empty(shape, dtype=pos.dtype) for _ in range(3))
+    _knn_grid(pos, k, order, rx, ry, dk)
+    return order, rx, ry, dk
 
 
 def swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:
@@ -127,11 +233,3 @@ def swap_pass_pairs(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, pi: np.
     """The pass over the pairs (pi[p], pj[p]) of one environment, in place on ``asg``
     (n,) intp; ``pos``, ``slots`` (n, 2) float64. Compiled route only."""
     _swap_pass_pairs(pos, slots, asg, np.ascontiguousarray(pi, dtype=np.intp), np.ascontiguousarray(pj, dtype=np.intp))
-
-
-def nearest(d2: np.ndarray, k: int) -> np.ndarray:
-    """(B, n, k) indices of each robot's k nearest others by ``d2`` (B, n, n), nearest
-    first, ties by lower index; needs k <= n - 1. Compiled route only."""
-    out = np.empty(d2.shape[:2] + (k,), dtype=np.intp)
-    _nearest(np.ascontiguousarray(d2), k, out)
-    return out

@@ -282,20 +282,22 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
 
 def _neighbour_pairs(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Follower pairs (i, j), i < j, in lexicographic order, where j is among i's ``k``
-    nearest robots or i among j's."""
+    nearest robots or i among j's (nearest by ground distance, ties by lower index)."""
     n = len(pos)
-    gx = pos[:, None, 0] - pos[None, :, 0]
-    gy = pos[:, None, 1] - pos[None, :, 1]
-    gap = gx * gx + gy * gy
-    np.fill_diagonal(gap, np.inf)
-    near = np.argpartition(gap, k - 1, axis=1)[:, :k]
-    pair = np.zeros((n, n), dtype=bool)
-    pair[np.repeat(np.arange(n), k), near.ravel()] = True
-    pair |= pair.T
-    pair[0, :] = False  # the leader keeps slot 0
-    pair[:, 0] = False
-    i, j = np.nonzero(np.triu(pair, 1))
-    return i, j
+    if _kernels.HAVE_NUMBA:  # compiled neighbour search, O(n k) for many robots
+        near = _kernels.nearest_from_positions(pos[None], k)[0][0]
+    else:
+        gx = pos[:, None, 0] - pos[None, :, 0]
+        gy = pos[:, None, 1] - pos[None, :, 1]
+        gap = gx * gx + gy * gy
+        np.fill_diagonal(gap, np.inf)
+        near = np.argsort(gap, axis=1, kind="stable")[:, :k]
+    i = np.repeat(np.arange(n), k)
+    j = near.ravel()
+    codes = np.unique(np.minimum(i, j) * n + np.maximum(i, j))  # sorted: lexicographic
+    i, j = np.divmod(codes, n)
+    keep = i >= 1  # the leader keeps slot 0
+    return i[keep], j[keep]
 
 
 def _swap_pass_pairs(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, pi: np.ndarray,

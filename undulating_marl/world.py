@@ -188,6 +188,7 @@ class World:
         self.task: TaskState | None = None
         self.pose: Pose | None = None
         self._pair: np.ndarray | None = None
+        self._near: tuple[np.ndarray, ...] | None = None
         self._goals: np.ndarray | None = None
         self.steps = np.zeros(batch, dtype=np.int64)
         self.alive = np.ones((batch, self.n), dtype=bool)
@@ -278,6 +279,7 @@ class World:
         self.robots, self.task = robots, task
         self.pose = p if p is not None else pose(robots, self.robot_cfg)
         self._pair = None
+        self._near: tuple[np.ndarray, ...] | None = None
         self._goals: np.ndarray | None = None
 
     def goals(self) -> np.ndarray:
@@ -301,6 +303,31 @@ class World:
             d2[:, idx, idx] = np.inf
             self._pair = (dx, dy, d2)
         return self._pair
+
+    def _nearest_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(order, rx, ry, d2), each (B, n, K) with K = max(n_neighbours, 1) capped at
+        n - 1: every robot's K nearest others (nearest first, ties by lower index), their
+        offsets x_j - x_i, y_j - y_i and squared distances, the same numbers as
+        :meth:`_pairwise_parts` holds, from the compiled neighbour search (all pairs for
+        few robots, a cell grid for many). Cached per step. Compiled route only."""
+        if self._near is None:
+            assert self.robots is not None
+            k = min(max(self.config.n_neighbours, 1), self.n - 1)
+            self._near = _kernels.nearest_from_positions(self.robots.pos, k)
+        return self._near  # type: ignore[return-value]
+
+    def _collisions(self) -> np.ndarray:
+        """(B, n) bool: a robot within two body radii of another."""
+        thr = (2.0 * self.robot_cfg.body_radius) ** 2
+        if _kernels.HAVE_NUMBA:  # nearest other within the radius <=> any other
+            return self._nearest_parts()[3][..., 0] < thr
+        return (self._pairwise_parts()[2] < thr).any(-1)
+
+    def _min_d2(self) -> np.ndarray:
+        """(B,) smallest squared distance between two robots of each environment."""
+        if _kernels.HAVE_NUMBA:
+            return self._nearest_parts()[3][..., 0].min(axis=-1)
+        return self._pairwise_parts()[2].min(axis=(-2, -1))
 
     def pairwise(self) -> np.ndarray:
         """(B, n, n) inter-robot ground distances of the current state (diagonal inf)."""
@@ -335,7 +362,7 @@ class World:
         if self.config.topple == "terminate":
             toppled = toppled & ~robots.toppled
         done_now = (new_task.phase == DONE) & (task.phase != DONE)
-        collision = (self._pairwise_parts()[2] < (2.0 * self.robot_cfg.body_radius) ** 2).any(-1)
+        collision = self._collisions()
         # One fresh float32 block (terms, B, n) per step; each term is a row of it,
         # computed in the state's dtype and rounded once to float32 on the way in.
         block = np.empty((len(REWARD_TERMS), self.batch, self.n), dtype=np.float32)
@@ -419,19 +446,21 @@ class World:
         r = self.robots
         assert r is not None
         kk = min(k, self.n - 1)
-        dx, dy, pair = self._pairwise_parts()
-        if _kernels.HAVE_NUMBA:  # compiled selection (ties by lower index)
-            order = _kernels.nearest(pair, kk)
-        elif 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
-            part = np.argpartition(pair, kk - 1, axis=-1)[..., :kk]
-            near = np.take_along_axis(pair, part, axis=-1)
-            order = np.take_along_axis(part, np.argsort(near, axis=-1, kind="stable"), axis=-1)
+        if _kernels.HAVE_NUMBA:  # compiled search, ties by lower index
+            _, rx, ry, _ = self._nearest_parts()
+            rx, ry = rx[..., :kk], ry[..., :kk]
         else:
-            order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
-        # gather from the flat (B * n, n) rows: quicker than take_along_axis
-        flat = order.reshape(-1, kk) + (np.arange(self.batch * self.n) * self.n)[:, None]
-        rx = dx.reshape(-1)[flat].reshape(order.shape)
-        ry = dy.reshape(-1)[flat].reshape(order.shape)
+            dx, dy, pair = self._pairwise_parts()
+            if 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
+                part = np.argpartition(pair, kk - 1, axis=-1)[..., :kk]
+                near = np.take_along_axis(pair, part, axis=-1)
+                order = np.take_along_axis(part, np.argsort(near, axis=-1, kind="stable"), axis=-1)
+            else:
+                order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
+            # gather from the flat (B * n, n) rows: quicker than take_along_axis
+            flat = order.reshape(-1, kk) + (np.arange(self.batch * self.n) * self.n)[:, None]
+            rx = dx.reshape(-1)[flat].reshape(order.shape)
+            ry = dy.reshape(-1)[flat].reshape(order.shape)
         c, sn = c[..., None], sn[..., None]
         inv_s = 1.0 / self.config.obs_scale
         out[..., 0:3 * kk:3] = np.tanh((rx * c + ry * sn) * inv_s)
@@ -479,7 +508,7 @@ class World:
         assert self.robots is not None and self.task is not None
         return {
             "P": self.task.distances.sum(-1).astype(np.float64),
-            "Q": np.sqrt(self._pairwise_parts()[2].min(axis=(-2, -1))).astype(np.float64),
+            "Q": np.sqrt(self._min_d2()).astype(np.float64),
             "phase": self.task.phase.astype(np.float64),
             "waypoint": self.task.waypoint.astype(np.float64),
         }

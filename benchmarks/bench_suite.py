@@ -468,9 +468,10 @@ _IN_THE_WAY = [
     "compiled kernels for eq. (4) and the neighbours (a few per cent at B = 1). Not done: compiling the "
     "physics itself, because numba's float32 sin/cos/asin are not bit-identical to numpy's, so results "
     "would depend on whether numba is installed.",
-    "- Batched (B = 1024): numpy runs each operation on one core; VMAS's torch uses both cores. The "
-    "compiled eq. (4) pass and neighbour selection removed the two sequential parts; what is left is "
-    "elementwise work over (B, n) and (B, n, n) arrays (terrain, pose, pairwise distances).",
+    "- Batched (B = 1024, the 2 M absolute target; the 1.5x VMAS one is met): numpy runs each operation "
+    "on one core, VMAS's torch uses both. The compiled eq. (4) pass and neighbour search removed the "
+    "sequential and the (B, n, n) parts; what is left is elementwise work over (B, n) arrays (terrain "
+    "with its gradient twice per step, pose, observations, terms).",
     "- 300 robots in one env: eq. (4) over all pairs is O(n^2) sequential comparisons per step by its "
     "definition (compiled now). With numba the neighbour features, the collision term and Q(k) come from a "
     "cell-grid neighbour search (about O(n k)), and `swap_neighbours=k` restricts eq. (4) to pairs found "

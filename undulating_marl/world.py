@@ -291,8 +291,9 @@ class World:
 
     def _pairwise_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(dx, dy, d2), each (B, n, n): x_j - x_i, y_j - y_i and the squared distance
-        (diagonal inf) of the current state, computed once per step and shared by the
-        collision term, Q and the neighbour features."""
+        (diagonal inf) of the current state, computed once per step when needed: by
+        :meth:`pairwise`, and without numba by the collision term, Q and the neighbour
+        features (with numba they use :meth:`_nearest_parts`)."""
         if self._pair is None:
             assert self.robots is not None
             pos = self.robots.pos

@@ -101,7 +101,8 @@ if _numba is not None:
     def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
                   dk: np.ndarray) -> None:  # pragma: no cover
         bsz, n, _ = pos.shape
-        best = np.empty(k, dtype=pos.dtype)
+        best = np.empty(k, dtype=pos.dtype)  # the k best so far, ascending, and their indices
+        bi = np.empty(k, dtype=np.int64)
         cell = np.empty(n, dtype=np.int64)
         items = np.empty(n, dtype=np.int64)
         for b in range(bsz):
@@ -124,12 +125,13 @@ if _numba is not None:
                             m += 1
                         while q > 0 and v < best[q - 1]:
                             best[q] = best[q - 1]
-                            order[b, i, q] = order[b, i, q - 1]
+                            bi[q] = bi[q - 1]
                             q -= 1
                         best[q] = v
-                        order[b, i, q] = j
+                        bi[q] = j
                     for q in range(k):
-                        j = order[b, i, q]
+                        j = bi[q]
+                        order[b, i, q] = j
                         rx[b, i, q] = pos[b, j, 0] - xi
                         ry[b, i, q] = pos[b, j, 1] - yi
                         dk[b, i, q] = best[q]
@@ -182,18 +184,18 @@ if _numba is not None:
                                 ddy = pos[b, j, 1] - yi
                                 v = ddx * ddx + ddy * ddy
                                 if m == k:
-                                    if not _before(v, j, best[k - 1], order[b, i, k - 1]):
+                                    if not _before(v, j, best[k - 1], bi[k - 1]):
                                         continue
                                     q = k - 1
                                 else:
                                     q = m
                                     m += 1
-                                while q > 0 and _before(v, j, best[q - 1], order[b, i, q - 1]):
+                                while q > 0 and _before(v, j, best[q - 1], bi[q - 1]):
                                     best[q] = best[q - 1]
-                                    order[b, i, q] = order[b, i, q - 1]
+                                    bi[q] = bi[q - 1]
                                     q -= 1
                                 best[q] = v
-                                order[b, i, q] = j
+                                bi[q] = j
                     if r >= max(cxi, gx - 1 - cxi, cyi, gy - 1 - cyi):
                         break  # every cell scanned
                     # Robots outside rings 0..r are at least r * s away; stop when the k-th
@@ -202,7 +204,8 @@ if _numba is not None:
                         break
                     r += 1
                 for q in range(k):
-                    j = order[b, i, q]
+                    j = bi[q]
+                    order[b, i, q] = j
                     rx[b, i, q] = pos[b, j, 0] - xi
                     ry[b, i, q] = pos[b, j, 1] - yi
                     dk[b, i, q] = best[q]

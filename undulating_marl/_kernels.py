@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "swap_pass", "swap_pass_pairs", "nearest_from_positions"]
+__all__ = ["HAVE_NUMBA", "swap_pass", "swap_pass_near", "nearest_from_positions"]
 
 
 def _load() -> Any:
@@ -74,23 +74,34 @@ if _numba is not None:
                         asg[b, j] = ai
 
     @_jit
-    def _swap_pass_pairs(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, pi: np.ndarray,
-                         pj: np.ndarray) -> None:  # pragma: no cover
-        for p in range(pi.shape[0]):
-            i = pi[p]
-            j = pj[p]
-            x = asg[i]
-            y = asg[j]
-            xi, yi = pos[i, 0], pos[i, 1]
-            xj, yj = pos[j, 0], pos[j, 1]
-            ux, uy = slots[x, 0], slots[x, 1]
-            vx, vy = slots[y, 0], slots[y, 1]
-            if (np.sqrt((xi - vx) * (xi - vx) + (yi - vy) * (yi - vy))
-                    + np.sqrt((xj - ux) * (xj - ux) + (yj - uy) * (yj - uy))
-                    < np.sqrt((xi - ux) * (xi - ux) + (yi - uy) * (yi - uy))
-                    + np.sqrt((xj - vx) * (xj - vx) + (yj - vy) * (yj - vy))):
-                asg[i] = y
-                asg[j] = x
+    def _swap_pair(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, i: int, j: int) -> None:  # pragma: no cover
+        """Eq. (4) for one pair of one environment, in place (float64, as in formation.py)."""
+        x = asg[i]
+        y = asg[j]
+        xi, yi = pos[i, 0], pos[i, 1]
+        xj, yj = pos[j, 0], pos[j, 1]
+        ux, uy = slots[x, 0], slots[x, 1]
+        vx, vy = slots[y, 0], slots[y, 1]
+        if (np.sqrt((xi - vx) * (xi - vx) + (yi - vy) * (yi - vy))
+                + np.sqrt((xj - ux) * (xj - ux) + (yj - uy) * (yj - uy))
+                < np.sqrt((xi - ux) * (xi - ux) + (yi - uy) * (yi - uy))
+                + np.sqrt((xj - vx) * (xj - vx) + (yj - vy) * (yj - vy))):
+            asg[i] = y
+            asg[j] = x
+
+    @_jit
+    def _swap_pass_codes(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, codes: np.ndarray,
+                         n: int) -> None:  # pragma: no cover
+        for b in range(codes.shape[0]):
+            prev = -1
+            for p in range(codes.shape[1]):
+                c = codes[b, p]
+                if c == prev:  # sorted codes i * n + j: each pair once, in order
+                    continue
+                prev = c
+                i = c // n
+                if i >= 1:  # the leader keeps slot 0
+                    _swap_pair(pos[b], slots[b], asg[b], i, c % n)
 
     @_jit
     def _before(v: Any, j: int, w: Any, i: int) -> bool:  # pragma: no cover
@@ -231,8 +242,15 @@ def swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:
     _swap_pass(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(slots, dtype=np.float64), asg)
 
 
-def swap_pass_pairs(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, pi: np.ndarray,
-                    pj: np.ndarray) -> None:
-    """The pass over the pairs (pi[p], pj[p]) of one environment, in place on ``asg``
-    (n,) intp; ``pos``, ``slots`` (n, 2) float64. Compiled route only."""
-    _swap_pass_pairs(pos, slots, asg, np.ascontiguousarray(pi, dtype=np.intp), np.ascontiguousarray(pj, dtype=np.intp))
+def swap_pass_near(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, k: int) -> None:
+    """The eq. (4) pass over the pairs (i, j), i < j, where j is among i's k nearest or i
+    among j's (as ``formation._neighbour_pairs``), for all environments at once, in
+    place on ``asg`` (B, n) intp; ``pos``, ``slots`` (B, n, 2) float64. Needs
+    1 <= k <= n - 1. Compiled route only."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    slots = np.ascontiguousarray(slots, dtype=np.float64)
+    order = nearest_from_positions(pos, k)[0]
+    bsz, n, _ = order.shape
+    me = np.arange(n)[:, None]
+    codes = np.sort((np.minimum(me, order) * n + np.maximum(me, order)).reshape(bsz, -1), axis=1)
+    _swap_pass_codes(pos, slots, asg, codes, n)

@@ -225,7 +225,9 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     nearest (by ground distance), in the same order: O(n k) instead of O(n^2), for
     swarms of hundreds. With k >= n - 1 it is the full pass.
 
-    With numba installed (extra ``fast``) the pass runs compiled, with the same result.
+    With numba installed (extra ``fast``) both passes run compiled, over all
+    environments in one call, with the same result (the k-nearest pairs then come from
+    the cell-grid neighbour search).
     """
     asg = np.array(assignment, dtype=np.intp, copy=True)
     n = asg.shape[-1]
@@ -234,12 +236,12 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     pos64 = np.asarray(pos, dtype=np.float64)
     slots64 = np.asarray(slots, dtype=np.float64)
     if 0 < neighbours < n - 1:
+        if _kernels.HAVE_NUMBA:  # every environment in one compiled call
+            _kernels.swap_pass_near(pos64, slots64, asg, neighbours)
+            return asg
         for b in range(asg.shape[0]):
             pi, pj = _neighbour_pairs(pos64[b], neighbours)
-            if _kernels.HAVE_NUMBA:
-                _kernels.swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
-            else:
-                asg[b] = _swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
+            asg[b] = _swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
         return asg
     if _kernels.HAVE_NUMBA:  # the same pass, compiled (see undulating_marl._kernels)
         _kernels.swap_pass(pos64, slots64, asg)
@@ -284,14 +286,11 @@ def _neighbour_pairs(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Follower pairs (i, j), i < j, in lexicographic order, where j is among i's ``k``
     nearest robots or i among j's (nearest by ground distance, ties by lower index)."""
     n = len(pos)
-    if _kernels.HAVE_NUMBA:  # compiled neighbour search, O(n k) for many robots
-        near = _kernels.nearest_from_positions(pos[None], k)[0][0]
-    else:
-        gx = pos[:, None, 0] - pos[None, :, 0]
-        gy = pos[:, None, 1] - pos[None, :, 1]
-        gap = gx * gx + gy * gy
-        np.fill_diagonal(gap, np.inf)
-        near = np.argsort(gap, axis=1, kind="stable")[:, :k]
+    gx = pos[:, None, 0] - pos[None, :, 0]
+    gy = pos[:, None, 1] - pos[None, :, 1]
+    gap = gx * gx + gy * gy
+    np.fill_diagonal(gap, np.inf)
+    near = np.argsort(gap, axis=1, kind="stable")[:, :k]
     i = np.repeat(np.arange(n), k)
     j = near.ravel()
     codes = np.unique(np.minimum(i, j) * n + np.maximum(i, j))  # sorted: lexicographic

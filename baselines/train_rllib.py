@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
                        "versions": {"ray": ray.__version__, "gymnasium": gymnasium.__version__,
                                     "undulating_marl": undulating_marl.__version__},
                        "command": " ".join(sys.argv)}, f, indent=2)
-        algo = config.build_algo()
+        algo = um_rllib.build_algo(config, os.path.join(args.out, "ray_logs"))
         meta = {"mapping": args.mapping, "env_settings": settings}
         progress = open(os.path.join(args.out, "progress.csv"), "w")
         progress.write("iteration,env_steps,seconds,env_steps_per_s,agent_steps_per_s,mean_return\n")

@@ -13,6 +13,8 @@ pytest.importorskip("ray.rllib")
 import undulating_marl as um  # noqa: E402
 from undulating_marl import rllib as um_rllib  # noqa: E402
 
+REAL_HOME = os.path.expanduser("~")  # read before any test points HOME elsewhere
+
 
 def _ray_listeners() -> list[str]:
     out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, check=True).stdout.splitlines()
@@ -34,8 +36,13 @@ def test_one_ppo_iteration_on_loopback_only_ray(local_ray):
     tmp, session = local_ray
     config = um_rllib.ppo_config({"max_cycles": 30, "controlled": "followers"}, num_env_runners=1,
                                  train_batch_size=300, minibatch_size=150, num_epochs=1)
-    algo = config.build_algo()
+    results_home = os.path.join(REAL_HOME, "ray_results")
+    before = set(os.listdir(results_home)) if os.path.isdir(results_home) else set()
+    algo = um_rllib.build_algo(config, str(tmp / "logs"))
     res = algo.train()
+    after = set(os.listdir(results_home)) if os.path.isdir(results_home) else set()
+    assert after == before, f"Ray wrote to {results_home}: {sorted(after - before)}"
+    assert os.listdir(tmp / "logs"), "the algorithm's log folder should be under the test's folder"
     assert res["env_runners"]["num_env_steps_sampled"] >= 300
     listeners = _ray_listeners()
     assert listeners, "expected Ray's processes to listen somewhere"

@@ -2,7 +2,7 @@
 
     from undulating_marl import rllib as um_rllib
     um_rllib.init_ray()                                   # local, loopback only
-    algo = um_rllib.ppo_config({"max_cycles": 300}, mapping="shared").build_algo()
+    algo = um_rllib.build_algo(um_rllib.ppo_config({"max_cycles": 300}, mapping="shared"), "runs/rllib/logs")
     algo.train()
 
 The env goes through RLlib's own wrapper, ``ray.rllib.env.wrappers.pettingzoo_env.
@@ -18,7 +18,8 @@ their own.
 Ray is started on loopback only by :func:`init_ray` (every port on 127.0.0.1, no
 dashboard) with its session files under ``temp_dir``; give ``address`` (or set
 ``RAY_ADDRESS``) to join an existing cluster instead. Ray 2.60 also writes an auth token
-to ``~/.ray/``: point ``HOME`` elsewhere to keep it out of your home folder.
+to ``~/.ray/``: point ``HOME`` elsewhere to keep it out of your home folder. Build the
+algorithm with :func:`build_algo` to keep its log folder out of ``~/ray_results``.
 
 Needs the ``rllib`` extra: ``pip install torch==2.13.0`` first on CPU machines, then
 ``pip install 'undulating_marl[rllib]'`` (``ray[rllib]`` 2.60 pins gymnasium 1.2.2; the
@@ -40,7 +41,7 @@ except ImportError as exc:  # pragma: no cover - depends on the install
     raise ImportError("undulating_marl.rllib needs Ray RLlib: pip install torch==2.13.0 && "
                       "pip install 'undulating_marl[rllib]'") from exc
 
-__all__ = ["ENV_NAME", "MAPPINGS", "register", "init_ray", "policy_mapping", "ppo_config", "RLlibPolicy"]
+__all__ = ["ENV_NAME", "MAPPINGS", "register", "init_ray", "policy_mapping", "ppo_config", "build_algo", "RLlibPolicy"]
 
 ENV_NAME = "undulating_formation"
 MAPPINGS = ("shared", "leader_followers")
@@ -125,6 +126,25 @@ def ppo_config(settings: dict[str, Any], mapping: str = "shared", num_env_runner
                   num_epochs=num_epochs, lr=lr, gamma=gamma)
         .debugging(seed=seed)
     )
+
+
+def build_algo(config: Any, logdir: str) -> Any:
+    """``config.build_algo()`` with the algorithm's log folder under ``logdir``.
+
+    A Ray Tune ``Trainable`` built outside Tune makes its log folder in
+    ``~/ray_results`` (a path fixed when Ray is imported, so pointing ``HOME`` elsewhere
+    later does not move it); this builds it under ``logdir`` instead, so nothing is
+    written to the user's home.
+    """
+    from ray.tune.trainable import trainable as tune_trainable
+
+    os.makedirs(logdir, exist_ok=True)
+    before = tune_trainable.DEFAULT_STORAGE_PATH
+    tune_trainable.DEFAULT_STORAGE_PATH = os.path.abspath(logdir)
+    try:
+        return config.build_algo()
+    finally:
+        tune_trainable.DEFAULT_STORAGE_PATH = before
 
 
 class RLlibPolicy:

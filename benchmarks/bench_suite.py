@@ -457,17 +457,18 @@ def _growth_fit(robots: dict[str, Any]) -> list[str]:
 
 
 _IN_THE_WAY = [
-    "- One environment (B = 1): a step is about 100 small numpy calls (two terrain lookups with their "
-    "gradients, the Heun slope factor, pose, tilt and stability margin, eq. (2) targets, eq. (4), "
-    "observations with the nearest neighbours, seven reward terms, the info dicts). Each costs a few "
-    "microseconds of call overhead whatever the array size, so the step is bounded by the number of "
-    "calls, not by arithmetic. Measured on the AMD machine of 2026-12-13 (930 us per step): the "
-    "physics step with its pose 345 us, observations 145, eq. (2) + (4) + phases 79, infos 41, action "
-    "checks 25, the rest (terms, flags, goals) about 300. Tried: the "
-    "pose once per step, shared pairwise distances, lists for eq. (4), one block for the reward terms, "
-    "compiled kernels for eq. (4) and the neighbours (a few per cent at B = 1). Not done: compiling the "
-    "physics itself, because numba's float32 sin/cos/asin are not bit-identical to numpy's, so results "
-    "would depend on whether numba is installed.",
+    "- One environment (B = 1, the 5,000 absolute target; the 8x mpe2 one is met): with the `fast` extra "
+    "the robot step and pose, the hills terrain, the observations, the reward terms, the reward and the "
+    "flags are compiled kernels with numpy's own ufuncs for every sin, cos, exp, arcsin, arctan and tanh "
+    "in between (bit-identical to the numpy routes; before them a step was about 100 numpy calls, 930 us "
+    "on the AMD machine). Measured there on 2026-12-13 after them (timeit medians, 445 us per step): the "
+    "physics step with its pose and two hills lookups 82 us, eq. (2) targets + eq. (4) + phases "
+    "(`task.update_task`, still numpy: the targets are a float32 matmul, which BLAS may round with fused "
+    "multiply-adds that a kernel could not match) 81 us, the PettingZoo info dicts 46 us, the observation "
+    "dict 24 us, the action check 20 us, the rest (goals, collisions, the reward and flag dicts, "
+    "dataclass construction) about 190 us. Not done: compiling the transcendental functions too, because "
+    "numba's float32 sin/cos/exp/tanh (the C library's) differ from numpy's SIMD ones in the last bit for "
+    "15-40% of inputs, so results would then depend on whether numba is installed.",
     "- Batched (B = 1024, the 2 M absolute target; the 1.5x VMAS one is met): numpy runs each operation "
     "on one core, VMAS's torch uses both. The compiled eq. (4) pass and neighbour search removed the "
     "sequential and the (B, n, n) parts; what is left is elementwise work over (B, n) arrays (terrain "

@@ -16,6 +16,10 @@ float64 (or float32) operations in the same order, numba compiles without fast-m
 two on random cases (ties, duplicates, lines of robots) and whole rollouts. Among
 neighbours at exactly the same distance both list the lower index first.
 
+The robot step, its pose, the hills terrain, the observations and the reward terms
+have compiled routes of their own in :mod:`undulating_marl._step_kernels`, under the
+same switch and the same bit-for-bit rule.
+
 Set the environment variable ``UNDULATING_MARL_NO_NUMBA=1`` before import to use the
 numpy routes even where numba is installed (for comparison, or to skip compilation).
 Compiled code is cached on disk next to this file, so only the first import on a

@@ -125,6 +125,16 @@ class FormationEnv(RenderMixin, ParallelEnv):
     def _check_actions(self, actions: Any) -> np.ndarray:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        if self.config.action_type == "continuous" and list(actions) == self.agents:
+            # the usual case, one action per live agent in agent order: one array op
+            try:
+                arr = np.asarray(list(actions.values()), dtype=np.float64)
+            except (TypeError, ValueError):
+                arr = None
+            if arr is not None and arr.shape == (len(self.agents), 2) and np.isfinite(arr).all():
+                out = np.zeros((1, self.config.n_robots, 2), dtype=np.float32)
+                out[0, self._live_index()] = arr
+                return out
         unknown = [a for a in actions if a not in self._index]
         if unknown:
             raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")

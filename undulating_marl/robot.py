@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl import _kernels, _step_kernels
 from undulating_marl._validation import (
     check_bool,
     check_choice,
@@ -310,7 +311,14 @@ def step_with_pose(
     active: np.ndarray | None = None,
 ) -> tuple[RobotState, Pose]:
     """:func:`step`, also returning the :func:`pose` of the new state (computed once,
-    since the topple check needs it anyway)."""
+    since the topple check needs it anyway).
+
+    With numba installed this runs as compiled kernels (:mod:`undulating_marl._step_kernels`)
+    with the same result, bit for bit; the numpy code below is the reference."""
+    if _kernels.HAVE_NUMBA:
+        fast = _step_kernels.step_with_pose(state, v, omega, terrain, robot, sim, active)
+        if fast is not None:
+            return fast  # type: ignore[no-any-return]
     dt = state.psi.dtype
     shape = state.psi.shape
     v = np.asarray(v, dtype=dt)

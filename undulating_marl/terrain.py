@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl import _kernels, _step_kernels
 from undulating_marl._validation import (
     check_array,
     check_int,
@@ -256,21 +257,29 @@ class GaussianHillsTerrain(Terrain):
         return cls(centers=centers, heights=heights, widths=widths, bounds=b)
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        x, y = _prepare(x, y)
+        if not (type(x) is np.ndarray and type(y) is np.ndarray and x.dtype == y.dtype
+                and x.dtype.kind == "f" and x.shape == y.shape):  # else what _prepare does
+            x, y = _prepare(x, y)
         dt = x.dtype
         cache = self.__dict__.setdefault("_cast", {})
         if dt not in cache:  # parameters in the query's dtype, made once per dtype
             inv2s2 = 0.5 / self.widths**2
             cache[dt] = (self.centers[:, 0].astype(dt), self.centers[:, 1].astype(dt),
-                         self.heights.astype(dt), (-inv2s2).astype(dt), (-2.0 * inv2s2).astype(dt))
-        cx, cy, amp, neg_inv, k_mul = cache[dt]
+                         self.heights.astype(dt), (-inv2s2).astype(dt), (-2.0 * inv2s2).astype(dt),
+                         np.array([self.base, 0.0], dtype=dt))
+        cx, cy, amp, neg_inv, k_mul, base2 = cache[dt]
         shape = x.shape
         x, y = x.reshape(-1), y.reshape(-1)
+        if _kernels.HAVE_NUMBA:  # the same operations, compiled (see _step_kernels)
+            h, hx, hy = _step_kernels.hills_evaluate(np.ascontiguousarray(x), np.ascontiguousarray(y),
+                                                     cx, cy, amp, neg_inv, k_mul, base2)
+            return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
         # g_i = a_i exp(-r_i^2 / (2 s_i^2)); d g_i / dx = -2 g_i dx_i inv_i = g_i k_i dx_i.
         # Two routes with the same operations in the same order (so bit-identical
         # results whatever the batch size): one array op over all hills for few points,
-        # a loop over hills with in-place updates for many (no big temporaries).
-        if x.size < 2048:
+        # a loop over hills with in-place updates for many (no big temporaries) and for
+        # one point (numpy would sum a (K, 1) array pairwise, not in hill order).
+        if 1 < x.size < 2048:
             dx = x[None, :] - cx[:, None]
             dy = y[None, :] - cy[:, None]
             g = np.exp((dx * dx + dy * dy) * neg_inv[:, None]) * amp[:, None]

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl import _kernels
+from undulating_marl import _kernels, _step_kernels
 from undulating_marl._validation import (
     check_bool,
     check_choice,
@@ -358,6 +358,15 @@ class World:
         d = goals_before - new.pos
         dist_after = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
         self._set_state(new, new_task, p)
+        if _kernels.HAVE_NUMBA and len(REWARD_TERMS) == 7:  # the same numbers, compiled
+            block = _step_kernels.reward_terms(
+                goals_before, robots.pos, new.pos, new_task.distances, p, robots.toppled,
+                self.config.topple == "terminate", new_task.phase, task.phase, DONE, self._collisions(),
+                effort, self.alive)
+            terms = dict(zip(REWARD_TERMS, block, strict=True))
+            self._terms_block = block
+            self.last_terms = terms
+            return terms
         alive = self.alive.astype(np.float32) if not self.alive.all() else np.float32(1.0)
         toppled = p.margin < 0
         if self.config.topple == "terminate":
@@ -384,11 +393,22 @@ class World:
         return terms
 
     def rewards(self, terms: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(B, n) weighted sum of ``terms`` with the config's weights."""
+        if (_kernels.HAVE_NUMBA and terms is self.last_terms and self._terms_block is not None
+                and tuple(self.weights) == REWARD_TERMS):
+            # float32 weights: numpy rounds a Python float so against a float32 term
+            w = np.array(list(self.weights.values()), dtype=np.float32)
+            return _step_kernels.combine(self._terms_block, w)
         return combine(terms, self.weights)
 
     def done_flags(self) -> tuple[np.ndarray, np.ndarray]:
         """(terminated, truncated), each (B, n) bool, for robots alive before this step."""
         assert self.robots is not None and self.task is not None
+        if _kernels.HAVE_NUMBA:
+            return _step_kernels.done_flags(
+                self.task.phase, DONE, self.robots.toppled, self.robots.out_of_bounds,
+                self.config.topple == "terminate", self.sim.boundary == "terminate", self.steps,
+                self.config.max_cycles)
         term = np.broadcast_to((self.task.phase == DONE)[:, None], (self.batch, self.n))
         if self.config.topple == "terminate":
             term = term | self.robots.toppled
@@ -403,6 +423,8 @@ class World:
         """(B, n, obs_size) float32, laid out as in the module docstring. A new array
         on every call."""
         assert self.robots is not None and self.task is not None
+        if _kernels.HAVE_NUMBA:  # the same numbers from compiled kernels (_step_kernels)
+            return _step_kernels.observations(self)
         r, cfg, rc, p = self.robots, self.config, self.robot_cfg, self.pose
         inv_s = 1.0 / cfg.obs_scale
         out = np.empty((self.batch, self.n, cfg.obs_size), dtype=np.float32)

@@ -7,7 +7,7 @@ import pytest
 from pettingzoo.test import max_cycles_test
 
 import undulating_marl as um
-from undulating_marl import formation_v0
+from undulating_marl import formation_v1
 from undulating_marl.checks import run_checks
 from undulating_marl.policies import RandomPolicy, ScriptedPolicy
 from undulating_marl.rewards import REWARD_TERMS
@@ -45,9 +45,12 @@ def test_full_battery_on_wrapper(name):
     report = run_checks(lambda **kw: WRAPPERS[name](um.parallel_env(**kw)), steps=3_000)
     report.raise_if_failed()
 
+#: A field steep enough that robots topple within a few dozen steps (stable starts exist).
+STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 35.0}}
+
 
 def test_max_cycles_on_the_module():
-    max_cycles_test(formation_v0)
+    max_cycles_test(formation_v1)
 
 
 def _rollout(env, policy, steps, seed):
@@ -75,11 +78,10 @@ def test_500_step_rollout_is_bit_identical():
 
 
 def test_random_steps_on_steep_field_stay_in_space():
-    env = um.parallel_env(terrain="hills", terrain_params={"heights": (25.0, -20.0, 30.0)},
-                          max_cycles=400, heightmap_patch=3, topple="penalty")
+    env = um.parallel_env(**STEEP, max_cycles=400, heightmap_patch=3, topple="penalty")
     pol = RandomPolicy(env, seed=0)
     obs, _ = env.reset(seed=0)
-    space = env.observation_space("robot_0")
+    space = env.observation_space("robot_1")
     seen_tilt = 0.0
     for _ in range(20_000 // env.config.n_robots):
         if not env.agents:

@@ -24,7 +24,7 @@ def test_registered_and_passes_gymnasium_and_sb3_checkers_without_warnings(setti
 
 
 def test_episode_flags_reward_and_truncation():
-    env = CentralisedFormationEnv(max_cycles=4, n_robots=4, formation="wedge")
+    env = CentralisedFormationEnv(max_cycles=4, n_robots=4, formation="wedge", controlled="all")
     obs, info = env.reset(seed=0)
     assert obs.shape == (4 * env.config.obs_size,) and env.observation_space.contains(obs)
     assert set(info["reward_terms"]) == set(um.world.REWARD_TERMS)
@@ -41,7 +41,7 @@ def test_episode_flags_reward_and_truncation():
 
     pol = ScriptedPolicy(um.parallel_env(), "paper_no_tilt")
     for _ in range(400):
-        a = pol.act_batch(env.world)[0].reshape(-1)
+        a = pol.act_batch(env.world)[0][env.cols].reshape(-1)
         obs, rew, term, trunc, info = env.step(a)
         if term or trunc:
             break
@@ -49,7 +49,7 @@ def test_episode_flags_reward_and_truncation():
 
 
 def test_reset_seeding_and_bad_actions():
-    a, b = CentralisedFormationEnv(), CentralisedFormationEnv()
+    a, b = CentralisedFormationEnv(controlled="all"), CentralisedFormationEnv(controlled="all")
     np.testing.assert_array_equal(a.reset(seed=3)[0], b.reset(seed=3)[0])
     assert not np.array_equal(a.reset()[0], a.reset(seed=3)[0])
     with pytest.raises(ValueError, match="shape"):

@@ -37,7 +37,7 @@ def test_task_completion_is_termination_not_truncation():
     env.reset()
     pol = ScriptedPolicy(um.parallel_env(), "paper_no_tilt")
     for _ in range(400):
-        acts = pol.act_batch(env.vec.world).reshape(-1, 2)
+        acts = pol.act_batch(env.vec.world)[:, env.cols].reshape(-1, 2)
         env.step_async(acts)
         _, _, dones, infos = env.step_wait()
         if dones.any():
@@ -60,7 +60,7 @@ def test_ppo_seed_makes_training_reproducible():
 
 def test_supersuit_converters_still_work():
     ss = pytest.importorskip("supersuit")
-    env = um.parallel_env(max_cycles=8, n_robots=4, formation="wedge")
+    env = um.parallel_env(max_cycles=8, n_robots=4, formation="wedge", controlled="all")
     vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 2, num_cpus=0,
                                 base_class="stable_baselines3")
     obs = vec.reset()

@@ -17,7 +17,7 @@ warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
 
 
 def test_check_env_specs_and_collect_a_few_hundred_frames():
-    env = make_torchrl_env(max_cycles=60)
+    env = make_torchrl_env(max_cycles=60, controlled="all")
     check_env_specs(env)
     assert env.group_map == {"robots": [f"robot_{i}" for i in range(10)]}
     frames = 0
@@ -31,10 +31,11 @@ def test_check_env_specs_and_collect_a_few_hundred_frames():
 
 
 def test_toppling_robots_are_masked():
-    env = make_torchrl_env(max_cycles=80, terrain="slope", terrain_params={"slope_x": 0.9}, topple="terminate")
+    env = make_torchrl_env(max_cycles=80, terrain="procedural", terrain_params={"seed": 3, "steepness": 35.0},
+                           topple="terminate")
     td = env.rollout(60, break_when_any_done=False)
     mask = td["next", "robots", "mask"]
-    assert (~mask).any(), "some robots should have toppled on a 42 degree slope"
+    assert (~mask).any(), "some robots should have toppled on a field this steep"
     assert np.isfinite(td["next", "robots", "observation"].numpy()).all()
 
 

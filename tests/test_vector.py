@@ -9,8 +9,8 @@ from undulating_marl.vector import FormationVecEnv
 
 
 def test_env_zero_of_the_batch_matches_the_parallel_env():
-    vec = FormationVecEnv(8, max_cycles=40)
-    env = um.parallel_env(max_cycles=40)
+    vec = FormationVecEnv(8, max_cycles=40, controlled="all")
+    env = um.parallel_env(max_cycles=40, controlled="all")
     vobs, _ = vec.reset(seed=5)
     obs, _ = env.reset(seed=5)
     rng = np.random.default_rng(0)
@@ -40,8 +40,8 @@ def test_autoreset_keeps_the_final_observation_and_flags_truncation():
 
 
 def test_toppled_robot_absorbs_until_its_env_ends():
-    vec = FormationVecEnv(2, max_cycles=200, terrain="slope", terrain_params={"slope_x": 0.9},
-                          topple="terminate")
+    vec = FormationVecEnv(2, max_cycles=200, terrain="procedural",
+                          terrain_params={"seed": 3, "steepness": 35.0}, topple="terminate")
     vec.reset(seed=0)
     acts = np.zeros((2, 10, 2), np.float32)
     acts[..., 0] = 1.0  # drive straight: some robots head down the steep slope and topple

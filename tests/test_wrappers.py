@@ -39,7 +39,8 @@ def test_reweight_changes_only_the_named_terms():
 
 
 def test_cost_channel_moves_terms_out_of_the_reward():
-    env = CostChannel(um.parallel_env(max_cycles=60, start_spread=8.0, n_robots=4, formation="wedge"),
+    env = CostChannel(um.parallel_env(max_cycles=60, start_spread=8.0, n_robots=4, formation="wedge",
+                                      controlled="all"),
                       ("collision",), cost_weights={"collision": 2.0})
     info0, out = _steps(env, 60)
     assert info0["robot_1"]["cost"] == 0.0 and info0["robot_1"]["costs"] == {"collision": 0.0}
@@ -56,7 +57,7 @@ def test_cost_channel_moves_terms_out_of_the_reward():
 
 
 def test_team_reward_is_the_mean_and_keeps_the_individual_one():
-    env = TeamReward(um.parallel_env(max_cycles=30))
+    env = TeamReward(um.parallel_env(max_cycles=30, controlled="all"))
     info0, out = _steps(env, 30)
     assert info0["robot_0"]["individual_reward"] == 0.0
     for rew, info in out:
@@ -64,7 +65,7 @@ def test_team_reward_is_the_mean_and_keeps_the_individual_one():
         assert len(set(rew.values())) == 1
         assert next(iter(rew.values())) == pytest.approx(np.mean(own))
     assert env.reward_weights is None
-    s = TeamReward(um.parallel_env(max_cycles=5), "sum")
+    s = TeamReward(um.parallel_env(max_cycles=5, controlled="all"), "sum")
     _, out = _steps(s, 3)
     rew, info = out[0]
     assert rew["robot_0"] == pytest.approx(sum(i["individual_reward"] for i in info.values()))

@@ -6,7 +6,7 @@ The physics core (``terrain``, ``robot``, ``formation``) is pure and batched ove
 
 from typing import Any
 
-from undulating_marl import formation_v0
+from undulating_marl import formation_v1
 from undulating_marl.env import FormationEnv
 from undulating_marl.formation import Formation, make_formation
 from undulating_marl.gym_env import ENV_ID, CentralisedFormationEnv
@@ -15,12 +15,12 @@ from undulating_marl.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.terrain import Terrain, make_terrain
 from undulating_marl.vector import FormationVecEnv
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
-    """Short form of ``formation_v0.parallel_env``."""
-    return formation_v0.parallel_env(render_mode=render_mode, **settings)
+    """Short form of ``formation_v1.parallel_env``."""
+    return formation_v1.parallel_env(render_mode=render_mode, **settings)
 
 
 _register_gymnasium()  # gymnasium.make("UndulatingFormation-v0") after import
@@ -30,7 +30,7 @@ __all__ = [
     "FormationVecEnv",
     "CentralisedFormationEnv",
     "ENV_ID",
-    "formation_v0",
+    "formation_v1",
     "parallel_env",
     "Formation",
     "RobotConfig",

@@ -16,6 +16,19 @@ import numpy as np
 
 T = TypeVar("T")
 
+#: Largest magnitude any real setting may have. The simulation runs in float32 by
+#: default (largest finite value 3.4e38); squares and products of settings up to 1e9
+#: stay finite, so a setting past this fails here, named, instead of as a NaN later.
+MAX_ABS = 1e9
+#: Smallest value a positive setting may have (its inverse and square stay finite).
+MIN_POSITIVE = 1e-9
+#: Largest height or amplitude of a terrain (m); real DEMs stay below 1e4.
+MAX_HEIGHT = 1e5
+#: Largest length scale (m) of a terrain feature.
+MAX_LENGTH = MAX_ABS
+#: Largest side of a procedural grid (4097^2 float64 samples are 134 MB).
+MAX_RESOLUTION = 4097
+
 
 def _is_real(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
@@ -30,14 +43,22 @@ def check_real(owner: str, name: str, value: Any) -> float:
     value = float(value)
     if not math.isfinite(value):
         raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+    if abs(value) > MAX_ABS:
+        raise ValueError(f"{owner}.{name} must be within ±{MAX_ABS:g} (larger values overflow the float32 "
+                         f"simulation), got {value!r}")
     return value
 
 
-def check_positive(owner: str, name: str, value: Any) -> float:
-    """Require a finite number > 0."""
+def check_positive(owner: str, name: str, value: Any, maximum: float | None = None) -> float:
+    """Require a finite number > 0 (at least :data:`MIN_POSITIVE`), optionally <= maximum."""
     value = check_real(owner, name, value)
     if value <= 0.0:
         raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
+    if value < MIN_POSITIVE:
+        raise ValueError(f"{owner}.{name} must be at least {MIN_POSITIVE:g} (its inverse must stay finite in "
+                         f"float32), got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{owner}.{name} must be <= {maximum:g}, got {value!r}")
     return value
 
 
@@ -63,13 +84,16 @@ def check_range(
     return value
 
 
-def check_int(owner: str, name: str, value: Any, minimum: int | None = None) -> int:
-    """Require an integer (not a bool), optionally >= minimum."""
+def check_int(owner: str, name: str, value: Any, minimum: int | None = None,
+              maximum: int | None = None) -> int:
+    """Require an integer (not a bool), optionally in [minimum, maximum]."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ValueError(f"{owner}.{name} must be an integer, got {value!r}")
     value = int(value)
     if minimum is not None and value < minimum:
         raise ValueError(f"{owner}.{name} must be >= {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{owner}.{name} must be <= {maximum} (a sane upper bound on a size), got {value!r}")
     return value
 
 
@@ -114,6 +138,9 @@ def check_array(
             raise ValueError(f"{owner}.{name} must have shape {want}, got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{owner}.{name} must be finite (no NaN or inf)")
+    if finite and arr.size and float(np.max(np.abs(arr))) > MAX_ABS:
+        raise ValueError(f"{owner}.{name} must be within ±{MAX_ABS:g} (larger values overflow the float32 "
+                         "simulation)")
     arr.setflags(write=False)
     return arr
 

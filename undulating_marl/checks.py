@@ -34,7 +34,17 @@ memory              observations never share memory across steps or agents
 pickle              a pickled copy taken mid-episode continues identically
 reward_terms        every named term in the infos; where the env says its reward is
                     a weighted sum (``reward_weights``), the reward equals it
+policy_topples      the shipped policies (scripted ``paper`` and random) drive the env
+                    on a steep field (``TOPPLE_SETTINGS``) through episodes in which
+                    robots topple while their team drives on: every policy answers for
+                    ``env.agents`` only, the episodes run to their end, and at least
+                    one agent ended before its team (else the check proved nothing)
 ==================  ===============================================================
+
+Most checks step ``env.agents`` themselves; ``policy_topples`` is the one that drives
+the env through a policy, as a user's loop does (``env.step(policy(obs))``), and it is
+the check that catches a policy answering for the keys of the last observation dict,
+which still holds the agents whose episode ended on that step.
 """
 
 from __future__ import annotations
@@ -369,6 +379,53 @@ def _check_reward_terms(make_env: Callable[..., Any], steps: int) -> str:
             else "named terms present (reward is not a per-agent weighted sum here)")
 
 
+#: Settings under which robots topple within a few dozen steps (stable starts exist).
+TOPPLE_SETTINGS: dict[str, Any] = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 35.0},
+                                   "topple": "terminate", "max_cycles": 150}
+
+
+def _check_policy_topples(make_env: Callable[..., Any], steps: int) -> str:
+    from undulating_marl.policies import RandomPolicy, ScriptedPolicy
+
+    try:
+        env = make_env(**TOPPLE_SETTINGS)
+    except (TypeError, ValueError) as exc:
+        raise SkipCheck(f"make_env does not take the steep-field settings {TOPPLE_SETTINGS}: {exc}") from exc
+    policies = [("random", lambda e: RandomPolicy(e, seed=0))]
+    if hasattr(getattr(env, "unwrapped", env), "world"):
+        policies.insert(0, ("paper", lambda e: ScriptedPolicy(e, "paper")))
+    early, episodes, total_steps = 0, 0, 0
+    for name, build in policies:
+        policy = build(env)
+        for ep in range(3):
+            obs, _ = env.reset(seed=100 + ep)
+            episodes += 1
+            for _ in range(TOPPLE_SETTINGS["max_cycles"] + 1):
+                if not env.agents:
+                    break
+                live = list(env.agents)
+                actions = policy(obs)
+                if set(actions) != set(live):
+                    raise AssertionError(f"policy {name!r} answered for {sorted(actions)}, the live agents are "
+                                         f"{sorted(live)}")
+                obs, _rew, term, trunc, _info = env.step(actions)
+                total_steps += 1
+                ended = [a for a in live if term[a] or trunc[a]]
+                if ended and env.agents:
+                    early += 1
+                    gone = set(ended) & set(env.agents)
+                    if gone:
+                        raise AssertionError(f"agent(s) {sorted(gone)} ended but are still in env.agents")
+            else:
+                raise AssertionError(f"policy {name!r}: the episode from seed {100 + ep} did not end within "
+                                     f"max_cycles={TOPPLE_SETTINGS['max_cycles']} steps")
+    if not early:
+        raise AssertionError(f"no agent ended before its team in {episodes} episodes on the steep field; the "
+                             "check did not exercise finished agents")
+    return (f"{episodes} episodes ({total_steps} steps) driven by {', '.join(n for n, _ in policies)}: "
+            f"{early} steps on which agents ended while their team drove on, no action for a finished agent")
+
+
 CHECKS: dict[str, Callable[[Callable[..., Any], int], str]] = {
     "parallel_api": _check_parallel_api,
     "aec_api": _check_aec_api,
@@ -381,6 +438,7 @@ CHECKS: dict[str, Callable[[Callable[..., Any], int], str]] = {
     "memory": _check_memory,
     "pickle": _check_pickle,
     "reward_terms": _check_reward_terms,
+    "policy_topples": _check_policy_topples,
 }
 
 

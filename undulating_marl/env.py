@@ -1,10 +1,11 @@
 """The PettingZoo ``ParallelEnv``: formation control on undulating terrain.
 
-Agents ``robot_0`` (the leader) to ``robot_{n-1}``; with ``controlled="followers"`` the
-leader runs the paper's leader law and is not an agent. Build it with
-``undulating_marl.parallel_env(**settings)`` or ``formation_v0.parallel_env(...)``;
+Agents ``robot_1`` to ``robot_{n-1}``, the followers; the leader ``robot_0`` runs the
+paper's leader law. With ``controlled="all"`` the leader is an agent too. Build it with
+``undulating_marl.parallel_env(**settings)`` or ``formation_v1.parallel_env(...)``;
 every setting is a field of :class:`undulating_marl.world.EnvConfig` and unknown ones
-raise ``ValueError``.
+raise ``ValueError``. With no settings it is the default scenario, ``gathering`` (10
+robots, the paper's formation, the default hills, followers controlled, 300 steps).
 
 Action space
     ``"continuous"``: ``Box(-1, 1, (2,), float32)``: (v, omega) as fractions of the
@@ -39,6 +40,14 @@ Rendering
     both need the ``render`` extra (matplotlib).
 
 Version history
+    v1 (0.2.0): the bare env is the default scenario (``controlled="followers"``,
+    ``max_cycles=300``; v0 had every robot an agent and 500 steps); the default
+    procedural field is drivable (99th-percentile slope 12 degrees, ``steepness``);
+    robots start only where their stability margin is at least ``start_margin`` for
+    every heading; maps are simulated in a frame centred on their bounds (float32
+    precision no longer depends on where a DEM lies), and the default mission waypoints
+    circle the map's centre. On the default hills with the scenarios' settings the same
+    seed and actions give the same results as v0.
     v0: first release.
 """
 
@@ -60,7 +69,7 @@ __all__ = ["FormationEnv"]
 class FormationEnv(RenderMixin, ParallelEnv):
     """See the module docstring."""
 
-    metadata = {"name": "formation_v0", "render_modes": ["human", "rgb_array"],
+    metadata = {"name": "formation_v1", "render_modes": ["human", "rgb_array"],
                 "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **settings: Any):

@@ -45,71 +45,15 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl.policies import TRUST_WARNING, SB3Policy, make_policy
 from undulating_marl.rewards import REWARD_TERMS
+from undulating_marl.seeds import EVAL_SEEDS, QUICK_SEEDS, parse_seeds
 
 __all__ = ["EVAL_SEEDS", "QUICK_SEEDS", "MEASURES", "make_policy", "SB3Policy", "run_episode",
-           "evaluate", "summarise", "mean_ci"]
-
-#: The named evaluation seed sets: seeds are never shared with training (which uses 0..).
-EVAL_SEEDS = tuple(range(10_000, 10_100))
-QUICK_SEEDS = EVAL_SEEDS[:10]
+           "evaluate", "summarise", "mean_ci", "policy_labels", "report_paths"]
 
 MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "max_theta", "min_Q_m",
             "collision_steps", "topples", "final_formation_error_m", "cross_track_m", "return")
-
-
-class SB3Policy:
-    """A saved SB3 model as a policy over the PettingZoo env's observation dicts."""
-
-    def __init__(self, path: str, algo: str = "PPO", device: str = "cpu"):
-        if not os.path.exists(path):
-            raise ValueError(f"no model file at {path!r}")
-        try:
-            import stable_baselines3 as sb3
-        except ImportError as exc:
-            raise ImportError("loading an SB3 model needs the training extra: pip install torch==2.13.0 "
-                              "&& pip install 'undulating_marl[training]'") from exc
-        if not hasattr(sb3, algo.upper()):
-            raise ValueError(f"unknown SB3 algorithm {algo!r}")
-        self.model = getattr(sb3, algo.upper()).load(path, device=device)
-        self.name = os.path.splitext(os.path.basename(path))[0]
-        self.path = path
-
-    def check_env(self, env: Any) -> None:
-        space = self.model.observation_space
-        want = env.observation_space(env.possible_agents[0]).shape
-        if space.shape != want:
-            raise ValueError(f"model {self.path!r} expects observations {space.shape}, the env gives {want}; "
-                             "evaluate it on the scenario it was trained on")
-
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict | None = None) -> dict[str, Any]:
-        if not observations:
-            return {}
-        names = list(observations)
-        acts, _ = self.model.predict(np.stack([observations[a] for a in names]), deterministic=True)
-        return {a: acts[i] for i, a in enumerate(names)}
-
-
-def make_policy(spec: str, env: Any, seed: int = 0) -> Callable[..., dict[str, Any]]:
-    """A policy by name (see the module docstring) for ``env``."""
-    from undulating_marl.controller import CONTROLLER_VARIANTS
-    from undulating_marl.policies import RandomPolicy, ScriptedPolicy
-
-    if spec == "random":
-        return RandomPolicy(env, seed=seed)
-    if spec in CONTROLLER_VARIANTS:
-        return ScriptedPolicy(env, spec)
-    if spec.startswith("rllib:"):
-        from undulating_marl.rllib import RLlibPolicy
-
-        return RLlibPolicy(spec[len("rllib:"):])
-    if spec.endswith(".zip"):
-        algo, sep, path = spec.partition(":")
-        pol = SB3Policy(path, algo) if sep and not os.path.exists(spec) else SB3Policy(spec)
-        pol.check_env(env)
-        return pol
-    raise ValueError(f"unknown policy {spec!r}: use random, {', '.join(sorted(CONTROLLER_VARIANTS))}, "
-                     "the path of a saved SB3 model (.zip) or rllib:<checkpoint folder>")
 
 
 def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:
@@ -227,21 +171,70 @@ class EvalResult:
     seeds: tuple[int, ...]
     episodes: dict[str, list[dict[str, Any]]]
     summary: dict[str, dict[str, dict[str, float | int]]]
+    specs: dict[str, str] = dataclasses.field(default_factory=dict)
+    """label -> policy spec (the keys of ``episodes`` and ``summary`` are labels)."""
 
 
-def evaluate(settings: dict[str, Any], policies: Sequence[str], seeds: Sequence[int],
+def _default_label(spec: str) -> str:
+    """Row label of a policy spec: its name, a model file's name without ``.zip`` (its
+    run folder's name for ``final_model.zip``, run folder and name for a checkpoint),
+    ``rllib_<folder>`` for an RLlib checkpoint."""
+    if spec.startswith("rllib:"):
+        return "rllib_" + os.path.basename(os.path.normpath(spec[len("rllib:"):]))
+    if not spec.endswith(".zip"):
+        return spec
+    algo, sep, path = spec.partition(":")
+    if sep and not os.path.exists(spec):
+        spec = path
+    path = os.path.normpath(os.path.abspath(spec))
+    folder, stem = os.path.dirname(path), os.path.splitext(os.path.basename(path))[0]
+    if os.path.basename(folder) == "checkpoints":  # <run>/checkpoints/ppo_500000_steps.zip
+        return f"{os.path.basename(os.path.dirname(folder))}_{stem}"
+    if stem == "final_model":  # every train_ppo run saves this name: the run folder tells them apart
+        return os.path.basename(folder) or stem
+    return stem
+
+
+def policy_labels(policies: Sequence[str]) -> dict[str, str]:
+    """``label -> spec`` for policy specs, each ``spec`` or ``label=spec``; ``ValueError``
+    if two policies would get one label (their rows, JSON entries and GIFs would collide)."""
+    out: dict[str, str] = {}
+    for item in policies:
+        item = item.strip()
+        label, sep, rest = item.partition("=")
+        if sep and label and rest and not any(c in label for c in "/\\:"):
+            spec = rest
+        else:
+            label, spec = _default_label(item), item
+        if not label or any(c in label for c in "/\\\n|") or label.startswith("."):
+            raise ValueError(f"policy label {label!r} (of {item!r}) is not a usable name")
+        if label in out:
+            raise ValueError(f"policies {out[label]!r} and {spec!r} would both be labelled {label!r}; "
+                             f"name them apart with label=path, e.g. {label}_2={spec}")
+        out[label] = spec
+    if not out:
+        raise ValueError("no policy given")
+    return out
+
+
+def evaluate(settings: dict[str, Any], policies: Sequence[str] | dict[str, str], seeds: Sequence[int],
              progress: Callable[[int, int, str], None] | None = None) -> EvalResult:
-    """Every policy on every seed; ``progress(done, total, label)`` after each episode."""
+    """Every policy on every seed; ``progress(done, total, label)`` after each episode.
+
+    ``policies`` are specs (``paper``, ``runs/a/final_model.zip``, ``label=spec``) or a
+    ``label -> spec`` dict; results are keyed by label (:func:`policy_labels`)."""
+    labels = dict(policies) if isinstance(policies, dict) else policy_labels(policies)
     episodes: dict[str, list[dict[str, Any]]] = {}
-    total, done = len(policies) * len(seeds), 0
-    for p in policies:
-        episodes[p] = []
+    total, done = len(labels) * len(seeds), 0
+    for label, spec in labels.items():
+        episodes[label] = []
         for s in seeds:
-            episodes[p].append(run_episode(settings, p, s))
+            episodes[label].append(run_episode(settings, spec, s))
             done += 1
             if progress is not None:
-                progress(done, total, f"{p} seed {s}")
-    return EvalResult(dict(settings), tuple(seeds), episodes, {p: summarise(e) for p, e in episodes.items()})
+                progress(done, total, f"{label} seed {s}")
+    return EvalResult(dict(settings), tuple(seeds), episodes, {p: summarise(e) for p, e in episodes.items()},
+                      labels)
 
 
 # ---------------------------------------------------------------------- report
@@ -266,80 +259,120 @@ def format_stat(stat: dict[str, Any], fmt: str, n_total: int) -> str:
     return text
 
 
+def _seed_text(seeds: Sequence[int]) -> str:
+    if list(seeds) == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}..{seeds[-1]}"
+    return ", ".join(map(str, seeds[:12])) + (", ..." if len(seeds) > 12 else "")
+
+
 def markdown_table(result: EvalResult, title: str) -> str:
     n = len(result.seeds)
     cols = [c for c in TABLE if any(result.summary[p][c[0]]["n"] for p in result.summary)]
     lines = [f"# {title}", "",
-             f"{n} seeds ({result.seeds[0]}..{result.seeds[-1]}); mean ± 95% t-interval over seeds; "
+             f"{n} seeds ({_seed_text(result.seeds)}); mean ± 95% t-interval over seeds; "
              "(n=k): the measure exists in k episodes only.", "",
              "| policy | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---:|" * len(cols)]
     for p, summ in result.summary.items():
-        lines.append(f"| {_label(p)} | " + " | ".join(format_stat(summ[c[0]], c[2], n) for c in cols) + " |")
+        lines.append(f"| {p} | " + " | ".join(format_stat(summ[c[0]], c[2], n) for c in cols) + " |")
     lines += ["", "Reward terms (episode sums, mean over agents):", "",
               "| policy | " + " | ".join(REWARD_TERMS) + " |", "|---|" + "---:|" * len(REWARD_TERMS)]
     for p, summ in result.summary.items():
-        lines.append(f"| {_label(p)} | " + " | ".join(format_stat(summ[f"term/{t}"], "{:.2f}", n)
+        lines.append(f"| {p} | " + " | ".join(format_stat(summ[f"term/{t}"], "{:.2f}", n)
                                                       for t in REWARD_TERMS) + " |")
     return "\n".join(lines) + "\n"
 
 
-def _label(policy: str) -> str:
-    if policy.startswith("rllib:"):
-        return "rllib_" + os.path.basename(policy.rstrip("/"))
-    return os.path.splitext(os.path.basename(policy))[0] if policy.endswith(".zip") else policy
+#: The files :func:`write_report` writes besides the GIFs, by kind.
+REPORT_FILES = {"markdown": "results.md", "json": "results.json", "csv": "episodes.csv",
+                "marl_eval": "marl_eval.json", "measures_plot": "measures.png", "traces_plot": "traces.png"}
+
+
+def gif_name(label: str, seed: int) -> str:
+    return f"episode_{label}_seed{seed}.gif"
+
+
+def report_paths(out: str, gif_labels: Sequence[str] = (), gif_seed: int | None = None) -> list[str]:
+    """Every path :func:`write_report` would write into ``out``."""
+    paths = [os.path.join(out, name) for name in REPORT_FILES.values()]
+    if gif_labels:
+        paths += [os.path.join(out, gif_name(lab, gif_seed)) for lab in gif_labels]
+    return paths
+
+
+def check_out_dir(out: str, planned: Sequence[str], overwrite: bool) -> None:
+    """Fail before any work if ``out`` cannot take the report: it is a file, cannot be
+    made or written, or (without ``overwrite``) already holds a file of ``planned``."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"--out {out!r} is a file, not a folder")
+    if not overwrite:
+        clash = [p for p in planned if os.path.lexists(p)]
+        if clash:
+            raise ValueError(f"{out} already holds {', '.join(os.path.basename(c) for c in clash)}; pass "
+                             "--overwrite to replace them or choose another --out")
+    try:
+        os.makedirs(out, exist_ok=True)
+        import tempfile
+
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {out!r} cannot be written: {exc.strerror or exc}") from exc
+    dirs = [p for p in planned if os.path.isdir(p)]
+    if dirs:
+        raise ValueError(f"{dirs[0]!r} is a folder where the report writes a file")
 
 
 def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequence[str] = (),
-                 gif_seed: int | None = None) -> dict[str, str]:
-    """Markdown, JSON, CSV and marl-eval-style JSON tables, plots and GIFs into ``out``.
-    Returns the written paths by kind."""
+                 gif_seed: int | None = None, overwrite: bool = False) -> dict[str, str]:
+    """Markdown, JSON, CSV and marl-eval-style JSON tables, plots and a GIF per label of
+    ``gif_policies`` into ``out``. Refuses (``ValueError``, before writing anything) if
+    one of those files exists, unless ``overwrite``. Returns the written paths by kind."""
     import csv
     import json
 
-    os.makedirs(out, exist_ok=True)
-    paths: dict[str, str] = {}
+    seed = result.seeds[0] if gif_seed is None else gif_seed
+    unknown = [g for g in gif_policies if g not in result.episodes]
+    if unknown:
+        raise ValueError(f"GIFs asked for {unknown}, which are not labels of this result ({list(result.episodes)})")
+    check_out_dir(out, report_paths(out, gif_policies, seed), overwrite)
+    paths: dict[str, str] = {k: os.path.join(out, v) for k, v in REPORT_FILES.items()}
     table = markdown_table(result, title)
-    paths["markdown"] = os.path.join(out, "results.md")
     with open(paths["markdown"], "w") as f:
         f.write(table)
     slim = {p: [{k: v for k, v in e.items() if k not in ("trace", "frames", "positions", "headings")}
                 for e in eps]
             for p, eps in result.episodes.items()}
-    paths["json"] = os.path.join(out, "results.json")
     with open(paths["json"], "w") as f:
         json.dump({"settings": {k: repr(v) if not isinstance(v, int | float | str | bool | None) else v
                                 for k, v in result.settings.items()},
-                   "seeds": list(result.seeds), "summary": result.summary, "episodes": slim}, f, indent=1)
-    paths["csv"] = os.path.join(out, "episodes.csv")
+                   "seeds": list(result.seeds), "policies": result.specs, "summary": result.summary,
+                   "episodes": slim}, f, indent=1)
     keys = ["policy", "seed", "steps", *MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
     with open(paths["csv"], "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(keys)
-        for eps in slim.values():
+        for label, eps in slim.items():
             for e in eps:
-                wr.writerow(["" if e[k] is None else e[k] for k in keys])
+                wr.writerow([label if k == "policy" else ("" if e[k] is None else e[k]) for k in keys])
     # marl-eval's raw layout: env -> task -> algorithm -> run -> {"absolute_metrics": ...}
     task = str(result.settings.get("task", "gathering"))
-    marl = {"undulating_marl": {task: {_label(p): {
+    marl = {"undulating_marl": {task: {p: {
         f"seed_{e['seed']}": {"absolute_metrics": {
             k.replace("/", "_"): [float(e[k])] for k in keys[3:] if e[k] is not None}}
         for e in eps} for p, eps in slim.items()}}}
-    paths["marl_eval"] = os.path.join(out, "marl_eval.json")
     with open(paths["marl_eval"], "w") as f:
         json.dump(marl, f, indent=1)
     try:
-        paths.update(_plots(result, out))
+        _plots(result, out)
     except ImportError as exc:
         print(f"no plots: {exc} (pip install 'undulating_marl[render]')")
-    seed = result.seeds[0] if gif_seed is None else gif_seed
-    for p in gif_policies:
+        del paths["measures_plot"], paths["traces_plot"]
+    for label in gif_policies:
         from undulating_marl.rendering import save_video
 
-        ep = run_episode(result.settings, p, seed, render=True)
-        path = os.path.join(out, f"episode_{_label(p)}_seed{seed}.gif")
-        if os.path.exists(path):
-            os.remove(path)  # our own output of an earlier run into this folder
-        paths[f"gif_{_label(p)}"] = save_video(ep["frames"][::2], path, fps=8)
+        ep = run_episode(result.settings, result.specs.get(label, label), seed, render=True)
+        paths[f"gif_{label}"] = save_video(ep["frames"][::2], os.path.join(out, gif_name(label, seed)), fps=8,
+                                           overwrite=overwrite)
     return paths
 
 
@@ -360,11 +393,11 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
         errs = [result.summary[p][key]["ci95"] for p in names]
         errs = [0.0 if math.isnan(e) else e for e in errs]
         ax.bar(range(len(names)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
-        ax.set_xticks(range(len(names)), [_label(p) for p in names], rotation=25, ha="right", fontsize=8)
+        ax.set_xticks(range(len(names)), [p for p in names], rotation=25, ha="right", fontsize=8)
         ax.set_title(label, fontsize=9)
     fig.suptitle(f"{len(result.seeds)} seeds, mean and 95% interval", fontsize=10)
     fig.tight_layout()
-    paths["measures_plot"] = os.path.join(out, "measures.png")
+    paths["measures_plot"] = os.path.join(out, REPORT_FILES["measures_plot"])
     fig.savefig(paths["measures_plot"], dpi=100)
     plt.close(fig)
 
@@ -373,7 +406,7 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
     for i, p in enumerate(names):
         tr = result.episodes[p][0]["trace"]
         t = np.arange(1, len(tr["P"]) + 1) * dt
-        a1.plot(t, tr["P"], color=f"C{i}", label=_label(p))
+        a1.plot(t, tr["P"], color=f"C{i}", label=p)
         a2.plot(t, tr["Q"], color=f"C{i}")
         a3.plot(t, tr["theta"], color=f"C{i}")
     a1.set_ylabel("P(k): formation error (m)")
@@ -384,7 +417,7 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
     a1.legend(fontsize=8)
     a1.set_title(f"seed {result.seeds[0]}", fontsize=9)
     fig.tight_layout()
-    paths["traces_plot"] = os.path.join(out, "traces.png")
+    paths["traces_plot"] = os.path.join(out, REPORT_FILES["traces_plot"])
     fig.savefig(paths["traces_plot"], dpi=100)
     plt.close(fig)
     return paths
@@ -416,44 +449,47 @@ def main(argv: list[str] | None = None) -> int:
     import time
 
     from undulating_marl.scenarios import DEFAULT_SCENARIO, SCENARIOS, scenario_settings
+    from undulating_marl.seeds import SEED_SETS
 
     ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
-                                 description="Compare policies on a fixed seed set of a named scenario.")
+                                 description="Compare policies on a fixed seed set of a named scenario.",
+                                 epilog=f"Warning: {TRUST_WARNING}.")
     ap.add_argument("--scenario", default=DEFAULT_SCENARIO, choices=sorted(SCENARIOS))
     ap.add_argument("--policies", default=None,
                     help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead, "
-                         "safe_lookahead and the shipped PPO model); a .zip path is an SB3 model")
-    ap.add_argument("--model", action="append", default=[], help="add a saved SB3 model (.zip), repeatable")
+                         "safe_lookahead and the shipped PPO model); a .zip path is an SB3 model, "
+                         "rllib:<folder> an RLlib checkpoint, label=spec names a row")
+    ap.add_argument("--model", action="append", default=[],
+                    help="add a saved SB3 model (.zip, or label=path.zip), repeatable; load only models you trust")
     ap.add_argument("--full", action="store_true", help=f"the full seed set ({len(EVAL_SEEDS)} seeds) "
                     f"instead of the quick one ({len(QUICK_SEEDS)})")
-    ap.add_argument("--seeds", type=int, default=None, help="use the first N seeds of the full set")
+    ap.add_argument("--seeds", default=None,
+                    help="seeds: a set name (" + ", ".join(SEED_SETS) + "), NAME:K for its first K, a range "
+                         "a-b, a comma-separated list of these and seeds, or a lone K for the first K of the "
+                         "default set (see undulating_marl.seeds)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
     ap.add_argument("--out", default="out/evaluation", help="output folder")
-    ap.add_argument("--overwrite", action="store_true", help="replace results already in --out")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace report files already in --out (nothing else there is touched)")
     ap.add_argument("--no-gif", action="store_true", help="skip the per-policy GIFs")
     args = ap.parse_args(argv)
     from undulating_marl.cli import parse_settings
 
     try:
         settings = scenario_settings(args.scenario, **parse_settings(args.set))
-        policies = args.policies.split(",") if args.policies else default_policies()
-        policies += args.model
-        seeds = EVAL_SEEDS if args.full else QUICK_SEEDS
-        if args.seeds is not None:
-            if not 1 <= args.seeds <= len(EVAL_SEEDS):
-                raise ValueError(f"--seeds must be in [1, {len(EVAL_SEEDS)}], got {args.seeds}")
-            seeds = EVAL_SEEDS[:args.seeds]
+        specs = args.policies.split(",") if args.policies else default_policies()
+        labels = policy_labels([*specs, *args.model])
+        default = EVAL_SEEDS if args.full else QUICK_SEEDS
+        seeds = parse_seeds(args.seeds, EVAL_SEEDS) if args.seeds is not None else default
         import undulating_marl as um
 
         probe = um.parallel_env(**settings)
-        for p in policies:
-            make_policy(p, probe)  # unknown names and mismatched models fail before any work
+        for spec in labels.values():
+            make_policy(spec, probe)  # unknown names and mismatched models fail before any work
+        gifs = () if args.no_gif else tuple(labels)
+        check_out_dir(args.out, report_paths(args.out, gifs, seeds[0]), args.overwrite)
     except ValueError as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
-        return 2
-    if os.path.exists(os.path.join(args.out, "results.json")) and not args.overwrite:
-        print(f"evaluate: {args.out} already holds results; pass --overwrite or choose another --out",
-              file=sys.stderr)
         return 2
     t0 = time.perf_counter()
 
@@ -462,9 +498,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\r[{bar:30s}] {done}/{total} episodes  {label:28s} {time.perf_counter() - t0:6.1f} s",
               end="" if done < total else "\n", flush=True)
 
-    result = evaluate(settings, policies, seeds, progress)
+    result = evaluate(settings, labels, seeds, progress)
     title = f"Evaluation: scenario `{args.scenario}`"
-    paths = write_report(result, args.out, title, () if args.no_gif else policies)
+    paths = write_report(result, args.out, title, gifs, overwrite=args.overwrite)
     print(markdown_table(result, title))
     print("wrote " + ", ".join(sorted(paths.values())))
     print(f"total {time.perf_counter() - t0:.0f} s")

@@ -1,30 +1,13 @@
-"""PettingZoo-style module for the formation environment, version 0.
+"""Retired: ``formation_v0`` became ``formation_v1`` in undulating_marl 0.2.0.
 
-    from undulating_marl import formation_v0
-    env = formation_v0.parallel_env(n_robots=10, task="mission")   # ParallelEnv
-    aec = formation_v0.env()                                       # AEC, by conversion
-
-``raw_env`` is the ParallelEnv class itself (the env is parallel-native).
+The same seed and actions give other results in v1 (the bare env's defaults are the
+default scenario, procedural fields are drivable by default, robots start only on stable
+ground, maps far from the origin are simulated in a local frame); see ``CHANGELOG.md``
+and the version history in :mod:`undulating_marl.env`. Importing this module raises, as
+PettingZoo does for a retired environment version, so that no result is silently
+compared across versions.
 """
 
-from __future__ import annotations
-
-from typing import Any
-
-from pettingzoo.utils import parallel_to_aec, wrappers
-
-from undulating_marl.env import FormationEnv
-
-__all__ = ["env", "parallel_env", "raw_env"]
-
-raw_env = FormationEnv
-
-
-def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
-    """The ParallelEnv; ``settings`` are fields of ``undulating_marl.world.EnvConfig``."""
-    return FormationEnv(render_mode=render_mode, **settings)
-
-
-def env(render_mode: str | None = None, **settings: Any):
-    """The AEC version (``parallel_to_aec``, with PettingZoo's order enforcing)."""
-    return wrappers.OrderEnforcingWrapper(parallel_to_aec(parallel_env(render_mode, **settings)))
+raise ImportError("undulating_marl.formation_v0 was replaced by formation_v1 (undulating_marl 0.2.0); "
+                  "results differ between the versions, see CHANGELOG.md. Use "
+                  "`from undulating_marl import formation_v1`.")

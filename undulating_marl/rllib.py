@@ -29,9 +29,12 @@ package is tested on it).
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from undulating_marl.policies import Policy
 
 try:
     import ray
@@ -147,15 +150,20 @@ def build_algo(config: Any, logdir: str) -> Any:
         tune_trainable.DEFAULT_STORAGE_PATH = before
 
 
-class RLlibPolicy:
+class RLlibPolicy(Policy):
     """A saved RLlib checkpoint as a policy over the PettingZoo env's observation dicts
-    (deterministic: the mean of the action distribution, clipped to the action space)."""
+    (deterministic: the mean of the action distribution, clipped to the action space).
+    It acts for ``env.agents`` (see :class:`~undulating_marl.policies.Policy`).
 
-    def __init__(self, checkpoint: str, mapping: str | None = None):
+    Restoring a checkpoint unpickles it, which runs code it holds: load only
+    checkpoints you trust."""
+
+    def __init__(self, checkpoint: str, mapping: str | None = None, env: Any = None):
         import json
 
         from ray.rllib.core.rl_module.rl_module import RLModule
 
+        super().__init__(env)
         path = os.path.abspath(checkpoint)
         if not os.path.isdir(path):
             raise ValueError(f"no RLlib checkpoint folder at {checkpoint!r}")
@@ -172,12 +180,12 @@ class RLlibPolicy:
     def _policy_of(self, agent: str) -> str:
         return _map_shared(agent) if self.mapping == "shared" else _map_leader_followers(agent)
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict | None = None) -> dict[str, Any]:
+    def act(self, agents: list[str], observations: Mapping[str, Any]) -> dict[str, Any]:
         import torch
 
         out: dict[str, Any] = {}
         by_policy: dict[str, list[str]] = {}
-        for a in observations:
+        for a in agents:
             by_policy.setdefault(self._policy_of(a), []).append(a)
         for pid, names in by_policy.items():
             obs = torch.as_tensor(np.stack([observations[a] for a in names]))

@@ -75,6 +75,7 @@ __all__ = [
     "theta_at",
     "stability_margin",
     "tipping_angles",
+    "worst_margin",
 ]
 
 
@@ -140,8 +141,8 @@ class SimConfig:
     """Whether a robot whose stability margin fell below 0 stops moving."""
 
     def __post_init__(self) -> None:
-        set_field(self, "dt", check_positive("SimConfig", "dt", self.dt))
-        check_int("SimConfig", "substeps", self.substeps, minimum=1)
+        set_field(self, "dt", check_positive("SimConfig", "dt", self.dt, maximum=3600.0))
+        check_int("SimConfig", "substeps", self.substeps, minimum=1, maximum=1000)
         check_choice("SimConfig", "boundary", self.boundary, ("clip", "terminate"))
         check_choice("SimConfig", "dtype", self.dtype, ("float32", "float64"))
         check_bool("SimConfig", "freeze_toppled", self.freeze_toppled)
@@ -479,6 +480,18 @@ def stability_margin(state: RobotState, robot: RobotConfig) -> np.ndarray:
 def pose(state: RobotState, robot: RobotConfig) -> Pose:
     """Pitch, roll, theta and stability of every robot (vectors: :func:`body_axes`)."""
     return _pose(state.psi, state.grad[..., 0], state.grad[..., 1], state.toppled, robot)
+
+
+def worst_margin(grad: Any, robot: RobotConfig, headings: int = 24) -> np.ndarray:
+    """Smallest stability margin over ``headings`` equally spaced headings on ground of
+    gradient ``grad`` (..., 2): how close a robot standing there comes to tipping if it
+    turns on the spot. Used to draw start poses that are stable whatever the heading."""
+    g = np.asarray(grad, dtype=np.float64)
+    psi = np.linspace(-np.pi, np.pi, headings, endpoint=False)
+    gx = np.broadcast_to(g[..., 0, None], g.shape[:-1] + (headings,))
+    gy = np.broadcast_to(g[..., 1, None], g.shape[:-1] + (headings,))
+    p = _pose(np.broadcast_to(psi, gx.shape), gx, gy, np.zeros(gx.shape, dtype=bool), robot)
+    return p.margin.min(axis=-1)  # type: ignore[no-any-return]
 
 
 def theta_at(grad: np.ndarray, psi: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import os
+import zipfile
 from collections.abc import Mapping
 from typing import Any
 
@@ -38,9 +39,12 @@ import numpy as np
 
 from undulating_marl import _kernels, _step_kernels
 from undulating_marl._validation import (
+    MAX_ABS,
+    MAX_HEIGHT,
+    MAX_RESOLUTION,
+    MIN_POSITIVE,
     check_array,
     check_int,
-    check_non_negative,
     check_positive,
     check_range,
     check_real,
@@ -57,6 +61,8 @@ __all__ = [
     "SinusoidalTerrain",
     "HeightmapTerrain",
     "ProceduralTerrain",
+    "ShiftedTerrain",
+    "local_frame",
     "TERRAIN_KINDS",
     "make_terrain",
 ]
@@ -148,6 +154,17 @@ class Terrain(abc.ABC):
         inv = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
         return np.stack([-hx * inv, -hy * inv, inv], axis=-1)
 
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        """The same ground in a frame moved by (dx, dy): ``t.shifted(dx, dy)`` at (x, y)
+        is ``t`` at (x + dx, y + dy). The env simulates in the frame centred on the
+        map (see :func:`local_frame`), so that float32 positions keep millimetre
+        precision wherever the map lies (a DEM in UTM metres sits near (5e5, 4.5e6)).
+        Kinds override this with an exact copy of themselves; the default wraps the
+        terrain and evaluates it in float64."""
+        if dx == 0.0 and dy == 0.0:
+            return self
+        return ShiftedTerrain(self, (dx, dy))
+
     def sample_grid(self, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Heights on a regular nx-by-ny grid over the bounds: (xs, ys, H[ny, nx])."""
         b = self.bounds
@@ -155,6 +172,18 @@ class Terrain(abc.ABC):
         ys = np.linspace(b.ymin, b.ymax, ny)
         gx, gy = np.meshgrid(xs, ys)
         return xs, ys, self.height(gx, gy)
+
+
+def _shift_bounds(b: Bounds, dx: float, dy: float) -> Bounds:
+    return Bounds(b.xmin - dx, b.xmax - dx, b.ymin - dy, b.ymax - dy)
+
+
+def local_frame(terrain: Terrain) -> tuple[Terrain, tuple[float, float]]:
+    """``(local, origin)``: the terrain moved so that its bounds are centred on (0, 0),
+    and the map point (float64) that became the local (0, 0). A centred terrain comes
+    back unchanged with origin (0, 0)."""
+    cx, cy = terrain.bounds.center
+    return terrain.shifted(cx, cy), (float(cx), float(cy))
 
 
 def _prepare(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -182,6 +211,9 @@ class FlatTerrain(Terrain):
         zero = np.zeros_like(x)
         return zero + self.height0, zero, zero.copy()
 
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        return dataclasses.replace(self, bounds=_shift_bounds(self.bounds, dx, dy))
+
 
 @dataclasses.dataclass(frozen=True)
 class SlopeTerrain(Terrain):
@@ -204,6 +236,10 @@ class SlopeTerrain(Terrain):
         x, y = _prepare(x, y)
         h = self.height0 + self.slope_x * x + self.slope_y * y
         return h, np.full_like(x, self.slope_x), np.full_like(x, self.slope_y)
+
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        return dataclasses.replace(self, height0=self.height0 + self.slope_x * dx + self.slope_y * dy,
+                                   bounds=_shift_bounds(self.bounds, dx, dy))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -228,8 +264,8 @@ class GaussianHillsTerrain(Terrain):
         k = c.shape[0]
         h = check_array("GaussianHillsTerrain", "heights", self.heights, shape=(k,))
         w = check_array("GaussianHillsTerrain", "widths", self.widths, shape=(k,))
-        if np.any(w <= 0):
-            raise ValueError(f"GaussianHillsTerrain.widths must all be > 0, got {w}")
+        if np.any(w < MIN_POSITIVE):
+            raise ValueError(f"GaussianHillsTerrain.widths must all be >= {MIN_POSITIVE:g} m, got {w}")
         set_field(self, "centers", c)
         set_field(self, "heights", h)
         set_field(self, "widths", w)
@@ -246,7 +282,14 @@ class GaussianHillsTerrain(Terrain):
         width_range: tuple[float, float] = (12.0, 30.0),
     ) -> GaussianHillsTerrain:
         """Seeded random hills inside ``bounds`` (reproducible from ``seed``)."""
-        check_int("GaussianHillsTerrain.random", "n_hills", n_hills, minimum=1)
+        check_int("GaussianHillsTerrain.random", "n_hills", n_hills, minimum=1, maximum=10_000)
+        for name, pair in (("height_range", height_range), ("width_range", width_range)):
+            arr = check_array("GaussianHillsTerrain.random", name, pair, shape=(2,))
+            if arr[1] < arr[0]:
+                raise ValueError(f"GaussianHillsTerrain.random.{name} must be (low, high), got {pair!r}")
+        if width_range[0] < MIN_POSITIVE:
+            raise ValueError(f"GaussianHillsTerrain.random.width_range must be >= {MIN_POSITIVE:g} m, "
+                             f"got {width_range!r}")
         b = _as_bounds(bounds)
         rng = np.random.default_rng(seed)
         centers = np.column_stack(
@@ -255,6 +298,13 @@ class GaussianHillsTerrain(Terrain):
         heights = rng.uniform(height_range[0], height_range[1], n_hills)
         widths = rng.uniform(width_range[0], width_range[1], n_hills)
         return cls(centers=centers, heights=heights, widths=widths, bounds=b)
+
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        if dx == 0.0 and dy == 0.0:
+            return self
+        return GaussianHillsTerrain(centers=self.centers - np.array([dx, dy]), heights=self.heights,
+                                    widths=self.widths, base=self.base,
+                                    bounds=_shift_bounds(self.bounds, dx, dy))
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not (type(x) is np.ndarray and type(y) is np.ndarray and x.dtype == y.dtype
@@ -343,6 +393,13 @@ class SinusoidalTerrain(Terrain):
         a = self.amplitude
         return a * sx * cy, (a * kx) * cx * cy, (-a * ky) * sx * sy
 
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        two_pi = 2.0 * np.pi  # phases kept in [0, 2 pi): a float32 query adds them exactly enough
+        return dataclasses.replace(
+            self, phase_x=float((self.phase_x + two_pi * dx / self.wavelength_x) % two_pi),
+            phase_y=float((self.phase_y + two_pi * dy / self.wavelength_y) % two_pi),
+            bounds=_shift_bounds(self.bounds, dx, dy))
+
 
 # Catmull-Rom cubic convolution weights for the 4 samples i-1, i, i+1, i+2 at fraction t
 # in [0, 1], and their derivatives. The resulting surface is C1: height and gradient are
@@ -412,9 +469,17 @@ class HeightmapTerrain(Terrain):
                 f"HeightmapTerrain.heights has {bad} non-finite value(s) (NaN/inf); "
                 "fill DEM holes before loading"
             )
-        cs = np.broadcast_to(np.asarray(self.cell_size, dtype=np.float64), (2,)).copy()
-        if not np.all(np.isfinite(cs)) or np.any(cs <= 0):
-            raise ValueError(f"HeightmapTerrain.cell_size must be > 0, got {self.cell_size!r}")
+        if float(np.max(np.abs(z))) > MAX_HEIGHT:
+            raise ValueError(f"HeightmapTerrain.heights must lie within ±{MAX_HEIGHT:g} m, got a largest "
+                             f"|height| of {float(np.max(np.abs(z))):g}")
+        try:
+            cs = np.broadcast_to(np.asarray(self.cell_size, dtype=np.float64), (2,)).copy()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"HeightmapTerrain.cell_size must be a number or an (dx, dy) pair, "
+                             f"got {self.cell_size!r}") from exc
+        if not np.all(np.isfinite(cs)) or np.any(cs < MIN_POSITIVE) or np.any(cs > MAX_ABS):
+            raise ValueError(f"HeightmapTerrain.cell_size must be in [{MIN_POSITIVE:g}, {MAX_ABS:g}] m, "
+                             f"got {self.cell_size!r}")
         org = check_array("HeightmapTerrain", "origin", self.origin, shape=(2,))
         z.setflags(write=False)
         cs.setflags(write=False)
@@ -484,6 +549,12 @@ class HeightmapTerrain(Terrain):
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
 
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        if dx == 0.0 and dy == 0.0:
+            return self
+        return HeightmapTerrain(heights=self.heights, cell_size=self.cell_size,
+                                origin=(self.origin[0] - dx, self.origin[1] - dy))
+
     @classmethod
     def from_terrain(
         cls, terrain: Terrain, nx: int, ny: int | None = None
@@ -509,20 +580,36 @@ class HeightmapTerrain(Terrain):
         path = os.fspath(path)
         if not os.path.exists(path):
             raise ValueError(f"heightmap file not found: {path!r}")
-        if path.endswith(".npz"):
-            with np.load(path, allow_pickle=False) as data:
-                if "heights" not in data:
-                    raise ValueError(
-                        f"{path!r} has no 'heights' array (found {sorted(data.files)})"
-                    )
-                z = data["heights"]
-                cs = data["cell_size"] if "cell_size" in data else 1.0
-                org = data["origin"] if "origin" in data else (0.0, 0.0)
-        elif path.endswith(".npy"):
-            z = np.load(path, allow_pickle=False)
-            cs, org = 1.0, (0.0, 0.0)
-        else:
+        if not os.path.isfile(path):
+            raise ValueError(f"heightmap path {path!r} is a folder, not a .npy/.npz file")
+        if not path.endswith((".npy", ".npz")):
             raise ValueError(f"heightmap file must be .npy or .npz, got {path!r}")
+        if os.path.getsize(path) == 0:
+            raise ValueError(f"heightmap file {path!r} is empty")
+        try:
+            if path.endswith(".npz"):
+                with np.load(path, allow_pickle=False) as data:
+                    if "heights" not in data:
+                        raise ValueError(
+                            f"{path!r} has no 'heights' array (found {sorted(data.files)})"
+                        )
+                    z = data["heights"]
+                    cs = data["cell_size"] if "cell_size" in data else 1.0
+                    org = data["origin"] if "origin" in data else (0.0, 0.0)
+            else:
+                z = np.load(path, allow_pickle=False)
+                cs, org = 1.0, (0.0, 0.0)
+        except ValueError as exc:
+            if str(exc).startswith(repr(path)):
+                raise
+            raise ValueError(f"heightmap file {path!r} cannot be read (truncated, not a numpy file, or holding "
+                             f"Python objects): {exc}") from exc
+        except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+            raise ValueError(f"heightmap file {path!r} cannot be read (truncated or not a numpy file): "
+                             f"{type(exc).__name__}: {exc}") from exc
+        if not isinstance(z, np.ndarray) or z.dtype.kind not in "biuf":
+            raise ValueError(f"heightmap file {path!r} holds a {getattr(z, 'dtype', type(z))} array, "
+                             "not numbers")
         return cls(
             heights=z,
             cell_size=cs if cell_size is None else cell_size,
@@ -542,31 +629,61 @@ class HeightmapTerrain(Terrain):
         np.savez(path, heights=self.heights, cell_size=self.cell_size, origin=self.origin)
 
 
+#: The default procedural field's steepness: the 99th-percentile slope, in degrees.
+DEFAULT_STEEPNESS_DEG = 12.0
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ProceduralTerrain(Terrain):
     """A seeded, smooth random field, reproducible from ``seed``.
 
     Spectral synthesis: white Gaussian noise on a ``resolution`` x ``resolution`` grid
     over ``bounds`` is filtered with the power spectrum
-    ``P(k) ~ (1 + (k * feature_size / 2 pi)^2) ^ -(1 + 2 * (1 - roughness))`` and scaled
-    so that its largest |height| equals ``amplitude``. ``feature_size`` (m) is the size
-    of the main hills; ``roughness`` in [0, 1] adds small-scale detail (0: smooth
-    rolling hills, 1: rough). The grid is then a :class:`HeightmapTerrain`.
+    ``P(k) ~ (1 + (k * feature_size / 2 pi)^2) ^ -(1 + 2 * (1 - roughness))``.
+    ``feature_size`` (m) is the size of the main hills; ``roughness`` in [0, 1] adds
+    small-scale detail (0: smooth rolling hills, 1: rough). The grid is then a
+    :class:`HeightmapTerrain`.
+
+    How tall the field is, one of (never both):
+
+    * ``steepness`` (degrees, in (0, 80)): the field is scaled so that the 99th
+      percentile of its slope over the grid is this angle. Every seed is then equally
+      steep. The default, used when neither is given, is
+      :data:`DEFAULT_STEEPNESS_DEG` = 12 degrees: drivable for the default robot, whose
+      first tipping angle is 26.6 degrees nose down. On seeds 0-199 of the default
+      field the median slope is 4.7 degrees and the steepest point of any seed 20.5
+      degrees, so no start and no path topples the default robot (measured by
+      ``tests/test_terrain.py``).
+    * ``amplitude`` (m): the field is scaled so that its largest |height| is this. Its
+      steepness then depends on the seed and on ``feature_size``; the v0 default
+      (amplitude 6 m, feature size 40 m) was steeper than 26.6 degrees over 5-24% of
+      its area. Choose a steep field deliberately, e.g. ``steepness=30``.
+
+    ``max_slope_deg`` and ``slope_percentile(q)`` report the slopes of the built field.
     """
 
     seed: int = 0
-    amplitude: float = 6.0
+    amplitude: float | None = None
     feature_size: float = 40.0
     roughness: float = 0.3
     resolution: int = 129
     bounds: Bounds = DEFAULT_BOUNDS
+    steepness: float | None = None
 
     def __post_init__(self) -> None:
         check_int("ProceduralTerrain", "seed", self.seed, minimum=0)
-        set_field(self, "amplitude", check_non_negative("ProceduralTerrain", "amplitude", self.amplitude))
+        if self.amplitude is not None and self.steepness is not None:
+            raise ValueError("ProceduralTerrain: give amplitude or steepness, not both "
+                             f"(got amplitude={self.amplitude!r}, steepness={self.steepness!r})")
+        if self.amplitude is not None:
+            set_field(self, "amplitude", check_range("ProceduralTerrain", "amplitude", self.amplitude,
+                                                     0.0, MAX_HEIGHT))
+        if self.steepness is not None:
+            set_field(self, "steepness", check_range("ProceduralTerrain", "steepness", self.steepness,
+                                                     0.0, 80.0, inclusive=False))
         set_field(self, "feature_size", check_positive("ProceduralTerrain", "feature_size", self.feature_size))
         set_field(self, "roughness", check_range("ProceduralTerrain", "roughness", self.roughness, 0.0, 1.0))
-        check_int("ProceduralTerrain", "resolution", self.resolution, minimum=8)
+        check_int("ProceduralTerrain", "resolution", self.resolution, minimum=8, maximum=MAX_RESOLUTION)
         b = _as_bounds(self.bounds)
         set_field(self, "bounds", b)
         n = int(self.resolution)
@@ -579,17 +696,60 @@ class ProceduralTerrain(Terrain):
         amp_filter = (1.0 + (k * self.feature_size / (2.0 * np.pi)) ** 2) ** (-0.5 * exponent)
         amp_filter[0, 0] = 0.0  # zero mean
         z = np.fft.irfft2(np.fft.rfft2(noise) * amp_filter, s=(n, n))
-        peak = float(np.max(np.abs(z)))
-        z = z * (self.amplitude / peak) if peak > 0 else np.zeros_like(z)
-        hm = HeightmapTerrain(
-            heights=z,
-            cell_size=(b.size[0] / (n - 1), b.size[1] / (n - 1)),
-            origin=(b.xmin, b.ymin),
-        )
+        cell = (b.size[0] / (n - 1), b.size[1] / (n - 1))
+        if self.amplitude is not None:
+            peak = float(np.max(np.abs(z)))
+            z = z * (self.amplitude / peak) if peak > 0 else np.zeros_like(z)
+        else:
+            steep = DEFAULT_STEEPNESS_DEG if self.steepness is None else self.steepness
+            q = float(np.percentile(_grid_slope(z, cell), 99.0))
+            z = z * (np.tan(np.radians(steep)) / q) if q > 0 else np.zeros_like(z)
+        hm = HeightmapTerrain(heights=z, cell_size=cell, origin=(b.xmin, b.ymin))
         set_field(self, "heightmap", hm)
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.heightmap.evaluate(x, y)  # type: ignore[attr-defined, no-any-return]
+
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        if dx == 0.0 and dy == 0.0:
+            return self
+        # the field depends on the grid's size, not on where it lies: the same heights
+        return dataclasses.replace(self, bounds=_shift_bounds(self.bounds, dx, dy))
+
+    def slope_percentile(self, q: float) -> float:
+        """The q-th percentile (0-100) of the slope angle over the grid, in degrees."""
+        hm = self.heightmap  # type: ignore[attr-defined]
+        g = _grid_slope(hm.heights, hm.cell_size)
+        return float(np.degrees(np.arctan(np.percentile(g, q))))
+
+    @property
+    def max_slope_deg(self) -> float:
+        return self.slope_percentile(100.0)
+
+
+def _grid_slope(z: np.ndarray, cell: Any) -> np.ndarray:
+    """|grad h| (m/m) at the nodes of grid ``z`` (rows along y), central differences."""
+    gy, gx = np.gradient(z, cell[1], cell[0])
+    return np.sqrt(gx * gx + gy * gy)
+
+
+class ShiftedTerrain(Terrain):
+    """``base`` seen from a frame moved by ``offset`` (see :meth:`Terrain.shifted`):
+    queries are moved back in float64, so precision does not depend on the offset,
+    and answered in the query's dtype."""
+
+    def __init__(self, base: Terrain, offset: tuple[float, float]):
+        self.base = base
+        self.offset = (float(offset[0]), float(offset[1]))
+        self.bounds = _shift_bounds(base.bounds, *self.offset)
+
+    def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, y = _prepare(x, y)
+        h, hx, hy = self.base.evaluate(x.astype(np.float64) + self.offset[0], y.astype(np.float64) + self.offset[1])
+        return (np.asarray(h, dtype=x.dtype), np.asarray(hx, dtype=x.dtype), np.asarray(hy, dtype=x.dtype))
+
+    def shifted(self, dx: float, dy: float) -> Terrain:
+        return self.base.shifted(self.offset[0] + dx, self.offset[1] + dy)
 
 
 TERRAIN_KINDS: dict[str, type[Terrain]] = {

@@ -33,6 +33,7 @@ leader in the mission task (its own position, i.e. distance 0, when gathering).
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -40,19 +41,30 @@ import numpy as np
 
 from undulating_marl import _kernels, _step_kernels
 from undulating_marl._validation import (
+    check_array,
     check_bool,
     check_choice,
     check_int,
     check_positive,
+    check_range,
     from_mapping,
     set_field,
 )
 from undulating_marl.controller import CONTROLLER_VARIANTS, control, steering_goals
 from undulating_marl.formation import Formation, make_formation
 from undulating_marl.rewards import REWARD_TERMS, RewardWeights, combine
-from undulating_marl.robot import Pose, RobotConfig, RobotState, SimConfig, init_state, pose, step_with_pose
+from undulating_marl.robot import (
+    Pose,
+    RobotConfig,
+    RobotState,
+    SimConfig,
+    init_state,
+    pose,
+    step_with_pose,
+    worst_margin,
+)
 from undulating_marl.task import DONE, TaskConfig, TaskState, init_task, update_task
-from undulating_marl.terrain import DEFAULT_BOUNDS, GaussianHillsTerrain, Terrain, make_terrain
+from undulating_marl.terrain import DEFAULT_BOUNDS, GaussianHillsTerrain, Terrain, local_frame, make_terrain
 
 __all__ = ["EnvConfig", "World", "DISCRETE_ACTIONS"]
 
@@ -60,6 +72,20 @@ __all__ = ["EnvConfig", "World", "DISCRETE_ACTIONS"]
 DISCRETE_ACTIONS = np.array(
     [[v, w] for v in (0.0, 0.5, 1.0) for w in (-1.0, 0.0, 1.0)], dtype=np.float32
 )
+
+
+#: Sane upper bounds of the size settings (each costs memory per robot or per step).
+MAX_ROBOTS = 10_000
+MAX_NEIGHBOURS = 256
+MAX_PATCH = 64
+_REDRAWN = ("hills", "procedural")
+_HILLS_RANDOM = frozenset({"n_hills", "bounds", "height_range", "width_range"})
+
+
+def _describe(terrain: Any) -> str:
+    if isinstance(terrain, (str, os.PathLike)):
+        return repr(os.fspath(terrain))
+    return type(terrain).__name__
 
 
 def _default_terrain() -> Terrain:
@@ -82,7 +108,10 @@ class EnvConfig:
     """None: 14 seeded Gaussian hills over [-100, 100]^2 m (heights -6..10 m)."""
     terrain_params: Mapping[str, Any] | None = None
     terrain_randomize: bool = False
-    """Redraw a procedural/hills terrain from the episode's seed at every reset."""
+    """Redraw the terrain from the episode's seed at every reset: the default hills,
+    ``"hills"`` (``terrain_params`` are ``GaussianHillsTerrain.random``'s: ``n_hills``,
+    ``bounds``, ``height_range``, ``width_range``) or ``"procedural"`` (its ``seed`` is
+    drawn; the other parameters stay). Any other terrain is refused at construction."""
     task: str = "gathering"
     waypoints: Any = None
     allocation: str = "swap"
@@ -90,18 +119,25 @@ class EnvConfig:
     """Eq. (4) over all follower pairs (0) or over k-nearest pairs (see TaskConfig)."""
     formation_tolerance: float = 1.0
     waypoint_radius: float = 3.0
-    controlled: str = "all"
-    """``"all"`` robots are agents, or ``"followers"`` (the leader runs the paper's law)."""
+    controlled: str = "followers"
+    """``"followers"`` (the default scenario: the leader runs the paper's leader law) or
+    ``"all"`` robots, the leader included, are agents."""
     action_type: str = "continuous"
     dt: float = 1.2
     substeps: int = 1
-    max_cycles: int = 500
+    max_cycles: int = 300
+    """Steps before truncation (the default scenario's 300 steps are 6 minutes at dt 1.2 s)."""
     topple: str = "terminate"
     """A toppled robot ends its agent's episode (``"terminate"``) or is only penalised
     and keeps driving (``"penalty"``)."""
     boundary: str = "clip"
     start_spread: float = 60.0
     """Side (m) of the square, centred on the field, where robots start."""
+    start_margin: float = 0.3
+    """Smallest stability margin (1 flat, 0 tipping), over every heading, of the ground
+    where a robot may start: starts are drawn only where a robot can turn on the spot
+    and stay comfortably stable. Reset raises ``ValueError`` if the start square has too
+    little such ground."""
     n_neighbours: int = 4
     obs_scale: float = 20.0
     heightmap_patch: int = 0
@@ -113,19 +149,21 @@ class EnvConfig:
     dtype: str = "float32"
 
     def __post_init__(self) -> None:
-        check_int("EnvConfig", "n_robots", self.n_robots, minimum=2)
+        check_int("EnvConfig", "n_robots", self.n_robots, minimum=2, maximum=MAX_ROBOTS)
         set_field(self, "formation_spacing",
                   check_positive("EnvConfig", "formation_spacing", self.formation_spacing))
         check_bool("EnvConfig", "terrain_randomize", self.terrain_randomize)
         check_choice("EnvConfig", "task", self.task, ("gathering", "mission"))
         check_choice("EnvConfig", "controlled", self.controlled, ("all", "followers"))
         check_choice("EnvConfig", "action_type", self.action_type, ("continuous", "discrete"))
-        check_int("EnvConfig", "max_cycles", self.max_cycles, minimum=1)
+        check_int("EnvConfig", "max_cycles", self.max_cycles, minimum=1, maximum=10**8)
         check_choice("EnvConfig", "topple", self.topple, ("terminate", "penalty"))
         set_field(self, "start_spread", check_positive("EnvConfig", "start_spread", self.start_spread))
-        check_int("EnvConfig", "n_neighbours", self.n_neighbours, minimum=0)
+        set_field(self, "start_margin", check_range("EnvConfig", "start_margin", self.start_margin, 0.0, 1.0,
+                                                    inclusive=False))
+        check_int("EnvConfig", "n_neighbours", self.n_neighbours, minimum=0, maximum=MAX_NEIGHBOURS)
         set_field(self, "obs_scale", check_positive("EnvConfig", "obs_scale", self.obs_scale))
-        check_int("EnvConfig", "heightmap_patch", self.heightmap_patch, minimum=0)
+        check_int("EnvConfig", "heightmap_patch", self.heightmap_patch, minimum=0, maximum=MAX_PATCH)
         set_field(self, "patch_spacing", check_positive("EnvConfig", "patch_spacing", self.patch_spacing))
         set_field(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
         if self.robot is None:
@@ -145,20 +183,43 @@ class EnvConfig:
                                                   waypoint_radius=self.waypoint_radius,
                                                   waypoints=self.waypoints))
         set_field(self, "formation_obj", make_formation(self.formation, self.n_robots, self.formation_spacing))
-        set_field(self, "terrain_obj", self.build_terrain(None))
+        if self.terrain_randomize:
+            if self.terrain is not None and not (isinstance(self.terrain, str) and self.terrain in _REDRAWN):
+                raise ValueError(f"EnvConfig.terrain_randomize redraws the default terrain, 'hills' or "
+                                 f"'procedural' at each reset; terrain={_describe(self.terrain)} cannot be "
+                                 "redrawn (set terrain_randomize=False, or give a bank of terrains per reset)")
+            if self.terrain == "hills":
+                unknown = sorted(set(self.terrain_params or {}) - _HILLS_RANDOM)
+                if unknown:
+                    raise ValueError(f"EnvConfig.terrain_params {unknown} cannot go with terrain='hills' and "
+                                     f"terrain_randomize (a random draw takes {sorted(_HILLS_RANDOM)})")
+            if self.terrain == "procedural" and "seed" in (self.terrain_params or {}):
+                raise ValueError("EnvConfig.terrain_params['seed'] cannot go with terrain_randomize: each reset "
+                                 "draws the procedural seed from the episode's seed")
+        terrain = self.build_terrain(None)
+        set_field(self, "terrain_obj", terrain)
+        # The simulation runs in the map's local frame (centred on its bounds, see
+        # terrain.local_frame): waypoints given in map coordinates move with it.
+        origin = terrain.bounds.center
+        set_field(self, "frame_origin", (float(origin[0]), float(origin[1])))
+        if self.waypoints is not None and origin != (0.0, 0.0):
+            wp = check_array("EnvConfig", "waypoints", self.waypoints, ndim=2)
+            local_wp = wp - np.asarray(origin) if wp.shape[-1:] == (2,) else wp
+            set_field(self, "task_config", dataclasses.replace(self.task_config, waypoints=local_wp))
 
     def build_terrain(self, seed: int | None) -> Terrain:
-        """The terrain; with ``seed`` and ``terrain_randomize``, a fresh seeded draw."""
+        """The terrain in map coordinates; with ``terrain_randomize``, the draw for
+        ``seed`` (None: the first draw, seed 0)."""
         if self.terrain is None:
-            if seed is not None and self.terrain_randomize:
-                return GaussianHillsTerrain.random(seed=seed, n_hills=14, bounds=DEFAULT_BOUNDS)
+            if self.terrain_randomize:
+                return GaussianHillsTerrain.random(seed=seed or 0, n_hills=14, bounds=DEFAULT_BOUNDS)
             return _default_terrain()
         params = dict(self.terrain_params or {})
-        if seed is not None and self.terrain_randomize:
+        if self.terrain_randomize:
             if self.terrain == "procedural":
-                params["seed"] = seed
+                params["seed"] = seed or 0
             elif self.terrain == "hills":
-                return GaussianHillsTerrain.random(seed=seed, **params)
+                return GaussianHillsTerrain.random(seed=seed or 0, **params)
         return make_terrain(self.terrain, params)
 
     @property
@@ -176,7 +237,11 @@ class World:
     def __init__(self, config: EnvConfig, batch: int = 1):
         self.config = config
         self.batch = check_int("World", "batch", batch, minimum=1)
-        self.terrain: Terrain = config.terrain_obj  # type: ignore[attr-defined]
+        #: The terrain in the simulation's frame: the map moved so that its bounds are
+        #: centred on (0, 0). Every position of the state is local; map coordinates are
+        #: ``pos + origin`` (float64). A centred map (the default) is its own local frame.
+        self.terrain: Terrain
+        self.terrain, self.origin = local_frame(config.terrain_obj)  # type: ignore[attr-defined]
         self.formation: Formation = config.formation_obj  # type: ignore[attr-defined]
         self.sim: SimConfig = config.sim  # type: ignore[attr-defined]
         self.task_cfg: TaskConfig = config.task_config  # type: ignore[attr-defined]
@@ -201,12 +266,15 @@ class World:
         self.rng = np.random.default_rng(seed)
 
     def _start_poses(self, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """Random start poses in the start square, at least 3 body radii apart."""
+        """Random start poses in the start square, at least 3 body radii apart, each on
+        ground where the robot's stability margin is at least ``start_margin`` whatever
+        its heading (:func:`robot.worst_margin`)."""
         cx, cy = self.terrain.bounds.center
         half = 0.5 * min(self.config.start_spread, *self.terrain.bounds.size)
         min_d = 3.0 * self.robot_cfg.body_radius
         pos = np.empty((count, self.n, 2))
         psi = np.empty((count, self.n))
+        unstable = 0
         for b in range(count):
             pts: list[np.ndarray] = []
             for _ in range(1000 * self.n):  # capped rejection sampling
@@ -214,23 +282,38 @@ class World:
                 if all(np.hypot(*(p - q)) >= min_d for q in pts):
                     pts.append(p)
                     if len(pts) == self.n:
-                        break
+                        # Stability is checked once for the whole team (one terrain call);
+                        # unstable points are dropped and drawn again. Where every point
+                        # is stable, the draws are those of spacing alone.
+                        ok = self._stable(np.array(pts))
+                        if ok.all():
+                            break
+                        unstable += int((~ok).sum())
+                        pts = [q for q, good in zip(pts, ok, strict=True) if good]
             if len(pts) < self.n:
-                raise ValueError(
-                    f"cannot place {self.n} robots {min_d} m apart in a {2 * half} m square; "
-                    "raise start_spread"
-                )
+                why = (f"{unstable} of the points drawn were on ground too steep to start on (stability margin "
+                       f"below start_margin={self.config.start_margin} for some heading); lower start_margin, "
+                       "move the start square (start_spread) or use a gentler terrain" if unstable else
+                       "raise start_spread")
+                raise ValueError(f"cannot place {self.n} robots {min_d} m apart in a {2 * half} m square: {why}")
             pos[b] = pts
             # drawn per environment, so environment 0 of a batch starts like a single env
             psi[b] = self.rng.uniform(-np.pi, np.pi, self.n)
         return pos, psi
+
+    def _stable(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bool: ground at each point (k, 2) is stable enough to start on."""
+        dt = self.sim.np_dtype
+        _, hx, hy = self.terrain.evaluate(points[:, 0].astype(dt), points[:, 1].astype(dt))
+        grad = np.stack([hx, hy], axis=-1).astype(np.float64)
+        return worst_margin(grad, self.robot_cfg) >= self.config.start_margin  # type: ignore[no-any-return]
 
     def reset(self, seed: int | None = None, envs: np.ndarray | None = None) -> None:
         """Reset all environments, or only those in the boolean mask ``envs``."""
         if seed is not None:
             self.seed(seed)
         if self.config.terrain_randomize:
-            self.terrain = self.config.build_terrain(int(self.rng.integers(2**31)))
+            self.terrain, self.origin = local_frame(self.config.build_terrain(int(self.rng.integers(2**31))))
         idx = np.arange(self.batch) if envs is None else np.flatnonzero(envs)
         pos, psi = self._start_poses(len(idx))
         fresh = init_state(pos, psi, self.terrain, self.sim)

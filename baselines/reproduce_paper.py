@@ -39,10 +39,14 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.evaluation import format_stat, mean_ci, run_episode
+from undulating_marl.evaluation import check_out_dir, format_stat, mean_ci, run_episode
 from undulating_marl.scenarios import scenario_settings
+from undulating_marl.seeds import PAPER_SEEDS, SEED_SETS, parse_seeds
 
-SEEDS = tuple(range(20_000, 20_100))
+SEEDS = PAPER_SEEDS
+#: Every file the script writes into --out (refused if any exists, unless --overwrite).
+OUTPUTS = ("results.md", "results.json", "fig3_gathering_PQ.png", "fig4_paths_tilt.png", "fig5_paths_no_tilt.png",
+           "fig6_path_following.png", "fig7_path_following_PQ.png", "fig_allocation.png")
 VARIANTS = ("paper_no_tilt", "paper", "lookahead", "lookahead_pf", "safe_lookahead")
 ALLOCATIONS = ("fixed", "swap", "optimal")
 PAPER_MINUTES = {"paper": 188.0, "paper_no_tilt": 111.0}  # the paper's whole-operation times
@@ -279,19 +283,19 @@ def figures(episodes: dict[str, list[dict[str, Any]]], out: str) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=10, help="number of seeds from 20000 on (at least 10 for the "
-                    "tables the issue asks for)")
+    ap.add_argument("--seeds", default="10",
+                    help="a lone K: the first K seeds from 20000 on (default 10, the tables' size); or a set name ("
+                         + ", ".join(SEED_SETS) + "), NAME:K, a range a-b or a comma-separated list "
+                         "(see undulating_marl.seeds)")
     ap.add_argument("--out", default="out/paper", help="output folder")
-    ap.add_argument("--overwrite", action="store_true", help="replace results already in --out")
+    ap.add_argument("--overwrite", action="store_true", help="replace the script's files already in --out")
     args = ap.parse_args(argv)
-    if not 1 <= args.seeds <= len(SEEDS):
-        print(f"reproduce_paper: --seeds must be in [1, {len(SEEDS)}]", file=sys.stderr)
+    try:
+        seeds = parse_seeds(args.seeds, SEEDS)
+        check_out_dir(args.out, [os.path.join(args.out, n) for n in OUTPUTS], args.overwrite)
+    except ValueError as exc:
+        print(f"reproduce_paper: {exc}", file=sys.stderr)
         return 2
-    if os.path.exists(os.path.join(args.out, "results.json")) and not args.overwrite:
-        print(f"reproduce_paper: {args.out} already holds results; pass --overwrite", file=sys.stderr)
-        return 2
-    os.makedirs(args.out, exist_ok=True)
-    seeds = SEEDS[: args.seeds]
     t0 = time.perf_counter()
     episodes = run(seeds)
     md, summary = tables(episodes, seeds)

@@ -13,9 +13,22 @@ them). Outputs, under ``--out``:
   formation error (mean follower distance to its slot, m) of the episodes ending in
   each rollout.
 
+* ``timing.json``: timesteps trained, seconds, rate, and why training stopped
+  (``completed``, ``time_budget`` or ``interrupted``).
+
+A run folder is never mixed with another run: ``--out`` that already holds a run's files
+is refused unless ``--resume`` continues that run or ``--overwrite`` deletes its files
+first (only the files a run writes; nothing else in the folder). ``--resume`` must name
+an existing checkpoint, checked before anything is written. ``--time-budget S`` stops
+training after S seconds, and Ctrl-C stops it at once; either way the final model,
+the learning curve and the timing are written.
+
 Resume with ``--resume <checkpoint.zip>``: it continues the step count and appends to
 the same TensorBoard run. Run ``python baselines/train_ppo.py --help``, or
 ``undulating-marl train ...``.
+
+Loading a checkpoint unpickles it, which runs code it holds: resume only from files you
+trust.
 """
 
 from __future__ import annotations
@@ -54,9 +67,16 @@ class Args:
         "help": "named scenario (undulating_marl.scenarios): gathering, gathering_all or mission"})
     env: str = dataclasses.field(default="{}", metadata={
         "help": 'EnvConfig settings over the scenario\'s, as JSON, e.g. \'{"n_robots": 5}\''})
-    out: str = dataclasses.field(default="runs/ppo", metadata={"help": "output folder (must not hold a run)"})
+    out: str = dataclasses.field(default="runs/ppo", metadata={
+        "help": "output folder; refused if it holds another run's files (see --resume, --overwrite)"})
+    overwrite: bool = dataclasses.field(default=False, metadata={
+        "help": "delete the files of the run already in --out (config, checkpoints, logs, curve, model) first"})
     checkpoint_every: int = dataclasses.field(default=500_000, metadata={"help": "timesteps between checkpoints"})
-    resume: str = dataclasses.field(default="", metadata={"help": "checkpoint .zip to continue from"})
+    resume: str = dataclasses.field(default="", metadata={
+        "help": "checkpoint .zip to continue from (unpickled: resume only from files you trust)"})
+    time_budget: float = dataclasses.field(default=0.0, metadata={
+        "help": "stop training after this many seconds (0: no limit); the model, curve and timing are still "
+                "written"})
     progress_bar: bool = dataclasses.field(default=True, metadata={"help": "show a progress bar"})
     device: str = dataclasses.field(default="cpu", metadata={"help": "torch device"})
 
@@ -71,12 +91,46 @@ def parse_args(argv: list[str] | None = None) -> Args:
         else:
             typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
             ap.add_argument(flag, type=typ, default=f.default, help=f.metadata["help"])
+    ap.epilog = "Warning: a checkpoint given to --resume is unpickled, which runs code it holds; use only files you trust."
     ns = ap.parse_args(argv)
     args = Args(**vars(ns))
     for name in ("total_timesteps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "checkpoint_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if not (args.time_budget >= 0.0 and np.isfinite(args.time_budget)):
+        raise ValueError(f"--time-budget must be >= 0 seconds, got {args.time_budget}")
+    if args.resume:
+        if not os.path.isfile(args.resume):
+            raise ValueError(f"--resume: no checkpoint file at {args.resume!r}")
+        if args.overwrite:
+            raise ValueError("--resume continues the run in --out; --overwrite would delete it: give one of them")
+    check_out(args)
     return args
+
+
+#: What a run writes into its folder (``check_out`` refuses a folder holding any of them).
+RUN_FILES = ("config.json", "final_model.zip", "timing.json", "learning_curve.csv", "learning_curve.png")
+RUN_FOLDERS = ("checkpoints", "tb")
+
+
+def run_files(out: str) -> list[str]:
+    """The files and folders of a run already in ``out`` (resumed runs' configs included)."""
+    if not os.path.isdir(out):
+        return []
+    names = [n for n in os.listdir(out)
+             if n in RUN_FILES or n in RUN_FOLDERS or (n.startswith("config_resume_") and n.endswith(".json"))]
+    return sorted(os.path.join(out, n) for n in names)
+
+
+def check_out(args: Args) -> None:
+    """Refuse an unusable ``--out``, or one holding another run, before anything is written."""
+    out = args.out
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"--out {out!r} is a file, not a folder")
+    existing = run_files(out)
+    if existing and not (args.resume or args.overwrite):
+        raise ValueError(f"--out {out!r} already holds a run ({', '.join(os.path.basename(p) for p in existing)}); "
+                         "pass --resume <checkpoint> to continue it, --overwrite to replace it, or another --out")
 
 
 def env_settings(args: Args) -> dict[str, Any]:
@@ -102,6 +156,26 @@ def versions() -> dict[str, str]:
     return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
             "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
             "pettingzoo": pettingzoo.__version__, "undulating_marl": undulating_marl.__version__}
+
+
+def time_budget_callback(seconds: float):
+    """An SB3 callback that stops training once ``seconds`` of wall-clock time passed
+    (its ``hit`` says whether it did)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TimeBudget(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.deadline = time.perf_counter() + seconds
+            self.hit = False
+
+        def _on_step(self) -> bool:
+            if time.perf_counter() >= self.deadline:
+                self.hit = True
+                return False
+            return True
+
+    return TimeBudget()
 
 
 def make_callbacks(args: Args, out: str, n_slots: int, n_robots: int):
@@ -166,6 +240,8 @@ def plot_curve(csv_path: str, png_path: str) -> None:
 
 def train(args: Args) -> str:
     """Train; returns the path of the final model."""
+    import shutil
+
     from stable_baselines3 import PPO
 
     from undulating_marl.sb3 import SB3VecEnv
@@ -173,8 +249,10 @@ def train(args: Args) -> str:
     settings = env_settings(args)
     out = args.out
     final = os.path.join(out, "final_model.zip")
-    if os.path.exists(final) and not args.resume:
-        raise SystemExit(f"{out} already holds a finished run; choose another --out or --resume")
+    check_out(args)
+    if args.overwrite:
+        for path in run_files(out):  # only what a run writes: nothing else of the user's is touched
+            shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
     os.makedirs(out, exist_ok=True)
     env = SB3VecEnv(args.num_envs, **settings)
     config = {"args": dataclasses.asdict(args), "env_settings": settings, "seed": args.seed,
@@ -200,17 +278,34 @@ def train(args: Args) -> str:
     if remaining <= 0:
         raise SystemExit(f"the checkpoint is already at {model.num_timesteps} >= --total-timesteps")
     t0 = time.perf_counter()
-    model.learn(remaining, callback=make_callbacks(args, out, env.num_envs, env.config.n_robots), progress_bar=args.progress_bar,
-                reset_num_timesteps=reset, tb_log_name="ppo")
+    start_steps = model.num_timesteps
+    callbacks = make_callbacks(args, out, env.num_envs, env.config.n_robots)
+    stopped = "completed"
+    if args.time_budget > 0:
+        from stable_baselines3.common.callbacks import CallbackList
+
+        budget = time_budget_callback(args.time_budget)
+        callbacks = CallbackList([callbacks, budget])
+    try:
+        model.learn(remaining, callback=callbacks, progress_bar=args.progress_bar, reset_num_timesteps=reset,
+                    tb_log_name="ppo")
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+        print("\ninterrupted: writing the model, curve and timing so far")
+    if stopped == "completed" and args.time_budget > 0 and budget.hit:
+        stopped = "time_budget"
     seconds = time.perf_counter() - t0
+    trained = model.num_timesteps - start_steps
     model.save(final)
     with open(os.path.join(out, "timing.json"), "w") as f:
-        json.dump({"timesteps": remaining, "seconds": seconds, "timesteps_per_s": remaining / seconds}, f, indent=2)
+        json.dump({"timesteps": trained, "seconds": seconds, "timesteps_per_s": trained / max(seconds, 1e-9),
+                   "stopped": stopped, "total_timesteps": model.num_timesteps}, f, indent=2)
     try:
         plot_curve(os.path.join(out, "learning_curve.csv"), os.path.join(out, "learning_curve.png"))
     except ImportError:
         print("matplotlib missing: no learning_curve.png (pip install 'undulating_marl[render]')")
-    print(f"trained {remaining:,} timesteps in {seconds:.0f} s ({remaining / seconds:,.0f}/s); model: {final}")
+    print(f"trained {trained:,} timesteps in {seconds:.0f} s ({trained / max(seconds, 1e-9):,.0f}/s, {stopped}); "
+          f"model: {final}")
     return final
 
 

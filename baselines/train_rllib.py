@@ -25,7 +25,10 @@ import time
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                                 epilog="Warning: an RLlib checkpoint is unpickled when it is restored or "
+                                        "evaluated (rllib:<folder>), which runs code it holds; load only "
+                                        "checkpoints you trust.")
     ap.add_argument("--scenario", default="gathering", help="named scenario (undulating_marl.scenarios)")
     ap.add_argument("--env", default="{}", help="EnvConfig settings over the scenario's, as JSON")
     ap.add_argument("--mapping", default="shared", choices=("shared", "leader_followers"),
@@ -56,7 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, json.JSONDecodeError) as exc:
         print(f"train_rllib: {exc}", file=sys.stderr)
         return 2
-    if os.path.exists(os.path.join(args.out, "config.json")):
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        print(f"train_rllib: --out {args.out!r} is a file, not a folder", file=sys.stderr)
+        return 2
+    held = [n for n in ("config.json", "progress.csv") if os.path.exists(os.path.join(args.out, n))]
+    if held or (os.path.isdir(args.out) and any(n.startswith("checkpoint_") for n in os.listdir(args.out))):
         print(f"train_rllib: {args.out} already holds a run; choose another --out", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)

@@ -394,7 +394,8 @@ def _check_policy_topples(make_env: Callable[..., Any], steps: int) -> str:
     policies = [("random", lambda e: RandomPolicy(e, seed=0))]
     if hasattr(getattr(env, "unwrapped", env), "world"):
         policies.insert(0, ("paper", lambda e: ScriptedPolicy(e, "paper")))
-    early, episodes, total_steps = 0, 0, 0
+    early, episodes, total_steps, toppled = 0, 0, 0, 0
+    world = getattr(getattr(env, "unwrapped", env), "world", None)
     for name, build in policies:
         policy = build(env)
         for ep in range(3):
@@ -419,7 +420,12 @@ def _check_policy_topples(make_env: Callable[..., Any], steps: int) -> str:
             else:
                 raise AssertionError(f"policy {name!r}: the episode from seed {100 + ep} did not end within "
                                      f"max_cycles={TOPPLE_SETTINGS['max_cycles']} steps")
+            if world is not None:
+                toppled += int(world.robots.toppled.sum())
     if not early:
+        if toppled:  # e.g. BlackDeath: finished agents stay in env.agents until their team ends
+            return (f"{episodes} episodes ({total_steps} steps): {toppled} robots toppled, and the env kept them "
+                    "in env.agents until their team ended; every policy answered for env.agents")
         raise AssertionError(f"no agent ended before its team in {episodes} episodes on the steep field; the "
                              "check did not exercise finished agents")
     return (f"{episodes} episodes ({total_steps} steps) driven by {', '.join(n for n, _ in policies)}: "

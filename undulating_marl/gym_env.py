@@ -28,6 +28,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from undulating_marl._actions import check_continuous, check_discrete
 from undulating_marl._validation import from_mapping
 from undulating_marl.rendering import RenderMixin
 from undulating_marl.rewards import REWARD_TERMS
@@ -91,24 +92,25 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
             raise RuntimeError("call reset() before step(), and again after the episode ended")
         k = len(self.cols)
         w = self.world
+
+        def name_of(idx: tuple[int, ...]) -> str:
+            return f"robot_{int(self.cols[idx[0]])}"
+
         if self.config.action_type == "discrete":
-            a = np.asarray(action)
-            if a.shape != (k,) or a.dtype.kind not in "iu" or ((a < 0) | (a >= len(DISCRETE_ACTIONS))).any():
-                raise ValueError(f"action must be {k} integers in [0, {len(DISCRETE_ACTIONS)}), got {action!r}")
+            a = check_discrete(action, (k,), len(DISCRETE_ACTIONS), name_of)
             full = np.zeros((1, self.config.n_robots), dtype=np.intp)
             full[0, self.cols] = a
         else:
             try:
-                a = np.asarray(action, dtype=np.float32)
+                flat = np.asarray(action, dtype=np.float32)
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"action must be numeric of shape ({2 * k},)") from exc
-            if a.shape != (2 * k,):
-                raise ValueError(f"action must have shape ({2 * k},), got {a.shape}")
-            if not np.isfinite(a).all():
-                bad = int(np.flatnonzero(~np.isfinite(a))[0]) // 2
-                raise ValueError(f"action for robot_{int(self.cols[bad])} is not finite: {a.tolist()}")
+            if flat.shape != (2 * k,):
+                raise ValueError(f"action must have shape ({2 * k},): (v, omega) of each of the {k} robots, "
+                                 f"got {flat.shape}")
+            a = check_continuous(flat.reshape(k, 2), (k, 2), name_of)
             full = np.zeros((1, self.config.n_robots, 2), dtype=np.float32)
-            full[0, self.cols] = a.reshape(k, 2)
+            full[0, self.cols] = a
         was_alive = w.alive[0].copy()
         terms = w.step_actions(full)
         rewards = w.rewards(terms)[0]

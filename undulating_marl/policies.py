@@ -62,13 +62,17 @@ class Policy:
     name = "policy"
 
     def __init__(self, env: Any = None):
+        #: The env as given (a wrapper's ``agents`` may differ from the base env's) ...
+        self.outer = env
+        #: ... and the base env, whose world, spaces and agent index a policy reads.
         self.env = getattr(env, "unwrapped", env) if env is not None else None
 
     def live_agents(self, observations: Mapping[str, Any]) -> list[str]:
-        """The agents to act for: ``env.agents`` (each must have an observation)."""
-        if self.env is None:
+        """The agents to act for: ``agents`` of the env as given, e.g. a wrapper that
+        keeps finished agents (each must have an observation)."""
+        if self.outer is None:
             return list(observations)
-        agents = list(self.env.agents)
+        agents = list(self.outer.agents)
         missing = [a for a in agents if a not in observations]
         if missing:
             raise ValueError(f"{type(self).__name__}: no observation for live agent(s) {missing}")

@@ -164,7 +164,8 @@ class VideoWriter:
     however long the episode (frames are never held in a list).
 
     GIF frames share one 256-colour palette taken from the first frame (the terrain
-    dominates every frame, so it fits them all); MP4 needs ``imageio-ffmpeg``. Refuses
+    dominates every frame, so it fits them all); MP4 needs ``imageio-ffmpeg`` (in the
+``render`` extra). Refuses
     to replace an existing file unless ``overwrite=True``. Use as a context manager.
     """
 
@@ -183,7 +184,11 @@ class VideoWriter:
         self._palette: Any = None
         self._mp4: Any = None
         if self.path.endswith(".mp4"):
-            _require("imageio_ffmpeg", extra="render")
+            try:
+                import imageio_ffmpeg  # noqa: F401  (its wheel ships the FFmpeg binary)
+            except ImportError as exc:
+                raise ImportError("writing MP4 needs imageio-ffmpeg, which the render extra brings: "
+                                  "pip install 'undulating_marl[render]' (or write a .gif)") from exc
             self._mp4 = _require("imageio.v2").get_writer(self.path, fps=fps, macro_block_size=1)
         else:
             self._image = _require("PIL.Image")

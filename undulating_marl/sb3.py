@@ -38,9 +38,10 @@ except ImportError as exc:  # pragma: no cover - depends on the install
         "&& pip install 'undulating_marl[training]'"
     ) from exc
 
+from undulating_marl._actions import check_continuous, check_discrete
 from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.vector import FormationVecEnv
-from undulating_marl.world import EnvConfig
+from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig
 
 __all__ = ["SB3VecEnv"]
 
@@ -62,16 +63,55 @@ class SB3VecEnv(VecEnv):
     def _flat(self, a: np.ndarray) -> np.ndarray:
         return a[:, self.cols].reshape(self.num_envs, *a.shape[2:])
 
+    def slot(self, k: int) -> tuple[int, int]:
+        """(environment, robot) of SB3 slot ``k``: slots run over the controlled robots
+        of environment 0, then of environment 1, and so on."""
+        return int(k) // self.n_agents, int(self.cols[int(k) % self.n_agents])
+
+    def _slot_name(self, idx: tuple[int, ...]) -> str:
+        k = idx[0] * self.n_agents + idx[1]
+        e, r = self.slot(k)
+        return f"slot {k} (env {e}, robot_{r})"
+
     def _full_actions(self, actions: np.ndarray) -> np.ndarray:
-        a = np.asarray(actions)
+        """SB3's (slots, 2) or (slots,) actions -> the batch's (B, n, 2) or (B, n),
+        validated: a NaN, a non-integer discrete action or a wrong shape raises
+        ``ValueError`` naming the slot and the expected shape."""
+        shape = (self.n_envs, self.n_agents)
         if self.config.action_type == "discrete":
-            a = a.reshape(self.n_envs, self.n_agents)
+            a = np.asarray(actions)
+            if a.shape not in ((self.num_envs,), (self.num_envs, 1)):
+                raise ValueError(f"actions must have shape ({self.num_envs},): one integer per slot "
+                                 f"({self.n_envs} envs x {self.n_agents} robots), got {a.shape}")
+            a = check_discrete(a.reshape(shape), shape, len(DISCRETE_ACTIONS), self._slot_name)
             full = np.zeros((self.n_envs, self.vec.n), dtype=np.intp)
         else:
-            a = a.reshape(self.n_envs, self.n_agents, 2)
+            try:
+                a = np.asarray(actions, dtype=np.float32)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"actions must be a numeric array of shape ({self.num_envs}, 2)") from exc
+            if a.shape != (self.num_envs, 2):
+                raise ValueError(f"actions must have shape ({self.num_envs}, 2): (v, omega) per slot "
+                                 f"({self.n_envs} envs x {self.n_agents} robots), got {a.shape}")
+            a = check_continuous(a.reshape(*shape, 2), (*shape, 2), self._slot_name)
             full = np.zeros((self.n_envs, self.vec.n, 2), dtype=np.float32)
         full[:, self.cols] = a
         return full
+
+    def _slots(self, indices: Any) -> list[int]:
+        """SB3 ``indices`` (None, an int or an iterable of ints) as slot numbers, each
+        checked to be in [0, num_envs)."""
+        idx = list(self._get_indices(indices))
+        for k in idx:
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= int(k) < self.num_envs:
+                raise IndexError(f"slot index {k!r} out of range: this VecEnv has {self.num_envs} slots "
+                                 f"({self.n_envs} envs x {self.n_agents} robots)")
+        return [int(k) for k in idx]
+
+    def _all_slots(self, indices: Any, what: str) -> None:
+        if sorted(set(self._slots(indices))) != list(range(self.num_envs)):
+            raise ValueError(f"{what}: every slot of SB3VecEnv is one robot of one batched FormationVecEnv, which "
+                             "they share; it can only be done for all slots at once (indices=None)")
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> np.ndarray:
@@ -114,17 +154,28 @@ class SB3VecEnv(VecEnv):
         self.vec.close()
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.vec, attr_name)] * len(self._get_indices(indices))
+        """One value per slot in ``indices``: the shared batched env's attribute, or for
+        ``"slot"`` each slot's (environment, robot)."""
+        idx = self._slots(indices)
+        if attr_name == "slot":
+            return [self.slot(k) for k in idx]
+        value = getattr(self.vec, attr_name)
+        return [value] * len(idx)
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute of the shared batched env; only for all slots at once."""
+        self._all_slots(indices, f"set_attr({attr_name!r})")
         setattr(self.vec, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list:
+        """Call a method of the shared batched env once, for all slots at once; its
+        result is returned for every slot."""
+        self._all_slots(indices, f"env_method({method_name!r})")
         out = getattr(self.vec, method_name)(*method_args, **method_kwargs)
-        return [out] * len(self._get_indices(indices))
+        return [out] * self.num_envs
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False] * len(self._get_indices(indices))
+        return [False] * len(self._slots(indices))
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs

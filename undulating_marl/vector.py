@@ -35,6 +35,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from undulating_marl._actions import check_continuous, check_discrete
 from undulating_marl._validation import check_int, from_mapping
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
 
@@ -87,29 +88,15 @@ class FormationVecEnv:
 
     def check_actions(self, actions: Any) -> np.ndarray:
         """Validate (B, n, 2) continuous or (B, n) discrete actions; ``ValueError`` names
-        the first bad (environment, robot)."""
-        b, n = self.num_envs, self.n
+        the first bad (environment, robot) and the expected shape."""
+        shape = (self.num_envs, self.n)
+
+        def name_of(idx: tuple[int, ...]) -> str:
+            return f"env {idx[0]} robot_{idx[1]}"
+
         if self.config.action_type == "discrete":
-            a = np.asarray(actions)
-            if a.shape != (b, n) or a.dtype.kind not in "iu":
-                raise ValueError(f"actions must be integers of shape ({b}, {n}), got {a.dtype} {a.shape}")
-            bad = (a < 0) | (a >= len(DISCRETE_ACTIONS))
-            if bad.any():
-                e, r = np.argwhere(bad)[0]
-                raise ValueError(f"action of env {e} robot_{r} must be in [0, {len(DISCRETE_ACTIONS)}), "
-                                 f"got {a[e, r]}")
-            return a.astype(np.intp, copy=False)
-        try:
-            a = np.asarray(actions, dtype=np.float32)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"actions must be a numeric array of shape ({b}, {n}, 2)") from exc
-        if a.shape != (b, n, 2):
-            raise ValueError(f"actions must have shape ({b}, {n}, 2), got {a.shape}")
-        finite = np.isfinite(a).all(axis=-1)
-        if not finite.all():
-            e, r = np.argwhere(~finite)[0]
-            raise ValueError(f"action of env {e} robot_{r} is not finite: {a[e, r].tolist()}")
-        return a
+            return check_discrete(actions, shape, len(DISCRETE_ACTIONS), name_of)
+        return check_continuous(actions, (*shape, 2), name_of)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One step of every environment. Returns obs (B, n, obs), rewards (B, n)

@@ -11,7 +11,9 @@ policies can be compared under one reward while the env stays the same:
 * :class:`TeamReward`: every agent gets the team's mean (or sum) reward; its own is
   kept in ``info[agent]["individual_reward"]``.
 
-They stack (``TeamReward(CostChannel(ReweightTerms(env, ...)))``). Each wrapper's
+:class:`BlackDeath` is not a reward wrapper: it keeps finished agents in the episode
+(zero observations) for libraries that need a fixed agent set (SuperSuit's vector
+converters). They stack (``TeamReward(CostChannel(ReweightTerms(env, ...)))``). Each wrapper's
 ``reward_weights`` says the weights its reward is the weighted sum of, or ``None``
 when the reward is no longer a per-agent weighted sum (team reward). To write a new
 one, subclass :class:`RewardTermsWrapper` and override :meth:`~RewardTermsWrapper.reward`
@@ -25,12 +27,13 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from undulating_marl.rewards import REWARD_TERMS
 
-__all__ = ["ParallelWrapper", "RewardTermsWrapper", "ReweightTerms", "CostChannel", "TeamReward"]
+__all__ = ["ParallelWrapper", "RewardTermsWrapper", "ReweightTerms", "CostChannel", "TeamReward", "BlackDeath"]
 
 
 def _known_terms(env: Any) -> tuple[str, ...]:
@@ -201,3 +204,62 @@ class TeamReward(RewardTermsWrapper):
         for a, r in rewards.items():
             infos[a]["individual_reward"] = float(r)
         return dict.fromkeys(rewards, team)
+
+
+class BlackDeath(ParallelWrapper):
+    """Keeps every agent in the episode until its whole team has finished ("black
+    death"), for libraries that need a fixed set of agents, such as SuperSuit's
+    ``pettingzoo_env_to_vec_env_v1``.
+
+    An agent whose own episode ended (it toppled, with ``topple="terminate"``) stays in
+    ``agents``: it gets its real observation on the step it ended, then zeros, reward 0
+    and its last info, and its actions are ignored. Every agent's done flags stay False
+    until the team's episode ends; on that step they are the team's end, per agent:
+    ``terminated`` if the agent's own episode ended by termination (at any step),
+    ``truncated`` otherwise. Use this instead of SuperSuit's ``black_death_v3``, which
+    (SuperSuit 3.11) tests ``terminations & truncations`` where it means "or", so it
+    never sees the episode end and steps a finished env.
+    """
+
+    def __init__(self, env: ParallelEnv):
+        super().__init__(env)
+        self._agents: list[str] = []
+        self._terminated: dict[str, bool] = {}
+        self._last_info: dict[str, dict] = {}
+
+    @property
+    def agents(self) -> list:  # type: ignore[override]
+        return self._agents
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self._agents = list(self.env.agents)
+        self._terminated = dict.fromkeys(self._agents, False)
+        self._last_info = dict(infos)
+        return obs, infos
+
+    def step(self, actions: dict):
+        if not self._agents:
+            raise RuntimeError("call reset() before step(), and again after the episode ended")
+        unknown = [a for a in actions if a not in self._terminated]
+        if unknown:
+            raise ValueError(f"unknown agent(s) {unknown}; agents are {self._agents}")
+        live = list(self.env.agents)
+        missing = [a for a in self._agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action for agent(s) {missing}")
+        obs, rew, term, trunc, infos = self.env.step({a: actions[a] for a in live})
+        for a in live:
+            self._terminated[a] = self._terminated[a] or bool(term[a])
+        self._last_info.update(infos)
+        team_done = not self.env.agents
+        out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
+        for a in self._agents:
+            out_obs[a] = obs[a] if a in obs else np.zeros_like(self.observation_space(a).low)
+            out_rew[a] = float(rew.get(a, 0.0))
+            out_term[a] = bool(team_done and self._terminated[a])
+            out_trunc[a] = bool(team_done and not self._terminated[a])
+            out_info[a] = infos.get(a, self._last_info.get(a, {}))
+        if team_done:
+            self._agents = []
+        return out_obs, out_rew, out_term, out_trunc, out_info

@@ -46,7 +46,7 @@ def test_full_battery_on_wrapper(name):
     report.raise_if_failed()
 
 #: A field steep enough that robots topple within a few dozen steps (stable starts exist).
-STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 35.0}}
+STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}}
 
 
 def test_max_cycles_on_the_module():

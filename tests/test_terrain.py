@@ -163,3 +163,108 @@ def test_hills_routes_agree_bit_for_bit(dtype):
     for k in range(3):
         np.testing.assert_array_equal(many[k], np.concatenate([f[k] for f in few]))
         assert many[k].dtype == dtype
+
+
+def test_broken_heightmap_files_raise_valueerror_naming_the_path(tmp_path):
+    z = np.zeros((6, 5))
+    np.save(tmp_path / "ok.npy", z)
+    raw = (tmp_path / "ok.npy").read_bytes()
+    (tmp_path / "header_cut.npy").write_bytes(raw[:60])
+    (tmp_path / "data_cut.npy").write_bytes(raw[:-40])
+    (tmp_path / "empty.npy").write_bytes(b"")
+    np.savez(tmp_path / "ok.npz", heights=z)
+    zraw = (tmp_path / "ok.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(zraw[: len(zraw) // 2])
+    (tmp_path / "folder.npz").mkdir()
+    for name in ("header_cut.npy", "data_cut.npy", "empty.npy", "cut.npz", "folder.npz"):
+        path = str(tmp_path / name)
+        with pytest.raises(ValueError) as info:
+            HeightmapTerrain.from_file(path)
+        assert path in str(info.value), name
+    with pytest.raises(ValueError, match="folder"):
+        make_terrain(str(tmp_path / "folder.npz"))
+    assert HeightmapTerrain.from_file(tmp_path / "ok.npz").shape == (6, 5)
+
+
+def test_default_procedural_field_is_drivable_for_the_default_robot():
+    from undulating_marl.robot import RobotConfig, tipping_angles
+
+    tip = np.degrees(min(tipping_angles(RobotConfig()).values()))
+    medians, worst = [], 0.0
+    for seed in range(200):
+        t = ProceduralTerrain(seed=seed)
+        assert t.slope_percentile(99) == pytest.approx(10.0, abs=1e-6)
+        medians.append(t.slope_percentile(50))
+        worst = max(worst, t.max_slope_deg)
+    # the numbers the ProceduralTerrain docstring and the README give
+    assert np.median(medians) == pytest.approx(3.9, abs=0.05)
+    assert worst == pytest.approx(19.1, abs=0.05)
+    assert worst < tip - 7.0  # 26.6 degrees nose down for the default robot
+    # nodes and midpoints find the steepest points: 20,000 random points are no steeper
+    t = ProceduralTerrain(seed=7)
+    x, y = _points(t, 20_000)
+    _, hx, hy = t.evaluate(x, y)
+    assert np.degrees(np.arctan(np.hypot(hx, hy).max())) < t.max_slope_deg + 0.5
+
+
+def test_steep_fields_are_a_deliberate_choice():
+    assert ProceduralTerrain(seed=1, steepness=30.0).slope_percentile(99) == pytest.approx(30.0, abs=1e-6)
+    old = ProceduralTerrain(seed=1, amplitude=6.0)  # the v0 default
+    assert np.abs(old.heightmap.heights).max() == pytest.approx(6.0)
+    assert old.slope_percentile(99) > 26.6
+    with pytest.raises(ValueError, match="amplitude or steepness, not both"):
+        ProceduralTerrain(amplitude=3.0, steepness=10.0)
+    with pytest.raises(ValueError, match="steepness"):
+        ProceduralTerrain(steepness=85.0)
+
+
+@pytest.mark.parametrize("terrain", ALL + [GaussianHillsTerrain(bounds=(4e5, 4.002e5, 5e6, 5.0002e6))],
+                         ids=lambda t: type(t).__name__)
+def test_shifted_terrain_is_the_same_ground(terrain):
+    from undulating_marl.terrain import local_frame
+
+    dx, dy = 123.25, -47.5
+    moved = terrain.shifted(dx, dy)
+    x, y = _points(moved)
+    want = terrain.evaluate(x + dx, y + dy)
+    got = moved.evaluate(x, y)
+    for w, g in zip(want, got, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-9)
+    local, origin = local_frame(terrain)
+    assert local.bounds.center == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert origin == pytest.approx(terrain.bounds.center)
+
+
+def test_shifted_user_terrain_keeps_float32_precision_far_from_the_origin():
+    from undulating_marl.terrain import ShiftedTerrain, Terrain
+
+    class Ramp(Terrain):
+        bounds = Bounds(5e5, 5e5 + 200, 4.5e6, 4.5e6 + 200)
+
+        def evaluate(self, x, y):
+            x = np.asarray(x, dtype=np.float64)
+            return np.sin((x - 5e5) * 0.3), 0.3 * np.cos((x - 5e5) * 0.3), np.zeros_like(x)
+
+    local = Ramp().shifted(5e5 + 100, 4.5e6 + 100)
+    assert isinstance(local, ShiftedTerrain)
+    x = np.float32([-99.9, 0.123, 57.3])
+    h, _, _ = local.evaluate(x, np.zeros(3, np.float32))
+    assert h.dtype == np.float32
+    np.testing.assert_allclose(h, np.sin((x.astype(np.float64) + 100) * 0.3), atol=1e-6)
+
+
+@pytest.mark.parametrize("kind, params, field", [
+    ("hills", {"heights": (1e39, 1.0, 1.0)}, "heights"),
+    ("hills", {"widths": (1e-30, 1.0, 1.0)}, "widths"),
+    ("slope", {"slope_x": 1e39}, "slope_x"),
+    ("sinusoid", {"wavelength_x": 1e-40}, "wavelength_x"),
+    ("flat", {"bounds": (-1e39, 1e39, -1, 1)}, "xmin"),
+    ("procedural", {"resolution": 1_000_000}, "resolution"),
+    ("procedural", {"amplitude": 1e20}, "amplitude"),
+    ("procedural", {"feature_size": 1e-30}, "feature_size"),
+    ("heightmap", {"heights": np.full((3, 3), 1e30)}, "heights"),
+    ("heightmap", {"heights": np.zeros((3, 3)), "cell_size": 1e-30}, "cell_size"),
+])
+def test_extreme_terrain_parameters_are_refused_by_name(kind, params, field):
+    with pytest.raises(ValueError, match=field):
+        make_terrain(kind, params)

@@ -31,7 +31,7 @@ def test_check_env_specs_and_collect_a_few_hundred_frames():
 
 
 def test_toppling_robots_are_masked():
-    env = make_torchrl_env(max_cycles=80, terrain="procedural", terrain_params={"seed": 3, "steepness": 35.0},
+    env = make_torchrl_env(max_cycles=80, terrain="procedural", terrain_params={"seed": 3, "steepness": 40.0},
                            topple="terminate")
     td = env.rollout(60, break_when_any_done=False)
     mask = td["next", "robots", "mask"]

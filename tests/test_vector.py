@@ -41,7 +41,7 @@ def test_autoreset_keeps_the_final_observation_and_flags_truncation():
 
 def test_toppled_robot_absorbs_until_its_env_ends():
     vec = FormationVecEnv(2, max_cycles=200, terrain="procedural",
-                          terrain_params={"seed": 3, "steepness": 35.0}, topple="terminate")
+                          terrain_params={"seed": 3, "steepness": 40.0}, topple="terminate")
     vec.reset(seed=0)
     acts = np.zeros((2, 10, 2), np.float32)
     acts[..., 0] = 1.0  # drive straight: some robots head down the steep slope and topple

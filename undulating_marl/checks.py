@@ -380,7 +380,7 @@ def _check_reward_terms(make_env: Callable[..., Any], steps: int) -> str:
 
 
 #: Settings under which robots topple within a few dozen steps (stable starts exist).
-TOPPLE_SETTINGS: dict[str, Any] = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 35.0},
+TOPPLE_SETTINGS: dict[str, Any] = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0},
                                    "topple": "terminate", "max_cycles": 150}
 
 

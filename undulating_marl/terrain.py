@@ -630,7 +630,7 @@ class HeightmapTerrain(Terrain):
 
 
 #: The default procedural field's steepness: the 99th-percentile slope, in degrees.
-DEFAULT_STEEPNESS_DEG = 12.0
+DEFAULT_STEEPNESS_DEG = 10.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -647,13 +647,14 @@ class ProceduralTerrain(Terrain):
     How tall the field is, one of (never both):
 
     * ``steepness`` (degrees, in (0, 80)): the field is scaled so that the 99th
-      percentile of its slope over the grid is this angle. Every seed is then equally
+      percentile of its slope (the interpolated surface's, at the grid's nodes and
+      midpoints) is this angle. Every seed is then equally
       steep. The default, used when neither is given, is
-      :data:`DEFAULT_STEEPNESS_DEG` = 12 degrees: drivable for the default robot, whose
+      :data:`DEFAULT_STEEPNESS_DEG` = 10 degrees: drivable for the default robot, whose
       first tipping angle is 26.6 degrees nose down. On seeds 0-199 of the default
-      field the median slope is 4.7 degrees and the steepest point of any seed 20.5
-      degrees, so no start and no path topples the default robot (measured by
-      ``tests/test_terrain.py``).
+      field the median slope is 3.9 degrees and the steepest point of any seed 19.1
+      degrees, so no start and no path topples the default robot (measured on the
+      interpolated surface by ``tests/test_terrain.py``).
     * ``amplitude`` (m): the field is scaled so that its largest |height| is this. Its
       steepness then depends on the seed and on ``feature_size``; the v0 default
       (amplitude 6 m, feature size 40 m) was steeper than 26.6 degrees over 5-24% of
@@ -702,7 +703,8 @@ class ProceduralTerrain(Terrain):
             z = z * (self.amplitude / peak) if peak > 0 else np.zeros_like(z)
         else:
             steep = DEFAULT_STEEPNESS_DEG if self.steepness is None else self.steepness
-            q = float(np.percentile(_grid_slope(z, cell), 99.0))
+            # slopes are linear in the heights: measure the unscaled field, then scale it
+            q = float(np.percentile(_surface_slopes(HeightmapTerrain(heights=z, cell_size=cell)), 99.0))
             z = z * (np.tan(np.radians(steep)) / q) if q > 0 else np.zeros_like(z)
         hm = HeightmapTerrain(heights=z, cell_size=cell, origin=(b.xmin, b.ymin))
         set_field(self, "heightmap", hm)
@@ -717,20 +719,30 @@ class ProceduralTerrain(Terrain):
         return dataclasses.replace(self, bounds=_shift_bounds(self.bounds, dx, dy))
 
     def slope_percentile(self, q: float) -> float:
-        """The q-th percentile (0-100) of the slope angle over the grid, in degrees."""
-        hm = self.heightmap  # type: ignore[attr-defined]
-        g = _grid_slope(hm.heights, hm.cell_size)
-        return float(np.degrees(np.arctan(np.percentile(g, q))))
+        """The q-th percentile (0-100) of the slope angle of the interpolated surface,
+        sampled at the grid's nodes and cell midpoints, in degrees."""
+        slopes = self.__dict__.get("_slopes")
+        if slopes is None:
+            slopes = _surface_slopes(self.heightmap)  # type: ignore[attr-defined]
+            self.__dict__["_slopes"] = slopes
+        return float(np.degrees(np.arctan(np.percentile(slopes, q))))
 
     @property
     def max_slope_deg(self) -> float:
+        """The steepest slope of the interpolated surface (nodes and midpoints), degrees."""
         return self.slope_percentile(100.0)
 
 
-def _grid_slope(z: np.ndarray, cell: Any) -> np.ndarray:
-    """|grad h| (m/m) at the nodes of grid ``z`` (rows along y), central differences."""
-    gy, gx = np.gradient(z, cell[1], cell[0])
-    return np.sqrt(gx * gx + gy * gy)
+def _surface_slopes(hm: HeightmapTerrain) -> np.ndarray:
+    """|grad h| (m/m) of the interpolated surface on the grid refined twice (every node
+    and every cell's edge and centre midpoints): between nodes the bicubic surface can be
+    steeper than the nodes' central differences."""
+    ny, nx = hm.shape
+    xs = hm.origin[0] + np.arange(2 * nx - 1) * (0.5 * hm.cell_size[0])
+    ys = hm.origin[1] + np.arange(2 * ny - 1) * (0.5 * hm.cell_size[1])
+    gx, gy = np.meshgrid(xs, ys)
+    _, hx, hy = hm.evaluate(gx, gy)
+    return np.sqrt(hx * hx + hy * hy)
 
 
 class ShiftedTerrain(Terrain):

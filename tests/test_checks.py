@@ -112,3 +112,35 @@ def test_cli_check_refuses_bad_settings_and_wrappers(capsys):
     assert main(["check", "--wrapper", "scale"]) == 2
     assert "scale" in capsys.readouterr().err
     assert parse_settings(["a=1", "b=x", "c=[1, 2]"]) == {"a": 1, "b": "x", "c": [1, 2]}
+
+
+class _KeepsFinishedAgents(RewardTermsWrapper):
+    """Says its finished agents are still live: a policy then acts for them."""
+
+    @property
+    def agents(self):
+        return list(self.env.possible_agents) if self.env.agents else []
+
+
+def test_policy_topples_passes_on_the_env_and_catches_a_policy_answering_for_finished_agents(monkeypatch):
+    res, report = _run(lambda env: env, ["policy_topples"])
+    assert res["policy_topples"].status == "passed", str(report)
+    assert "ended while their team drove on" in res["policy_topples"].detail
+    res, _ = _run(_KeepsFinishedAgents, ["policy_topples"])
+    assert res["policy_topples"].status == "failed"
+    # the v0 bug: a policy that answers for the keys of the last observation dict
+    from undulating_marl.policies import Policy
+
+    monkeypatch.setattr(Policy, "live_agents", lambda self, obs: list(obs))
+    res, _ = _run(lambda env: env, ["policy_topples"])
+    assert res["policy_topples"].status == "failed" and "answered for" in res["policy_topples"].detail
+
+
+def test_policy_topples_skips_a_factory_that_cannot_take_the_steep_field():
+    def fixed(**kw):
+        if "terrain" in kw:
+            raise TypeError("this factory takes no terrain")
+        return um.parallel_env(**kw)
+
+    report = run_checks(fixed, checks=["policy_topples"])
+    assert report.results[0].status == "skipped"

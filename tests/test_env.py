@@ -185,3 +185,130 @@ def test_scripted_policy_drives_the_env_to_the_formation_on_flat_ground():
             break
     assert done_at is not None and done_at < 300
     assert info["robot_1"]["P"] / 9 <= env.config.formation_tolerance
+
+
+# ---------------------------------------------------------------- v1: defaults, starts, frames, limits
+def test_bare_entry_points_give_the_default_scenario():
+    import gymnasium
+
+    from undulating_marl.scenarios import scenario_settings
+    from undulating_marl.world import EnvConfig
+
+    want = EnvConfig(**scenario_settings("gathering"))
+    env = um.parallel_env()
+    assert env.possible_agents == [f"robot_{i}" for i in range(1, 10)]
+    assert env.config.max_cycles == 300 == want.max_cycles and env.config.controlled == want.controlled
+    assert um.FormationVecEnv(2).agent_mask.sum() == 9
+    g = gymnasium.make("UndulatingFormation-v0")
+    assert g.action_space.shape == (18,)
+    pytest.importorskip("stable_baselines3")
+    from undulating_marl.sb3 import SB3VecEnv
+
+    assert SB3VecEnv(2).num_envs == 18
+
+
+def test_formation_v0_is_retired_with_a_pointer():
+    with pytest.raises(ImportError, match="formation_v1"):
+        import undulating_marl.formation_v0  # noqa: F401
+    assert um.parallel_env().metadata["name"] == "formation_v1"
+
+
+def test_starts_are_stable_whatever_the_heading():
+    from undulating_marl.robot import worst_margin
+
+    env = um.parallel_env(**STEEP, start_spread=150.0)
+    w = env.world
+    for seed in range(5):
+        env.reset(seed=seed)
+        m = worst_margin(w.robots.grad[0].astype(np.float64), w.robot_cfg)
+        assert (m >= env.config.start_margin).all(), m
+    # the start square of a field this steep holds ground both stable and not
+    xs = np.linspace(-75, 75, 101)
+    gx, gy = np.meshgrid(xs, xs)
+    _, hx, hy = w.terrain.evaluate(gx, gy)
+    area = worst_margin(np.stack([hx, hy], -1), w.robot_cfg)
+    assert (area < 0.3).mean() > 0.1 and (area >= 0.3).mean() > 0.1
+
+
+def test_no_stable_ground_to_start_on_is_a_clear_error():
+    env = um.parallel_env(terrain="slope", terrain_params={"slope_x": 0.9})  # 42 degrees everywhere
+    with pytest.raises(ValueError, match="too steep to start on"):
+        env.reset(seed=0)
+    env = um.parallel_env(terrain="slope", terrain_params={"slope_x": 0.3}, start_margin=0.1)
+    env.reset(seed=0)  # 17 degrees: stable enough when asked for little
+
+
+def _dem(origin):
+    from undulating_marl.terrain import ProceduralTerrain
+
+    z = ProceduralTerrain(seed=2).heightmap.heights
+    return {"terrain": z, "terrain_params": {"cell_size": 200.0 / 128, "origin": origin}}
+
+
+def _trajectory(settings, steps=20, seed=0):
+    env = um.parallel_env(max_cycles=steps, **settings)
+    obs, _ = env.reset(seed=seed)
+    out = []
+    rng = np.random.default_rng(1)
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs, rew, *_ = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+        out.append((env.world.robots.pos[0].astype(np.float64) + env.world.origin, obs, rew))
+    return out
+
+
+def test_a_dem_far_from_the_origin_is_simulated_in_a_local_frame():
+    # v0: float32 positions at (5e5, 4.5e6) were rounded to 0.5 m; robots drifted 1.5 m in 20 steps
+    far = _trajectory(_dem((5e5, 4.5e6)))
+    near = _trajectory(_dem((-100.0, -100.0)))
+    for (pf, of, rf), (pn, on, rn) in zip(far, near, strict=True):
+        np.testing.assert_allclose(pf - (5e5 + 100, 4.5e6 + 100), pn, atol=1e-9)  # same local numbers
+        assert all(np.array_equal(of[a], on[a]) for a in of) and rf == rn
+    ref = _trajectory({**_dem((5e5, 4.5e6)), "dtype": "float64"})
+    err = max(np.abs(a[0] - b[0]).max() for a, b in zip(far, ref, strict=True))
+    assert err < 0.01, err  # float32 stays within a centimetre of float64 at these coordinates
+    env = um.parallel_env(task="mission", **_dem((5e5, 4.5e6)), waypoints=[(5e5 + 120, 4.5e6 + 100)])
+    assert env.world.origin == (5e5 + 100, 4.5e6 + 100)
+    np.testing.assert_allclose(env.world.task_cfg.waypoints, [(20.0, 0.0)])
+
+
+@pytest.mark.parametrize("field, value", [
+    ("dt", 1e39), ("formation_spacing", 1e39), ("obs_scale", 1e39), ("start_spread", 1e39),
+    ("dt", 1e-40), ("n_neighbours", 10**6), ("heightmap_patch", 10**4), ("substeps", 10**6),
+    ("n_robots", 10**7), ("max_cycles", 10**12), ("start_margin", 1.0),
+])
+def test_settings_that_would_overflow_or_exhaust_memory_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        um.parallel_env(**{field: value})
+
+
+@pytest.mark.parametrize("field", ["v_max", "omega_max", "wheel_speed_max", "body_radius"])
+def test_robot_settings_that_would_overflow_are_refused(field):
+    with pytest.raises(ValueError, match=field):
+        um.parallel_env(robot={field: 1e39})
+
+
+def test_reward_weights_that_would_overflow_are_refused():
+    with pytest.raises(ValueError, match="tilt"):
+        um.parallel_env(reward_weights={"tilt": 1e39})
+
+
+def test_terrain_randomize_works_or_is_refused_at_construction():
+    env = um.parallel_env(terrain="hills", terrain_params={"n_hills": 5}, terrain_randomize=True)
+    env.reset(seed=0)
+    first = env.world.terrain
+    env.reset(seed=1)
+    assert len(first.heights) == len(env.world.terrain.heights) == 5
+    assert not np.array_equal(first.centers, env.world.terrain.centers)
+    env = um.parallel_env(terrain="procedural", terrain_params={"steepness": 8.0}, terrain_randomize=True)
+    env.reset(seed=4)
+    assert env.world.terrain.steepness == 8.0
+    with pytest.raises(ValueError, match="centers"):
+        um.parallel_env(terrain="hills", terrain_params={"centers": [(0.0, 0.0)]}, terrain_randomize=True)
+    with pytest.raises(ValueError, match="cannot be redrawn"):
+        um.parallel_env(terrain=np.zeros((8, 8)), terrain_randomize=True)
+    with pytest.raises(ValueError, match="cannot be redrawn"):
+        um.parallel_env(terrain="flat", terrain_randomize=True)
+    with pytest.raises(ValueError, match="seed"):
+        um.parallel_env(terrain="procedural", terrain_params={"seed": 3}, terrain_randomize=True)

@@ -98,3 +98,54 @@ def test_training_baseline_end_to_end_and_resume(tmp_path):
     r = subprocess.run([sys.executable, script, "--env", "[1]", "--out", str(tmp_path / "x")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "JSON object" in r.stderr
+
+
+def test_attribute_and_method_calls_address_slots():
+    env = SB3VecEnv(3, max_cycles=10)  # 3 envs x 9 followers = 27 slots
+    assert env.get_attr("num_envs") == [3] * 27
+    assert env.get_attr("num_envs", indices=[0, 26]) == [3, 3]
+    assert env.get_attr("slot", indices=[0, 9, 26]) == [(0, 1), (1, 1), (2, 9)]
+    with pytest.raises(IndexError, match="27 slots"):
+        env.get_attr("num_envs", indices=[27])
+    with pytest.raises(ValueError, match="all slots"):
+        env.set_attr("render_mode", None, indices=[0])
+    env.set_attr("render_mode", None)
+    with pytest.raises(ValueError, match="all slots"):
+        env.env_method("state", indices=[1, 2])
+    states = env.env_method("reset", seed=0)
+    assert len(states) == 27
+    assert env.env_is_wrapped(object, indices=[3]) == [False]
+
+
+@pytest.mark.parametrize("bad, message", [
+    (3.7, "whole number"), (np.nan, "integer"), (9, r"\[0, 9\)"), (-1, r"\[0, 9\)"),
+])
+def test_bad_discrete_actions_are_refused_not_truncated(bad, message):
+    env = SB3VecEnv(2, max_cycles=10, action_type="discrete")
+    env.reset()
+    acts = np.zeros(env.num_envs, dtype=np.float64)
+    acts[4] = bad
+    env.step_async(acts)
+    with pytest.raises(ValueError, match=message) as info:
+        env.step_wait()
+    assert "slot 4 (env 0, robot_5)" in str(info.value) and "-9223372036854775808" not in str(info.value)
+    env.step_async(np.zeros(env.num_envs, dtype=np.float64))  # whole numbers as floats are fine
+    env.step_wait()
+
+
+def test_wrong_action_shapes_name_the_expected_shape():
+    env = SB3VecEnv(2, max_cycles=10)
+    env.reset()
+    env.step_async(np.zeros((17, 2), np.float32))
+    with pytest.raises(ValueError, match=r"\(18, 2\)"):
+        env.step_wait()
+    acts = np.zeros((18, 2), np.float32)
+    acts[11, 1] = np.nan
+    env.step_async(acts)
+    with pytest.raises(ValueError, match=r"slot 11 \(env 1, robot_3\)"):
+        env.step_wait()
+    d = SB3VecEnv(2, max_cycles=10, action_type="discrete")
+    d.reset()
+    d.step_async(np.zeros((18, 2), np.int64))
+    with pytest.raises(ValueError, match=r"\(18,\)"):
+        d.step_wait()

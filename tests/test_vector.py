@@ -83,3 +83,17 @@ def test_batched_rollouts_are_reproducible_and_bad_actions_refused():
     with pytest.raises(ValueError, match=r"env 0 robot_0 must be in \[0, 9\)"):
         d.step(np.full((2, 10), 9))
     d.step(np.full((2, 10), 4))
+
+
+def test_discrete_nan_and_fractions_are_named_not_cast():
+    vec = FormationVecEnv(2, max_cycles=10, action_type="discrete")
+    vec.reset(seed=0)
+    acts = np.zeros((2, 10))
+    acts[1, 4] = np.nan
+    with pytest.raises(ValueError, match=r"env 1 robot_4 must be an integer in \[0, 9\), got nan"):
+        vec.step(acts)
+    acts[1, 4] = 2.5
+    with pytest.raises(ValueError, match="whole number"):
+        vec.step(acts)
+    with pytest.raises(ValueError, match=r"shape \(2, 10\)"):
+        vec.step(np.zeros((2, 9), np.int64))

@@ -91,3 +91,57 @@ def test_wrappers_stack_pickle_and_refuse_bad_input():
         ReweightTerms(TeamReward(um.parallel_env()), {"tilt": -1.0})
     with pytest.raises(ValueError, match="ParallelEnv"):
         TeamReward("not an env")
+
+
+STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}}
+
+
+def test_black_death_keeps_finished_agents_until_the_team_ends():
+    from undulating_marl.wrappers import BlackDeath
+
+    env = BlackDeath(um.parallel_env(**STEEP, max_cycles=60))
+    obs, _ = env.reset(seed=0)
+    pol = RandomPolicy(env, seed=2)
+    base = env.unwrapped
+    for k in range(60):
+        assert env.agents == env.possible_agents
+        dead_before = [a for a in env.possible_agents if a not in base.agents]
+        obs, rew, term, trunc, info = env.step(pol(obs))
+        if env.agents:
+            assert not any(term.values()) and not any(trunc.values())
+        for a in dead_before:
+            assert rew[a] == 0.0 and not obs[a].any()
+    assert k == 59 and env.agents == []
+    toppled = base.world.robots.toppled[0]
+    assert toppled.any(), "the field must topple someone for this test to mean anything"
+    for a in env.possible_agents:
+        i = int(a.split("_")[1])
+        assert term[a] == bool(toppled[i]) and trunc[a] == (not toppled[i])
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+
+
+def test_supersuit_vector_converters_run_through_topples_with_black_death():
+    ss = pytest.importorskip("supersuit")
+    from undulating_marl.wrappers import BlackDeath
+
+    vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(BlackDeath(um.parallel_env(**STEEP, max_cycles=40))),
+                                2, num_cpus=0, base_class="stable_baselines3")
+    vec.reset()
+    rng = np.random.default_rng(0)
+    done = 0
+    for _ in range(100):
+        obs, rew, dones, _ = vec.step(rng.uniform(-1, 1, (vec.num_envs, 2)).astype(np.float32))
+        done += int(dones.sum())
+    assert np.isfinite(obs).all() and done >= 2 * 18  # two episode ends of both envs
+
+
+def test_supersuit_black_death_still_breaks_at_the_episode_end():
+    # SuperSuit 3.11's black_death_v3 tests `terminations & truncations` (meaning "or"), so it never sees the
+    # end and steps the finished env. If this starts failing, SuperSuit fixed it: update the README's note.
+    ss = pytest.importorskip("supersuit")
+    env = ss.black_death_v3(um.parallel_env(max_cycles=5))
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        for _ in range(6):
+            env.step({a: np.zeros(2, np.float32) for a in env.agents})

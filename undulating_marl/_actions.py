@@ -55,7 +55,7 @@ def check_discrete(actions: Any, shape: tuple[int, ...], n: int, name_of: Callab
         bad = ~np.isfinite(a)
         if bad.any():
             idx = _where(bad)
-            raise ValueError(f"action of {name_of(idx)} must be an integer in [0, {n}), got {a[idx]!r}")
+            raise ValueError(f"action of {name_of(idx)} must be an integer in [0, {n}), got {float(a[idx])}")
         frac = a != np.round(a)
         if frac.any():
             idx = _where(frac)

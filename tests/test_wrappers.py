@@ -103,7 +103,7 @@ def test_black_death_keeps_finished_agents_until_the_team_ends():
     obs, _ = env.reset(seed=0)
     pol = RandomPolicy(env, seed=2)
     base = env.unwrapped
-    for k in range(60):
+    for k in range(60):  # noqa: B007 - k is read after the loop
         assert env.agents == env.possible_agents
         dead_before = [a for a in env.possible_agents if a not in base.agents]
         obs, rew, term, trunc, info = env.step(pol(obs))

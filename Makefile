@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test lint bench reproduce train clean
+.PHONY: demo test test-slow lint bench reproduce train clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,10 @@ test: $(VENV)/.installed $(RLLIB_VENV)/.installed
 	$(PY) -m ruff check undulating_marl tests benchmarks baselines
 	$(PY) -m pytest -q
 	$(RLLIB_VENV)/bin/python -m pytest -q -p no:cacheprovider
+
+## The README's expensive shell blocks too (make demo, training, the paper's experiment): minutes.
+test-slow: $(VENV)/.installed
+	UNDULATING_MARL_SLOW_TESTS=1 $(PY) -m pytest -q tests/test_readme.py
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check undulating_marl tests benchmarks baselines

@@ -104,3 +104,16 @@ def test_missing_drawing_library_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes `import matplotlib` fail
     with pytest.raises(ImportError, match=r"undulating_marl\[render\]"):
         env.render()
+
+
+def test_mp4_is_written_by_the_render_extra_and_its_absence_names_it(tmp_path, monkeypatch):
+    import sys
+
+    import imageio.v2 as iio
+
+    frames = [np.full((32, 48, 3), 40 * k, np.uint8) for k in range(6)]
+    path = save_video(frames, tmp_path / "ep.mp4", fps=5)
+    assert len(iio.mimread(path)) == 6
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
+    with pytest.raises(ImportError, match=r"imageio-ffmpeg.*undulating_marl\[render\]"):
+        VideoWriter(tmp_path / "again.mp4")

@@ -28,6 +28,8 @@ import runpy
 import sys
 from typing import Any
 
+from undulating_marl.scenarios import parse_settings
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -47,25 +49,6 @@ def run_baseline(script: str, argv: list[str]) -> int:
     finally:
         sys.argv = old
     return 0
-
-
-def _parse_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def parse_settings(pairs: list[str]) -> dict[str, Any]:
-    """``["n_robots=5", "task=mission"]`` -> ``{"n_robots": 5, "task": "mission"}`` (values
-    are read as JSON where they parse, else as strings)."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set expects key=value, got {pair!r}")
-        out[key.strip()] = _parse_value(value.strip())
-    return out
 
 
 def build_wrappers(specs: list[str]):

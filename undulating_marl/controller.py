@@ -4,7 +4,8 @@ and speed consensus (eq. 5), on top of the task's allocation and phases (eq. 4, 
 :func:`control` maps the world state (robot states and task state, all (B, n, ...))
 to commands ``v`` (m/s) and ``omega`` (rad/s) for every robot. It runs no simulation of
 its own: the tilt stabiliser's one-step look-ahead calls :func:`robot.predict`, the
-same motion model the env steps with.
+same motion model the env steps with. Eqs. (1) and (5) and the steering goals live in
+:mod:`undulating_marl.guidance`, which the env's scripted leader uses too.
 
 Steering goal of each robot: a follower chases its allocated slot; the leader chases
 the current waypoint while path following (mission task) and holds still while the
@@ -30,6 +31,7 @@ import dataclasses
 import numpy as np
 
 from undulating_marl._validation import check_bool, check_int, check_positive, check_real, set_field
+from undulating_marl.guidance import chase_rate, consensus_speeds, steering_goals
 from undulating_marl.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
 from undulating_marl.task import GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
 from undulating_marl.terrain import Terrain
@@ -103,51 +105,6 @@ def controller_variant(name: str) -> ControllerConfig:
     if name not in CONTROLLER_VARIANTS:
         raise ValueError(f"unknown controller variant {name!r}; known: {sorted(CONTROLLER_VARIANTS)}")
     return CONTROLLER_VARIANTS[name]
-
-
-def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float) -> np.ndarray:
-    """Eq. (1): omega = sigma * sign(e x f) * sin(arccos(e . f)) = sigma * sin(alpha).
-
-    ``e`` is the heading and ``f`` the unit vector to the goal, in the ground plane;
-    alpha is the signed angle from e to f (positive: goal on the left, turn left).
-    Zero when the robot is on its goal.
-    """
-    d = goal - pos
-    dist = np.sqrt((d * d).sum(axis=-1))
-    cross = np.cos(psi) * d[..., 1] - np.sin(psi) * d[..., 0]
-    return sigma * np.where(dist > 1e-9, cross / np.maximum(dist, 1e-9), 0.0).astype(psi.dtype)
-
-
-def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) -> np.ndarray:
-    """Eq. (5) speeds (B, n) from each robot's distance to its slot (B, n).
-
-    Leader (column 0): v_max / (1 + max_j d_j / d0). Follower i: v_max * d_i / max_j d_j,
-    so the farthest moves at v_max and all arrive together; 0 when every follower is
-    on its slot (the division is guarded). No follower overshoots its slot in one step:
-    its speed is capped at d_i / dt here.
-    """
-    dist_f = distances[:, 1:]
-    dmax = dist_f.max(axis=-1, keepdims=True) if dist_f.shape[-1] else np.zeros_like(distances[:, :1])
-    leader = v_max / (1.0 + dmax / d0)
-    follow = v_max * dist_f / np.maximum(dmax, 1e-9)
-    follow = np.minimum(follow, dist_f / dt)
-    return np.concatenate([leader, follow], axis=-1).astype(distances.dtype, copy=False)
-
-
-def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Each robot's steering goal (B, n, 2) and whether it has one (B, n).
-
-    Followers steer to their allocated slots. The leader steers to the current
-    waypoint while path following and has no goal otherwise (Figure 2: the followers
-    gather around a leader that waits; its "goal" is then its own position)."""
-    goals = task.targets.copy()
-    has = np.ones(task.distances.shape, dtype=bool)
-    following = task.phase == PATH_FOLLOWING
-    if task_cfg.kind == "mission" and following.any():
-        wp = task_cfg.waypoints[task.waypoint].astype(goals.dtype)
-        goals[following, 0] = wp[following]
-    has[:, 0] = following
-    return goals, has
 
 
 def tilt_stabilise(

@@ -448,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     import sys
     import time
 
-    from undulating_marl.scenarios import DEFAULT_SCENARIO, SCENARIOS, scenario_settings
+    from undulating_marl.scenarios import DEFAULT_SCENARIO, SCENARIOS, parse_settings, scenario_settings
     from undulating_marl.seeds import SEED_SETS
 
     ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
@@ -473,8 +473,6 @@ def main(argv: list[str] | None = None) -> int:
                     help="replace report files already in --out (nothing else there is touched)")
     ap.add_argument("--no-gif", action="store_true", help="skip the per-policy GIFs")
     args = ap.parse_args(argv)
-    from undulating_marl.cli import parse_settings
-
     try:
         settings = scenario_settings(args.scenario, **parse_settings(args.set))
         specs = args.policies.split(",") if args.policies else default_policies()

@@ -15,14 +15,16 @@ name                settings (on top of :class:`~undulating_marl.world.EnvConfig
 ==================  =============================================================
 
 ``scenario_settings(name, **overrides)`` returns the settings dict; unknown names and
-unknown overrides raise ``ValueError``.
+unknown overrides raise ``ValueError``. ``parse_settings(["key=value", ...])`` reads the
+command lines' ``--set`` overrides.
 """
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
-__all__ = ["SCENARIOS", "DEFAULT_SCENARIO", "scenario_settings"]
+__all__ = ["SCENARIOS", "DEFAULT_SCENARIO", "scenario_settings", "parse_settings"]
 
 SCENARIOS: dict[str, dict[str, Any]] = {
     "gathering": {"task": "gathering", "controlled": "followers", "max_cycles": 300},
@@ -43,3 +45,22 @@ def scenario_settings(name: str = DEFAULT_SCENARIO, **overrides: Any) -> dict[st
 
     from_mapping(EnvConfig, settings)  # unknown keys and bad values fail here, named
     return settings
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_settings(pairs: list[str]) -> dict[str, Any]:
+    """``["n_robots=5", "task=mission"]`` -> ``{"n_robots": 5, "task": "mission"}`` (values
+    are read as JSON where they parse, else as strings)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set expects key=value, got {pair!r}")
+        out[key.strip()] = _parse_value(value.strip())
+    return out

@@ -50,8 +50,8 @@ from undulating_marl._validation import (
     from_mapping,
     set_field,
 )
-from undulating_marl.controller import CONTROLLER_VARIANTS, control, steering_goals
 from undulating_marl.formation import Formation, make_formation
+from undulating_marl.guidance import leader_law, steering_goals
 from undulating_marl.rewards import REWARD_TERMS, RewardWeights, combine
 from undulating_marl.robot import (
     Pose,
@@ -257,7 +257,6 @@ class World:
         self._goals: np.ndarray | None = None
         self.steps = np.zeros(batch, dtype=np.int64)
         self.alive = np.ones((batch, self.n), dtype=bool)
-        self._leader_law = CONTROLLER_VARIANTS["paper_no_tilt"]
         self.last_terms: dict[str, np.ndarray] = {}
         self._terms_block: np.ndarray | None = None
 
@@ -340,11 +339,6 @@ class World:
         return self._terms_block
 
     # ------------------------------------------------------------------ step
-    def scale_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Policy actions (B, n, 2) in [-1, 1] (clipped) or (B, n) discrete -> (v, omega)."""
-        a = self.clip_actions(actions)
-        return a[..., 0] * self.robot_cfg.v_max, a[..., 1] * self.robot_cfg.omega_max
-
     def clip_actions(self, actions: np.ndarray) -> np.ndarray:
         """Actions as (B, n, 2) fractions of (v_max, omega_max) in [-1, 1]."""
         if self.config.action_type == "discrete":
@@ -352,7 +346,8 @@ class World:
         return np.minimum(np.maximum(actions, -1.0), 1.0)
 
     def step_actions(self, actions: np.ndarray) -> dict[str, np.ndarray]:
-        """:meth:`step` from policy actions (see :meth:`scale_actions`); the control
+        """:meth:`step` from policy actions, (B, n, 2) fractions of (v_max, omega_max)
+        clipped to [-1, 1] or (B, n) discrete (see :meth:`clip_actions`); the control
         term is half the squared norm of the clipped action."""
         a = self.clip_actions(actions)
         effort = 0.5 * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
@@ -374,9 +369,9 @@ class World:
 
     def _pairwise_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(dx, dy, d2), each (B, n, n): x_j - x_i, y_j - y_i and the squared distance
-        (diagonal inf) of the current state, computed once per step when needed: by
-        :meth:`pairwise`, and without numba by the collision term, Q and the neighbour
-        features (with numba they use :meth:`_nearest_parts`)."""
+        (diagonal inf) of the current state, computed once per step when needed: without
+        numba by the collision term, Q and the neighbour features (with numba they use
+        :meth:`_nearest_parts`)."""
         if self._pair is None:
             assert self.robots is not None
             pos = self.robots.pos
@@ -413,10 +408,6 @@ class World:
             return self._nearest_parts()[3][..., 0].min(axis=-1)
         return self._pairwise_parts()[2].min(axis=(-2, -1))
 
-    def pairwise(self) -> np.ndarray:
-        """(B, n, n) inter-robot ground distances of the current state (diagonal inf)."""
-        return np.sqrt(self._pairwise_parts()[2])
-
     def step(self, v: np.ndarray, omega: np.ndarray, effort: np.ndarray) -> dict[str, np.ndarray]:
         """Advance every environment one control step under commands (B, n).
 
@@ -427,11 +418,10 @@ class World:
         assert self.robots is not None and self.task is not None, "reset first"
         robots, task = self.robots, self.task
         if self.config.controlled == "followers":
-            lv, lw = control(robots, task, self.terrain, self.robot_cfg, self.sim, self.task_cfg,
-                             self._leader_law)
+            lv, lw = leader_law(robots, task, self.task_cfg, self.robot_cfg, self.sim)
             v = np.array(v, dtype=lv.dtype, copy=True)
             omega = np.array(omega, dtype=lw.dtype, copy=True)
-            v[:, 0], omega[:, 0] = lv[:, 0], lw[:, 0]
+            v[:, 0], omega[:, 0] = lv, lw
         goals_before = self.goals()
         d = goals_before - robots.pos
         dist_before = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])

@@ -295,7 +295,7 @@ if _kernels.HAVE_NUMBA:
     def _k_terms(goals: Any, pos0: Any, pos1: Any, formation: Any, theta: Any, margin: Any,
                  top_before: Any, topple_ends: bool, phase1: Any, phase0: Any, done: int,
                  collision: Any, effort: Any, alive: Any, one: Any, block: Any) -> None:  # pragma: no cover
-        """The reward-term block (terms in REWARD_TERMS order, B, n), float32."""
+        """The reward-term block (terms in rewards.COMPILED_TERMS order, B, n), float32."""
         nb, n = theta.shape
         for b in range(nb):
             done_now = phase1[b] == done and phase0[b] != done
@@ -539,9 +539,11 @@ _ONE = np.array([1.0, 0.0], dtype=np.float32)
 
 def reward_terms(goals: np.ndarray, pos0: np.ndarray, pos1: np.ndarray, formation: np.ndarray, pose: Any,
                  top_before: np.ndarray, topple_ends: bool, phase1: np.ndarray, phase0: np.ndarray,
-                 done: int, collision: np.ndarray, effort: np.ndarray, alive: np.ndarray) -> np.ndarray:
-    """The compiled route of the term block of :meth:`undulating_marl.world.World.step`."""
-    block = np.empty((7,) + alive.shape, dtype=np.float32)
+                 done: int, collision: np.ndarray, effort: np.ndarray, alive: np.ndarray,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """The compiled route of the terms ``rewards.COMPILED_TERMS`` of
+    :meth:`undulating_marl.world.World.step`, into ``out`` (7, B, n) float32 if given."""
+    block = np.empty((7,) + alive.shape, dtype=np.float32) if out is None else out
     _k_terms(goals, pos0, pos1, formation, pose.theta, pose.margin, top_before, topple_ends, phase1, phase0,
              done, collision, effort if effort.shape == alive.shape else np.broadcast_to(effort, alive.shape),
              alive, _ONE, block)

@@ -52,7 +52,14 @@ from undulating_marl._validation import (
 )
 from undulating_marl.formation import Formation, make_formation
 from undulating_marl.guidance import leader_law, steering_goals
-from undulating_marl.rewards import REWARD_TERMS, RewardWeights, combine
+from undulating_marl.rewards import (
+    COMPILED_TERMS,
+    REWARD_TERMS,
+    RewardWeights,
+    TermInputs,
+    combine,
+    compute_terms,
+)
 from undulating_marl.robot import (
     Pose,
     RobotConfig,
@@ -423,43 +430,28 @@ class World:
             omega = np.array(omega, dtype=lw.dtype, copy=True)
             v[:, 0], omega[:, 0] = lv, lw
         goals_before = self.goals()
-        d = goals_before - robots.pos
-        dist_before = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
         new, p = step_with_pose(robots, v, omega, self.terrain, self.robot_cfg, self.sim, active=self.alive)
         self.steps += 1
         new_task = update_task(task, new.pos, new.psi, self.formation, self.task_cfg, self.steps)
-        d = goals_before - new.pos
-        dist_after = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
         self._set_state(new, new_task, p)
-        if _kernels.HAVE_NUMBA and len(REWARD_TERMS) == 7:  # the same numbers, compiled
-            block = _step_kernels.reward_terms(
-                goals_before, robots.pos, new.pos, new_task.distances, p, robots.toppled,
-                self.config.topple == "terminate", new_task.phase, task.phase, DONE, self._collisions(),
-                effort, self.alive)
-            terms = dict(zip(REWARD_TERMS, block, strict=True))
-            self._terms_block = block
-            self.last_terms = terms
-            return terms
-        alive = self.alive.astype(np.float32) if not self.alive.all() else np.float32(1.0)
-        toppled = p.margin < 0
-        if self.config.topple == "terminate":
-            toppled = toppled & ~robots.toppled
-        done_now = (new_task.phase == DONE) & (task.phase != DONE)
-        collision = self._collisions()
+        inputs = TermInputs(goals_before=goals_before, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
+                            z_after=new.z, slot_distance=new_task.distances, theta=p.theta, margin=p.margin,
+                            toppled_before=robots.toppled, topple_ends=self.config.topple == "terminate",
+                            phase_before=task.phase, phase_after=new_task.phase, done_phase=DONE,
+                            collision=self._collisions(), effort=effort)
         # One fresh float32 block (terms, B, n) per step; each term is a row of it,
         # computed in the state's dtype and rounded once to float32 on the way in.
         block = np.empty((len(REWARD_TERMS), self.batch, self.n), dtype=np.float32)
-        parts = {
-            "formation": new_task.distances,
-            "progress": dist_before - dist_after,
-            "tilt": p.theta,
-            "collision": collision,
-            "toppled": toppled,
-            "control": effort,
-            "success": done_now[:, None],
-        }
-        for row, name in zip(block, REWARD_TERMS, strict=True):
-            np.multiply(parts[name], alive, out=row)
+        k = len(COMPILED_TERMS)
+        alive = self.alive.astype(np.float32) if not self.alive.all() else np.float32(1.0)
+        if _kernels.HAVE_NUMBA:  # the compiled terms in one kernel (the same numbers)
+            _step_kernels.reward_terms(
+                goals_before, robots.pos, new.pos, new_task.distances, p, robots.toppled, inputs.topple_ends,
+                new_task.phase, task.phase, DONE, inputs.collision, effort, self.alive, out=block[:k])
+        else:
+            compute_terms(inputs, alive, block[:k], COMPILED_TERMS)
+        if len(REWARD_TERMS) > k:
+            compute_terms(inputs, alive, block[k:], REWARD_TERMS[k:])
         terms = dict(zip(REWARD_TERMS, block, strict=True))
         self._terms_block = block
         self.last_terms = terms

@@ -16,8 +16,8 @@ Action space
     ``ValueError`` naming the agent, before any state changes.
 
 Observation space
-    ``Box(float32)`` of ``EnvConfig.obs_size``, egocentric; the table is in
-    :mod:`undulating_marl.world`. ``state()`` is the global state (``state_space``).
+    ``Box(float32)`` of ``EnvConfig.obs_size``, egocentric; its layout, with each
+    part's bounds, is the table in :mod:`undulating_marl.observations`. ``state()`` is the global state (``state_space``).
 
 Rewards
     ``info[agent]["reward_terms"]`` holds every named term of
@@ -59,6 +59,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from undulating_marl import observations as obs_layout
 from undulating_marl.rendering import RenderMixin
 from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
@@ -87,15 +88,7 @@ class FormationEnv(RenderMixin, ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(first, n)]
         self._index = {a: int(a.split("_")[1]) for a in self.possible_agents}
         self.agents: list[str] = []
-        obs_size = self.config.obs_size
-        self._obs_space = gymnasium.spaces.Box(-np.pi / 2, np.pi / 2, (obs_size,), np.float32)
-        # bounds tighter than pi/2 where the quantity allows it
-        low = np.full(obs_size, -1.0, np.float32)
-        high = np.full(obs_size, 1.0, np.float32)
-        low[[5, 6, 9, 10]] = -np.pi / 2
-        high[[5, 6, 9, 10]] = np.pi / 2
-        low[[4, 7]] = 0.0
-        low[15:18] = 0.0
+        low, high = obs_layout.bounds(self.config.n_neighbours, self.config.heightmap_patch)
         self._obs_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
         if self.config.action_type == "discrete":
             self._act_space: gymnasium.Space = gymnasium.spaces.Discrete(len(DISCRETE_ACTIONS))

@@ -5,29 +5,8 @@ generator, and produces observations, the global state, reward terms and done fl
 The PettingZoo env is a World with B = 1 plus dict plumbing; the vectorised env uses
 the same class with B > 1. The physics comes from :mod:`undulating_marl.robot` only.
 
-Observation of one robot (float32, all bounded; ``s`` = ``EnvConfig.obs_scale`` metres):
-
-=========  ==============================================================  ==========
-index      quantity                                                        bounds
-=========  ==============================================================  ==========
-0          own speed v / v_max                                             [-1, 1]
-1          own yaw rate omega / omega_max                                  [-1, 1]
-2, 3       direction to own steering goal in the body frame (cos, sin)     [-1, 1]
-4          distance to own steering goal, tanh(d / s)                      [0, 1]
-5          pitch (rad, + nose up)                                          [-pi/2, pi/2]
-6          roll (rad, + right side down)                                   [-pi/2, pi/2]
-7          theta (the paper's tilt)                                        [0, 1]
-8          stability margin (1 flat, 0 tipping)                            [-1, 1]
-9, 10      terrain slope along heading / to the right, atan (rad)          [-pi/2, pi/2]
-11, 12     leader position in the body frame, tanh(x / s)                  [-1, 1]
-13, 14     leader heading relative to own (cos, sin)                       [-1, 1]
-15 - 17    phase one-hot (gathering, path following, done)                 [0, 1]
-18 + 3k    k-th nearest neighbour: forward, right (tanh(. / s)), present   [-1, 1]
-...        optional egocentric heightmap patch, tanh(dz / 2 m), row-major   [-1, 1]
-=========  ==============================================================  ==========
-
-The steering goal is the allocated slot for a follower, the current waypoint for the
-leader in the mission task (its own position, i.e. distance 0, when gathering).
+Observation of one robot: float32, egocentric, bounded; its layout (size, slices,
+bounds, meaning) is the one table in :mod:`undulating_marl.observations`, printed there.
 """
 
 from __future__ import annotations
@@ -40,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from undulating_marl import _kernels, _step_kernels
+from undulating_marl import observations as obs_layout
 from undulating_marl._validation import (
     check_array,
     check_bool,
@@ -231,7 +211,8 @@ class EnvConfig:
 
     @property
     def obs_size(self) -> int:
-        return 18 + 3 * self.n_neighbours + self.heightmap_patch ** 2
+        """Length of one robot's observation (:func:`observations.size`)."""
+        return obs_layout.size(self.n_neighbours, self.heightmap_patch)
 
     @property
     def state_size(self) -> int:
@@ -502,31 +483,31 @@ class World:
         dist = np.sqrt(fwd * fwd + left * left)
         far = dist > 1e-6
         safe = np.where(far, dist, 1.0)
-        out[..., 0] = r.v * (1.0 / rc.v_max)
-        out[..., 1] = r.omega * (1.0 / rc.omega_max)
-        out[..., 2] = np.where(far, fwd / safe, 1.0)
-        out[..., 3] = np.where(far, left / safe, 0.0)  # sin of the angle, + to the left
-        out[..., 4] = np.tanh(dist * inv_s)
-        out[..., 5] = p.pitch
-        out[..., 6] = p.roll
-        out[..., 7] = p.theta
-        out[..., 8] = p.margin
+        out[..., _I["speed"]] = r.v * (1.0 / rc.v_max)
+        out[..., _I["yaw_rate"]] = r.omega * (1.0 / rc.omega_max)
+        out[..., _I["goal_direction"]] = np.where(far, fwd / safe, 1.0)
+        out[..., _I["goal_direction"] + 1] = np.where(far, left / safe, 0.0)  # sin of the angle, + to the left
+        out[..., _I["goal_distance"]] = np.tanh(dist * inv_s)
+        out[..., _I["pitch"]] = p.pitch
+        out[..., _I["roll"]] = p.roll
+        out[..., _I["theta"]] = p.theta
+        out[..., _I["margin"]] = p.margin
         gx, gy = r.grad[..., 0], r.grad[..., 1]
-        out[..., 9] = np.arctan(gx * c + gy * sn)
-        out[..., 10] = np.arctan(gx * sn - gy * c)
+        out[..., _I["slope"]] = np.arctan(gx * c + gy * sn)
+        out[..., _I["slope"] + 1] = np.arctan(gx * sn - gy * c)
         lx = r.pos[:, :1, 0] - r.pos[..., 0]
         ly = r.pos[:, :1, 1] - r.pos[..., 1]
-        out[..., 11] = np.tanh((lx * c + ly * sn) * inv_s)
-        out[..., 12] = np.tanh((lx * sn - ly * c) * inv_s)
+        out[..., _I["leader_position"]] = np.tanh((lx * c + ly * sn) * inv_s)
+        out[..., _I["leader_position"] + 1] = np.tanh((lx * sn - ly * c) * inv_s)
         dpsi = r.psi[:, :1] - r.psi
-        out[..., 13] = np.cos(dpsi)
-        out[..., 14] = np.sin(dpsi)
-        out[..., 15:18] = _PHASE_ONE_HOT[self.task.phase][:, None, :]
+        out[..., _I["leader_heading"]] = np.cos(dpsi)
+        out[..., _I["leader_heading"] + 1] = np.sin(dpsi)
+        out[..., _I["phase"]:_I["phase"] + 3] = _PHASE_ONE_HOT[self.task.phase][:, None, :]
         k = cfg.n_neighbours
         if k:
-            self._neighbours(out[..., 18:18 + 3 * k], c, sn, k)
+            self._neighbours(out[..., obs_layout.FIXED:obs_layout.FIXED + 3 * k], c, sn, k)
         if cfg.heightmap_patch:
-            out[..., 18 + 3 * k:] = self._patch(c, sn)
+            out[..., obs_layout.FIXED + 3 * k:] = self._patch(c, sn)
         return out
 
     def _neighbours(self, out: np.ndarray, c: np.ndarray, sn: np.ndarray, k: int) -> None:
@@ -603,6 +584,8 @@ class World:
 
 
 _PHASE_ONE_HOT = np.eye(3, dtype=np.float32)
+#: Start index of each fixed-width part of the observation (observations.FIELDS).
+_I = {f.name: obs_layout.index(f.name) for f in obs_layout.FIELDS if isinstance(f.width, int)}
 
 
 def _scatter(old: Any, new: Any, idx: np.ndarray) -> Any:

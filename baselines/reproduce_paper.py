@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.evaluation import check_out_dir, format_stat, mean_ci, run_episode
+from undulating_marl.measures import mean_ci, run_episode
+from undulating_marl.report import check_out_dir, format_stat
 from undulating_marl.scenarios import scenario_settings
 from undulating_marl.seeds import PAPER_SEEDS, SEED_SETS, parse_seeds
 

@@ -17,7 +17,8 @@ from undulating_marl.wrappers import CostChannel, ReweightTerms, TeamReward
 CONFIGS = {
     "default": {},
     "discrete": {"action_type": "discrete"},
-    "followers": {"controlled": "followers"},
+    "all_agents": {"controlled": "all"},
+    "terraces": {"terrain": "terraces", "terrain_params": {"direction": 0.5}},
     "heightmap": {"terrain": HeightmapTerrain.from_terrain(GaussianHillsTerrain(), 65)},
     "mission": {"task": "mission", "heightmap_patch": 3},
     "small": {"n_robots": 3, "formation": "wedge", "n_neighbours": 4},

@@ -13,6 +13,7 @@ from undulating_marl.terrain import (
     ProceduralTerrain,
     SinusoidalTerrain,
     SlopeTerrain,
+    TerracesTerrain,
     make_terrain,
 )
 
@@ -22,6 +23,7 @@ ANALYTIC = [
     GaussianHillsTerrain(),
     GaussianHillsTerrain.random(seed=3),
     SinusoidalTerrain(),
+    TerracesTerrain(direction=0.7, offset=3.0),
 ]
 ALL = ANALYTIC + [ProceduralTerrain(seed=5), HeightmapTerrain.from_terrain(GaussianHillsTerrain(), 65)]
 
@@ -268,3 +270,20 @@ def test_shifted_user_terrain_keeps_float32_precision_far_from_the_origin():
 def test_extreme_terrain_parameters_are_refused_by_name(kind, params, field):
     with pytest.raises(ValueError, match=field):
         make_terrain(kind, params)
+
+
+def test_terraces_have_flat_benches_smooth_risers_and_the_stated_slope():
+    t = TerracesTerrain(step_height=2.0, step_length=10.0, riser_fraction=0.5)
+    u = np.linspace(-50, 50, 20001)
+    h, hx, hy = t.evaluate(u, np.zeros_like(u))
+    assert np.all(np.diff(h) >= -1e-12)  # rises monotonically along its direction
+    assert np.degrees(np.arctan(np.abs(hx).max())) == pytest.approx(t.max_slope_deg, abs=0.01)
+    assert t.max_slope_deg == pytest.approx(np.degrees(np.arctan(0.6)))
+    bench = (np.mod(u, 10.0) > 0.5) & (np.mod(u, 10.0) < 4.5)
+    assert np.all(hx[bench] == 0.0) and np.all(hy == 0.0)
+    assert h[-1] - h[0] == pytest.approx(20.0)  # ten steps of 2 m over 100 m
+    assert np.abs(np.diff(hx)).max() < 0.01  # C1: the gradient has no jumps
+    assert TerracesTerrain().max_slope_deg == pytest.approx(15.7, abs=0.05)
+    assert isinstance(make_terrain("terraces", {"direction": 1.0}), TerracesTerrain)
+    with pytest.raises(ValueError, match="riser_fraction"):
+        TerracesTerrain(riser_fraction=0.0)

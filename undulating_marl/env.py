@@ -8,10 +8,12 @@ raise ``ValueError``. With no settings it is the default scenario, ``gathering``
 robots, the paper's formation, the default hills, followers controlled, 300 steps).
 
 Action space
-    ``"continuous"``: ``Box(-1, 1, (2,), float32)``: (v, omega) as fractions of the
-    robot's ``v_max`` and ``omega_max``; values outside [-1, 1] are clipped.
-    ``"discrete"``: ``Discrete(9)``: v in {0, 0.5, 1} x v_max times omega in
-    {-1, 0, 1} x omega_max (``world.DISCRETE_ACTIONS``).
+    ``"continuous"``: ``Box(-1, 1, (2,), float32)``: with the default robot model
+    ``"diff_drive"``, (v, omega) as fractions of the robot's ``v_max`` and ``omega_max``;
+    with ``robot_model="ackermann"``, (v, steering angle) as fractions of ``v_max`` and
+    ``max_steer`` (:mod:`undulating_marl.robots`). Values outside [-1, 1] are clipped.
+    ``"discrete"``: ``Discrete(9)``: the first entry in {0, 0.5, 1} times the second in
+    {-1, 0, 1} (``world.DISCRETE_ACTIONS``), read by the same model.
     A NaN or inf action, a wrong shape, an unknown agent or a missing live agent raise
     ``ValueError`` naming the agent, before any state changes.
 

@@ -38,10 +38,9 @@ TRUST_WARNING = ("loading an SB3 model (.zip) or an RLlib checkpoint unpickles i
 
 
 def commands_to_actions(world: World, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """Physical commands (B, n) -> env actions: (B, n, 2) in [-1, 1], or (B, n) discrete
-    (nearest entry of ``DISCRETE_ACTIONS``)."""
-    rc = world.robot_cfg
-    a = np.stack([v / rc.v_max, omega / rc.omega_max], axis=-1).astype(np.float32)
+    """Physical commands (B, n) -> env actions through the env's robot model: (B, n, 2)
+    in [-1, 1], or (B, n) discrete (nearest entry of ``DISCRETE_ACTIONS``)."""
+    a = world.config.robot_model.actions(v, omega, world.robot_cfg).astype(np.float32)
     a = np.clip(a, -1.0, 1.0)
     if world.config.action_type == "discrete":
         d = ((a[..., None, :] - DISCRETE_ACTIONS) ** 2).sum(-1)

@@ -50,6 +50,7 @@ from undulating_marl.robot import (
     step_with_pose,
     worst_margin,
 )
+from undulating_marl.robots import make_robot_model
 from undulating_marl.task import DONE, TaskConfig, TaskState, init_task, update_task
 from undulating_marl.terrain import DEFAULT_BOUNDS, GaussianHillsTerrain, Terrain, local_frame, make_terrain
 
@@ -133,6 +134,10 @@ class EnvConfig:
     reward_weights: Any = None
     robot: Any = None
     """A RobotConfig or a mapping of its fields."""
+    robot_model: Any = "diff_drive"
+    """What the two action entries mean: a name of :data:`undulating_marl.robots.ROBOT_MODELS`
+    (``"diff_drive"``: speed and yaw rate; ``"ackermann"``: speed and steering) or a
+    :class:`~undulating_marl.robots.RobotModel`."""
     dtype: str = "float32"
 
     def __post_init__(self) -> None:
@@ -153,6 +158,7 @@ class EnvConfig:
         check_int("EnvConfig", "heightmap_patch", self.heightmap_patch, minimum=0, maximum=MAX_PATCH)
         set_field(self, "patch_spacing", check_positive("EnvConfig", "patch_spacing", self.patch_spacing))
         set_field(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
+        set_field(self, "robot_model", make_robot_model(self.robot_model))
         if self.robot is None:
             set_field(self, "robot", RobotConfig())
         elif isinstance(self.robot, Mapping):
@@ -339,7 +345,8 @@ class World:
         term is half the squared norm of the clipped action."""
         a = self.clip_actions(actions)
         effort = 0.5 * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
-        return self.step(a[..., 0] * self.robot_cfg.v_max, a[..., 1] * self.robot_cfg.omega_max, effort)
+        v, omega = self.config.robot_model.commands(a, self.robot_cfg)
+        return self.step(v, omega, effort)
 
     def _set_state(self, robots: RobotState, task: TaskState, p: Pose | None = None) -> None:
         self.robots, self.task = robots, task

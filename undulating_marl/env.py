@@ -61,7 +61,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from undulating_marl import observations as obs_layout
+from undulating_marl import spaces
 from undulating_marl.rendering import RenderMixin
 from undulating_marl.rewards import REWARD_TERMS
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
@@ -90,15 +90,11 @@ class FormationEnv(RenderMixin, ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(first, n)]
         self._index = {a: int(a.split("_")[1]) for a in self.possible_agents}
         self.agents: list[str] = []
-        low, high = obs_layout.bounds(self.config.n_neighbours, self.config.heightmap_patch)
-        self._obs_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
-        if self.config.action_type == "discrete":
-            self._act_space: gymnasium.Space = gymnasium.spaces.Discrete(len(DISCRETE_ACTIONS))
-        else:
-            self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._obs_space = spaces.observation_space(self.config)
+        self._act_space = spaces.action_space(self.config)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
-        self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (self.config.state_size,), np.float32)
+        self.state_space = spaces.state_space(self.config)
         self._renderer = None
         self._needs_reset = True
         self._live: tuple[list[str], list[int]] | None = None

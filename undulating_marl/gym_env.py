@@ -28,6 +28,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from undulating_marl import spaces
 from undulating_marl._actions import check_continuous, check_discrete
 from undulating_marl._validation import from_mapping
 from undulating_marl.rendering import RenderMixin
@@ -54,10 +55,7 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         self.render_mode = render_mode
         self.world = World(self.config, batch=1)
         self.cols = np.arange(1 if self.config.controlled == "followers" else 0, self.config.n_robots)
-        from undulating_marl.env import FormationEnv
-
-        one = FormationEnv(config=self.config)
-        space = one.observation_space(one.possible_agents[0])
+        space = spaces.observation_space(self.config)
         k = len(self.cols)
         self.observation_space = gymnasium.spaces.Box(np.tile(space.low, k), np.tile(space.high, k),
                                                       dtype=np.float32)

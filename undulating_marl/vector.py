@@ -35,6 +35,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from undulating_marl import spaces
 from undulating_marl._actions import check_continuous, check_discrete
 from undulating_marl._validation import check_int, from_mapping
 from undulating_marl.world import DISCRETE_ACTIONS, EnvConfig, World
@@ -60,12 +61,9 @@ class FormationVecEnv:
         self.agent_mask = np.ones(self.n, dtype=bool)
         if self.config.controlled == "followers":
             self.agent_mask[0] = False
-        from undulating_marl.env import FormationEnv
-
-        spaces_from = FormationEnv(config=self.config)  # one source of truth for the spaces
-        self.single_observation_space = spaces_from.observation_space(spaces_from.possible_agents[0])
-        self.single_action_space = spaces_from.action_space(spaces_from.possible_agents[0])
-        self.state_space = spaces_from.state_space
+        self.single_observation_space = spaces.observation_space(self.config)
+        self.single_action_space = spaces.action_space(self.config)
+        self.state_space = spaces.state_space(self.config)
         self.episode_returns = np.zeros((num_envs, self.n), dtype=np.float64)
         self.episode_lengths = np.zeros(num_envs, dtype=np.int64)
         self._terminated = np.zeros((num_envs, self.n), dtype=bool)

@@ -182,24 +182,18 @@ class FormationEnv(RenderMixin, ParallelEnv):
             raise RuntimeError("call reset() before step(), and again after the episode ended")
         acts = self._check_actions(actions)
         w = self.world
-        terms = w.step_actions(acts)
-        rewards_arr = w.rewards(terms)[0].tolist()
-        term, trunc = w.done_flags()
-        term, trunc = term[0].tolist(), trunc[0].tolist()
+        rewards_b, _, term_b, trunc_b, _ = w.advance(acts)
+        rewards_arr = rewards_b[0].tolist()
+        term, trunc = term_b[0].tolist(), trunc_b[0].tolist()
         obs = self._observations()
         infos = self._infos()
         agents, idx = self.agents, self._live_index()
         rewards = {a: rewards_arr[i] for a, i in zip(agents, idx, strict=True)}
         terminations = {a: term[i] for a, i in zip(agents, idx, strict=True)}
         truncations = {a: trunc[i] for a, i in zip(agents, idx, strict=True)}
-        if True in term or True in trunc:  # someone's episode ended: agents and alive change
+        if True in term or True in trunc:  # someone's episode ended: the agents still alive remain
             self.agents = [a for a, i in zip(agents, idx, strict=True) if not (term[i] or trunc[i])]
             self._live = None
-            alive = np.zeros(self.config.n_robots, dtype=bool)
-            alive[self._live_index()] = True
-            if self.config.controlled == "followers":
-                alive[0] = bool(self.agents)
-            w.alive[0] = alive
         if not self.agents:
             self._needs_reset = True
         if self.render_mode == "human":

@@ -80,7 +80,6 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         super().reset(seed=seed)
         self.world.reset(seed=seed)  # seed=None continues the world's stream
         self._done = False
-        self._terminated = np.zeros(self.config.n_robots, dtype=bool)
         if self.render_mode == "human":
             self.render()
         return self._obs(), self._info()
@@ -109,17 +108,11 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
             a = check_continuous(flat.reshape(k, 2), (k, 2), name_of)
             full = np.zeros((1, self.config.n_robots, 2), dtype=np.float32)
             full[0, self.cols] = a
-        was_alive = w.alive[0].copy()
-        terms = w.step_actions(full)
-        rewards = w.rewards(terms)[0]
-        term, trunc = w.done_flags()
-        term, trunc = term[0] & was_alive, trunc[0] & was_alive
-        self._terminated |= term
-        w.alive[0] &= ~(term | trunc)
-        live = was_alive[self.cols]
-        reward = float(rewards[self.cols][live].mean()) if live.any() else 0.0
+        rewards, _, _, _, was_alive = w.advance(full)
+        live = was_alive[0, self.cols]
+        reward = float(rewards[0, self.cols][live].mean()) if live.any() else 0.0
         ended = not w.alive[0, self.cols].any()
-        terminated = ended and bool(self._terminated[self.cols].all() or w.task.phase[0] == DONE)
+        terminated = ended and bool(w.terminated[0, self.cols].all() or w.task.phase[0] == DONE)
         truncated = ended and not terminated
         self._done = ended
         obs, info = self._obs(), self._info()

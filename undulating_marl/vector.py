@@ -66,7 +66,6 @@ class FormationVecEnv:
         self.state_space = spaces.state_space(self.config)
         self.episode_returns = np.zeros((num_envs, self.n), dtype=np.float64)
         self.episode_lengths = np.zeros(num_envs, dtype=np.int64)
-        self._terminated = np.zeros((num_envs, self.n), dtype=bool)
         self._obs: np.ndarray | None = None
 
     @property
@@ -80,7 +79,6 @@ class FormationVecEnv:
         self.world.reset(seed=seed)
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0
-        self._terminated[:] = False
         self._obs = self.world.observations()
         return self._obs, {"terms": self.world.last_terms, **self.world.measures()}
 
@@ -108,20 +106,12 @@ class FormationVecEnv:
             raise RuntimeError("call reset() before step()")
         w = self.world
         acts = self.check_actions(actions)
-        was_alive = w.alive.copy()
-        terms = w.step_actions(acts)
-        rewards = w.rewards(terms).astype(np.float32, copy=False)
-        term, trunc = w.done_flags()
-        term &= was_alive
-        trunc &= was_alive
+        rewards, terms, term, trunc, was_alive = w.advance(acts)
+        rewards = rewards.astype(np.float32, copy=False)
         obs = w.observations()
         # a robot that has finished keeps its terminal observation
         if not was_alive.all():
             obs[~was_alive] = self._obs[~was_alive]
-        w.alive &= ~(term | trunc)
-        self._terminated |= term
-        if self.config.controlled == "followers":  # the scripted leader leaves with the last agent
-            w.alive[:, 0] &= w.alive[:, 1:].any(axis=1)
         self.episode_returns += rewards
         self.episode_lengths += 1
         infos: dict[str, Any] = {"terms": terms, **w.measures()}
@@ -133,13 +123,12 @@ class FormationVecEnv:
             infos["episode_length"] = self.episode_lengths.copy()
             infos["final_measures"] = {k: v.copy() for k, v in infos.items() if k in ("P", "Q", "phase", "waypoint")}
             infos["steps_to_formation"] = w.task.steps_to_formation.copy()
-            infos["episode_terminated"] = self._terminated.copy()
+            infos["episode_terminated"] = w.terminated.copy()
             w.reset(envs=ended)
             fresh = w.observations()
             obs[ended] = fresh[ended]
             self.episode_returns[ended] = 0.0
             self.episode_lengths[ended] = 0
-            self._terminated[ended] = False
         self._obs = obs
         return obs.copy(), rewards, term, trunc, infos
 

@@ -251,6 +251,8 @@ class World:
         self._goals: np.ndarray | None = None
         self.steps = np.zeros(batch, dtype=np.int64)
         self.alive = np.ones((batch, self.n), dtype=bool)
+        #: (B, n) robots whose episode ended by termination (not the time limit), since reset.
+        self.terminated = np.zeros((batch, self.n), dtype=bool)
         self.last_terms: dict[str, np.ndarray] = {}
         self._terms_block: np.ndarray | None = None
 
@@ -317,6 +319,7 @@ class World:
             self._set_state(_scatter(self.robots, fresh, idx), _scatter(self.task, fresh_task, idx))
         self.steps[idx] = 0
         self.alive[idx] = True
+        self.terminated[idx] = False
         if self._terms_block is None:
             block = np.zeros((len(REWARD_TERMS), self.batch, self.n), dtype=np.float32)
         else:  # a new block: the old one may have been handed out in infos
@@ -347,6 +350,29 @@ class World:
         effort = 0.5 * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
         v, omega = self.config.robot_model.commands(a, self.robot_cfg)
         return self.step(v, omega, effort)
+
+    def advance(self, actions: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, np.ndarray,
+                                                    np.ndarray]:
+        """One step with the episode bookkeeping every entry point shares: returns
+        ``(rewards, terms, terminated, truncated, was_alive)``, each (B, n).
+
+        ``terminated``/``truncated`` are True on the step a robot's episode ends, and
+        only for robots that were alive before it (``was_alive``). Afterwards
+        :attr:`alive` leaves them out and :attr:`terminated` remembers which ended by
+        termination; with ``controlled="followers"`` the scripted leader leaves with the
+        last agent. A robot that has left is frozen and earns 0 until its environment
+        is reset. ``actions`` are already validated (see ``_actions``)."""
+        was_alive = self.alive.copy()
+        terms = self.step_actions(actions)
+        rewards = self.rewards(terms)
+        term, trunc = self.done_flags()
+        term &= was_alive
+        trunc &= was_alive
+        self.alive &= ~(term | trunc)
+        self.terminated |= term
+        if self.config.controlled == "followers":
+            self.alive[:, 0] &= self.alive[:, 1:].any(axis=1)
+        return rewards, terms, term, trunc, was_alive
 
     def _set_state(self, robots: RobotState, task: TaskState, p: Pose | None = None) -> None:
         self.robots, self.task = robots, task

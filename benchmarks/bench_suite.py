@@ -116,7 +116,7 @@ def section_single(repeats: int) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     print("single environment, 10 robots, random actions", flush=True)
-    out["ours"] = _pz_rate(um.parallel_env(max_cycles=10**9), repeats)
+    out["ours"] = _pz_rate(um.parallel_env(max_cycles=10**9, controlled="all"), repeats)  # 10 agents, as mpe2 N=10
     print(f"  ours ParallelEnv: {out['ours']['median']:,.0f} env-steps/s", flush=True)
     for name in ("simple_spread_v3", "simple_formation_v1"):
         try:
@@ -152,7 +152,7 @@ class _numpy_routes:
 def _ours_batched(batch: int, n: int, repeats: int, **settings: Any) -> dict[str, Any]:
     from undulating_marl.vector import FormationVecEnv
 
-    env = FormationVecEnv(batch, max_cycles=10**9, n_robots=n, **settings)
+    env = FormationVecEnv(batch, max_cycles=10**9, n_robots=n, **{"controlled": "all", **settings})
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-1, 1, (batch, n, 2)).astype(np.float32) for _ in range(4)]
@@ -278,13 +278,15 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
             print(f"  n={n} (B={b}), swap_neighbours=8: {1e6 / r['median']:.2f} us per robot-step", flush=True)
     for label, extra in (("swap", {}), ("swap_neighbours=8", {"swap_neighbours": 8}),
                          ("fixed", {"allocation": "fixed"})):
-        env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0, **extra)
+        env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0,
+                              controlled="all", **extra)
         r = _pz_rate(env, repeats)
         out["single_env"][label] = r
         print(f"  300 robots, one ParallelEnv, allocation {label}: {r['median']:,.0f} env-steps/s", flush=True)
         if _kernels_on() and label in ("swap", "fixed"):
             with _numpy_routes():
-                env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0, **extra)
+                env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0,
+                                      controlled="all", **extra)
                 r = _pz_rate(env, repeats)
             out["single_env_numpy"] = {**out.get("single_env_numpy", {}), label: r}
             print(f"  300 robots, {label}, numpy routes: {r['median']:,.0f} env-steps/s", flush=True)
@@ -302,7 +304,7 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
     for b in (1, 1024):
         gc.collect()
         tracemalloc.start()
-        env = FormationVecEnv(b, max_cycles=10**9)
+        env = FormationVecEnv(b, max_cycles=10**9, controlled="all")
         env.reset(seed=0)
         acts = np.zeros((b, 10, 2), np.float32)
         for _ in range(5):

@@ -484,6 +484,19 @@ _IN_THE_WAY = [
 ]
 
 
+#: RESULTS.md keeps everything from this line on across runs: the history of earlier
+#: machines and sessions, written by hand, that the README no longer carries.
+HISTORY_MARKER = "<!-- history: kept across runs of bench_suite.py -->"
+
+
+def kept_history(path: str) -> str:
+    """The hand-written history section of an existing RESULTS.md (marker included)."""
+    if not os.path.exists(path):
+        return HISTORY_MARKER + "\n"
+    text = open(path).read()
+    return text[text.index(HISTORY_MARKER):] if HISTORY_MARKER in text else HISTORY_MARKER + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, smaller sizes")
@@ -512,7 +525,9 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "suite.json"), "w") as f:
         json.dump(res, f, indent=1, default=float)
-    with open(os.path.join(HERE, "RESULTS.md"), "w") as f:
+    path = os.path.join(HERE, "RESULTS.md")
+    md = md.rstrip() + "\n\n" + kept_history(path)
+    with open(path, "w") as f:
         f.write(md)
     print(md)
     print(f"total {res['seconds']:.0f} s")

@@ -15,7 +15,7 @@ $(VENV)/.installed: pyproject.toml
 
 ## Run the main job: the baseline evaluation on the default scenario (quick seed set), into out/demo.
 demo: $(VENV)/.installed
-	$(PY) -m undulating_marl.cli evaluate --out out/demo --overwrite
+	$(PY) -m undulating_marl.tools.cli evaluate --out out/demo --overwrite
 
 # A second environment with Ray RLlib 2.60, which pins gymnasium 1.2.2: the whole suite
 # runs there too, with the RLlib test that the first environment skips.

@@ -8,10 +8,10 @@ Also ``undulating-marl evaluate ...`` and ``make demo``. Policies: random, the p
 controller with and without tilt stabilisation, the improved ``lookahead`` variant,
 the shipped PPO model and any SB3 model given. Writes results.md/json, episodes.csv,
 marl_eval.json, measures.png, traces.png and one GIF per policy to ``--out``. The
-logic lives in :mod:`undulating_marl.evaluation`.
+logic lives in :mod:`undulating_marl.tools.evaluation`.
 """
 
-from undulating_marl.evaluation import main
+from undulating_marl.tools.evaluation import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

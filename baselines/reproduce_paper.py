@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.measures import mean_ci, run_episode
-from undulating_marl.report import check_out_dir, format_stat
-from undulating_marl.scenarios import scenario_settings
-from undulating_marl.seeds import PAPER_SEEDS, SEED_SETS, parse_seeds
+from undulating_marl.envs.scenarios import scenario_settings
+from undulating_marl.tools.measures import mean_ci, run_episode
+from undulating_marl.tools.report import check_out_dir, format_stat
+from undulating_marl.tools.seeds import PAPER_SEEDS, SEED_SETS, parse_seeds
 
 SEEDS = PAPER_SEEDS
 #: Every file the script writes into --out (refused if any exists, unless --overwrite).
@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="10",
                     help="a lone K: the first K seeds from 20000 on (default 10, the tables' size); or a set name ("
                          + ", ".join(SEED_SETS) + "), NAME:K, a range a-b or a comma-separated list "
-                         "(see undulating_marl.seeds)")
+                         "(see undulating_marl.tools.seeds)")
     ap.add_argument("--out", default="out/paper", help="output folder")
     ap.add_argument("--overwrite", action="store_true", help="replace the script's files already in --out")
     args = ap.parse_args(argv)

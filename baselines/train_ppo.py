@@ -1,6 +1,6 @@
 """Train PPO with parameter sharing on the formation task (Stable-Baselines3).
 
-Every (environment, robot) pair is one SB3 slot of :class:`undulating_marl.sb3.SB3VecEnv`,
+Every (environment, robot) pair is one SB3 slot of :class:`undulating_marl.envs.sb3.SB3VecEnv`,
 so one MLP policy drives all robots from their own egocentric observations. One
 readable file; every argument is documented where it is declared (``--help`` lists
 them). Outputs, under ``--out``:
@@ -64,7 +64,7 @@ class Args:
         "help": "hidden layer sizes of the policy and value MLPs, comma-separated"})
     seed: int = dataclasses.field(default=0, metadata={"help": "seeds PPO, torch and the env batch"})
     scenario: str = dataclasses.field(default="gathering", metadata={
-        "help": "named scenario (undulating_marl.scenarios): gathering, gathering_all or mission"})
+        "help": "named scenario (undulating_marl.envs.scenarios): gathering, gathering_all or mission"})
     env: str = dataclasses.field(default="{}", metadata={
         "help": 'EnvConfig settings over the scenario\'s, as JSON, e.g. \'{"n_robots": 5}\''})
     out: str = dataclasses.field(default="runs/ppo", metadata={
@@ -140,7 +140,7 @@ def env_settings(args: Args) -> dict[str, Any]:
         raise ValueError(f"--env must be a JSON object, got {args.env!r}") from exc
     if not isinstance(extra, dict):
         raise ValueError(f"--env must be a JSON object, got {args.env!r}")
-    from undulating_marl.scenarios import scenario_settings
+    from undulating_marl.envs.scenarios import scenario_settings
 
     return scenario_settings(args.scenario, **extra)
 
@@ -244,7 +244,7 @@ def train(args: Args) -> str:
 
     from stable_baselines3 import PPO
 
-    from undulating_marl.sb3 import SB3VecEnv
+    from undulating_marl.envs.sb3 import SB3VecEnv
 
     settings = env_settings(args)
     out = args.out

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
                                  epilog="Warning: an RLlib checkpoint is unpickled when it is restored or "
                                         "evaluated (rllib:<folder>), which runs code it holds; load only "
                                         "checkpoints you trust.")
-    ap.add_argument("--scenario", default="gathering", help="named scenario (undulating_marl.scenarios)")
+    ap.add_argument("--scenario", default="gathering", help="named scenario (undulating_marl.envs.scenarios)")
     ap.add_argument("--env", default="{}", help="EnvConfig settings over the scenario's, as JSON")
     ap.add_argument("--mapping", default="shared", choices=("shared", "leader_followers"),
                     help="one policy for all robots, or leader and followers separately (needs gathering_all)")
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=10, help="iterations between checkpoints")
     ap.add_argument("--out", default="runs/rllib", help="output folder (must not hold a run)")
     args = ap.parse_args(argv)
-    from undulating_marl.scenarios import scenario_settings
+    from undulating_marl.envs.scenarios import scenario_settings
 
     try:
         extra = json.loads(args.env)
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import ray
 
-    from undulating_marl import rllib as um_rllib
+    from undulating_marl.integrations import rllib as um_rllib
 
     temp_dir = args.temp_dir or os.path.join(args.out, "ray")
     um_rllib.init_ray(address=args.address, temp_dir=temp_dir, num_cpus=args.num_cpus)

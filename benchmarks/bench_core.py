@@ -20,8 +20,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, median_rate, write_results  # noqa: E402
 
-from undulating_marl.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
-from undulating_marl.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
+from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
+from undulating_marl.core.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
 
 N_ROBOTS = 10
 TARGET = 2_000_000

@@ -60,7 +60,7 @@ def _versions() -> dict[str, str | None]:
 
 
 def _kernels_on() -> bool:
-    from undulating_marl import _kernels
+    from undulating_marl.core import _kernels
 
     return _kernels.HAVE_NUMBA
 
@@ -135,22 +135,22 @@ def section_single(repeats: int) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------- batched
 class _numpy_routes:
-    """Within the block, run without the compiled kernels (undulating_marl._kernels)."""
+    """Within the block, run without the compiled kernels (undulating_marl.core._kernels)."""
 
     def __enter__(self) -> None:
-        from undulating_marl import _kernels
+        from undulating_marl.core import _kernels
 
         self._was = _kernels.HAVE_NUMBA
         _kernels.HAVE_NUMBA = False
 
     def __exit__(self, *exc: Any) -> None:
-        from undulating_marl import _kernels
+        from undulating_marl.core import _kernels
 
         _kernels.HAVE_NUMBA = self._was
 
 
 def _ours_batched(batch: int, n: int, repeats: int, **settings: Any) -> dict[str, Any]:
-    from undulating_marl.vector import FormationVecEnv
+    from undulating_marl.envs.vector import FormationVecEnv
 
     env = FormationVecEnv(batch, max_cycles=10**9, n_robots=n, **{"controlled": "all", **settings})
     env.reset(seed=0)
@@ -217,8 +217,8 @@ def section_training(repeats: int) -> dict[str, Any]:
     out: dict[str, Any] = {"hyperparameters": {k: v for k, v in PPO_KW.items() if k != "policy_kwargs"}}
 
     def ours():
-        from undulating_marl.sb3 import SB3VecEnv
-        from undulating_marl.scenarios import scenario_settings
+        from undulating_marl.envs.sb3 import SB3VecEnv
+        from undulating_marl.envs.scenarios import scenario_settings
 
         return SB3VecEnv(8, **scenario_settings("gathering_all"))
 
@@ -241,8 +241,8 @@ def section_training(repeats: int) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------- controller
 def section_controller(repeats: int) -> dict[str, Any]:
-    from undulating_marl.controller import control, controller_variant
-    from undulating_marl.world import EnvConfig, World
+    from undulating_marl.baselines.controller import control, controller_variant
+    from undulating_marl.core.world import EnvConfig, World
 
     print("scripted controller, batched (robot-steps/s of control())", flush=True)
     out: dict[str, Any] = {}
@@ -261,7 +261,7 @@ def section_controller(repeats: int) -> dict[str, Any]:
 # ---------------------------------------------------------------------- growth
 def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
     import undulating_marl as um
-    from undulating_marl.terrain import GaussianHillsTerrain, HeightmapTerrain
+    from undulating_marl.core.terrain import GaussianHillsTerrain, HeightmapTerrain
 
     print("growth", flush=True)
     out: dict[str, Any] = {"robots": {}, "robots_near": {}, "single_env": {}, "heightmap": {}, "memory": {}}
@@ -299,7 +299,7 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
         print(f"  heightmap {side}^2: {1e6 / r['median']:.2f} us per robot-step", flush=True)
         del hm
         gc.collect()
-    from undulating_marl.vector import FormationVecEnv
+    from undulating_marl.envs.vector import FormationVecEnv
 
     for b in (1, 1024):
         gc.collect()

@@ -1,19 +1,34 @@
 """undulating_marl: multi-agent formation control of wheeled robots on undulating terrain.
 
-The physics core (``terrain``, ``robot``, ``formation``) is pure and batched over
-``(batch, robots, ...)`` arrays; environments and the scripted controller build on it.
+The package is in layers, each importing only from those below it:
+
+=====================  ==============================================================
+``core/``              terrain, robot (motion, pose) and ``robots/`` (models), formation,
+                       task, guidance laws, reward terms, observation layout, the
+                       batched ``world``, spaces: pure and batched over (B, n, ...)
+``envs/``              the PettingZoo env (``parallel_env.py``, ``formation_v1.py``), the
+                       vector env, the SB3 VecEnv, the Gymnasium env, wrappers,
+                       scenarios, rendering
+``baselines/``         the paper's scripted controller and the policy classes
+``integrations/``      Ray RLlib and TorchRL (optional extras)
+``tools/``             evaluation (measures, reports), the check battery, seed sets, CLI
+=====================  ==============================================================
+
+The names most users need are here: ``parallel_env``, ``formation_v1``,
+``FormationVecEnv``, ``EnvConfig``, ...
 """
 
 from typing import Any
 
-from undulating_marl import formation_v1
-from undulating_marl.env import FormationEnv
-from undulating_marl.formation import Formation, make_formation
-from undulating_marl.gym_env import ENV_ID, CentralisedFormationEnv
-from undulating_marl.gym_env import register as _register_gymnasium
-from undulating_marl.robot import RobotConfig, RobotState, SimConfig
-from undulating_marl.terrain import Terrain, make_terrain
-from undulating_marl.vector import FormationVecEnv
+from undulating_marl.core.formation import Formation, make_formation
+from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
+from undulating_marl.core.terrain import Terrain, make_terrain
+from undulating_marl.core.world import EnvConfig
+from undulating_marl.envs import formation_v1
+from undulating_marl.envs.gymnasium_env import ENV_ID, CentralisedFormationEnv
+from undulating_marl.envs.gymnasium_env import register as _register_gymnasium
+from undulating_marl.envs.parallel_env import FormationEnv
+from undulating_marl.envs.vector import FormationVecEnv
 
 __version__ = "0.2.0"
 
@@ -26,6 +41,7 @@ def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEn
 _register_gymnasium()  # gymnasium.make("UndulatingFormation-v0") after import
 
 __all__ = [
+    "EnvConfig",
     "FormationEnv",
     "FormationVecEnv",
     "CentralisedFormationEnv",

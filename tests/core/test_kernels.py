@@ -1,0 +1,91 @@
+"""The compiled kernels (numba, extra ``fast``) against the numpy / Python routes."""
+
+import numpy as np
+import pytest
+
+import undulating_marl as um
+from undulating_marl.core import _kernels
+from undulating_marl.core.formation import allocate_pairwise_swap
+
+pytestmark = pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed (extra 'fast')")
+
+
+def _case(seed, b, n):
+    rng = np.random.default_rng(seed)
+    slots = rng.uniform(-50, 50, (b, n, 2))
+    spread = rng.choice([0.3, 3.0, 40.0], size=(b, 1, 1))
+    pos = slots + rng.normal(0, 1, (b, n, 2)) * spread
+    start = np.stack([np.concatenate([[0], 1 + rng.permutation(n - 1)]) for _ in range(b)])
+    return pos, slots, start
+
+
+@pytest.mark.parametrize("n,b", [(3, 1), (4, 50), (10, 1), (10, 33), (10, 200), (24, 20), (25, 3), (60, 2)])
+def test_swap_kernel_equals_numpy_routes(monkeypatch, n, b):
+    pos, slots, start = _case(n * 1000 + b, b, n)
+    fast = allocate_pairwise_swap(pos, slots, start)
+    monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
+    slow = allocate_pairwise_swap(pos, slots, start)
+    np.testing.assert_array_equal(fast, slow)
+    assert np.any(fast != start)
+    for k in (3, 6):
+        monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
+        slow_k = allocate_pairwise_swap(pos, slots, start, neighbours=k)
+        monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
+        np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start, neighbours=k), slow_k)
+
+
+def _all_pairs_nearest(pos, k):
+    """The numpy route: all n^2 offsets, a stable sort of each row."""
+    dx = pos[:, None, :, 0] - pos[:, :, None, 0]
+    dy = pos[:, None, :, 1] - pos[:, :, None, 1]
+    d2 = dx * dx + dy * dy
+    idx = np.arange(pos.shape[1])
+    d2[:, idx, idx] = np.inf
+    order = np.argsort(d2, axis=-1, kind="stable")[..., :k]
+    return order, *(np.take_along_axis(a, order, axis=-1) for a in (dx, dy, d2))
+
+
+@pytest.mark.parametrize("layout", ["uniform", "cluster", "ties", "line", "tiny"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_neighbour_search_equals_all_pairs(layout, dtype):
+    rng = np.random.default_rng(sum(map(ord, layout)))
+    for n in (2, 3, 10, 32, 33, 90, 400):
+        b = 3
+        if layout == "uniform":
+            pos = rng.uniform(-100, 100, (b, n, 2))
+        elif layout == "cluster":  # a dense clump plus outliers: uneven cells
+            pos = np.concatenate([rng.normal(0, 0.5, (b, n - n // 4, 2)), rng.uniform(-90, 90, (b, n // 4, 2))], 1)
+        elif layout == "ties":  # integer grid points: many equal distances and duplicates
+            pos = np.round(rng.uniform(-4, 4, (b, n, 2)))
+        elif layout == "line":  # zero-area bounding box
+            pos = np.stack([np.linspace(-50, 50, n), np.full(n, 3.0)], -1)[None].repeat(b, 0)
+        else:
+            pos = rng.uniform(-1e-3, 1e-3, (b, n, 2))
+        pos = pos.astype(dtype)
+        for k in sorted({1, min(4, n - 1), n - 1}):
+            got = _kernels.nearest_from_positions(pos, k)
+            for g, w in zip(got, _all_pairs_nearest(pos, k), strict=True):
+                np.testing.assert_array_equal(g, w, err_msg=f"{layout} n={n} k={k}")
+                assert g.dtype == w.dtype
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"n_robots": 30, "formation": "grid", "n_neighbours": 5, "start_spread": 80.0},
+                                    {"n_robots": 60, "formation": "grid", "n_neighbours": 0, "start_spread": 40.0},
+                                    {"task": "mission", "controlled": "followers", "swap_neighbours": 4}])
+def test_rollout_is_identical_with_and_without_kernels(monkeypatch, kwargs):
+    def rollout():
+        env = um.parallel_env(max_cycles=120, **kwargs)
+        obs, _ = env.reset(seed=5)
+        rng = np.random.default_rng(0)
+        out = [np.stack([obs[a] for a in env.agents])]
+        while env.agents:
+            obs, rew, *_ = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+            out.append(np.stack([obs[a] for a in obs] + [np.full_like(obs[a], rew[a]) for a in rew]))
+        return out
+
+    fast = rollout()
+    monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
+    slow = rollout()
+    assert len(fast) == len(slow)
+    for f, s in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(f, s)

@@ -1,0 +1,197 @@
+"""The compiled step, pose, hills terrain, observations and reward terms
+(``undulating_marl.core._step_kernels``) give the numpy routes' numbers bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import undulating_marl as um
+from undulating_marl.core import _kernels
+from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, step_with_pose
+from undulating_marl.core.terrain import (
+    FlatTerrain,
+    GaussianHillsTerrain,
+    HeightmapTerrain,
+    ProceduralTerrain,
+    SinusoidalTerrain,
+    SlopeTerrain,
+    Terrain,
+)
+
+pytestmark = pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed (extra 'fast')")
+
+
+def _both(monkeypatch, fn):
+    """fn() with the kernels, then with the numpy routes."""
+    monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
+    fast = fn()
+    monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
+    slow = fn()
+    monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
+    return fast, slow
+
+
+def _assert_same(a, b, what=""):
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{what}.{f.name}")
+        return
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.dtype == b.dtype, what
+    assert a.shape == b.shape, what
+    np.testing.assert_array_equal(a, b, err_msg=what)
+    # signed zeros too: the bit patterns must agree
+    np.testing.assert_array_equal(np.signbit(a), np.signbit(b), err_msg=what)
+
+
+class _Float64Terrain(Terrain):
+    """A user terrain that answers float64 whatever it is asked in."""
+
+    bounds = GaussianHillsTerrain().bounds
+
+    def evaluate(self, x, y):
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        return 0.02 * x * y, 0.02 * y, 0.02 * x
+
+
+TERRAINS = {
+    "hills": GaussianHillsTerrain.random(seed=3, n_hills=14),
+    "steep_hills": GaussianHillsTerrain(centers=[[0, 0], [20, 10]], heights=[30, -20], widths=[8, 7]),
+    "flat": FlatTerrain(),
+    "slope": SlopeTerrain(slope_x=0.3, slope_y=-0.2),
+    "sinusoid": SinusoidalTerrain(),
+    "procedural": ProceduralTerrain(seed=2),
+    "heightmap": HeightmapTerrain(heights=np.random.default_rng(0).normal(0, 3, (30, 40))),
+    "user_float64": _Float64Terrain(),
+}
+
+
+@pytest.mark.parametrize("terrain", sorted(TERRAINS))
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_step_with_pose_equals_numpy_route(monkeypatch, terrain, dtype, substeps):
+    ter = TERRAINS[terrain]
+    rng = np.random.default_rng(hash((terrain, dtype, substeps)) % 2**32)
+    b, n = 5, 13
+    robot = RobotConfig()
+    sim = SimConfig(dtype=dtype, substeps=substeps, freeze_toppled=substeps == 1)
+    pos = rng.uniform(-110, 110, (b, n, 2))  # some start outside and get clipped
+    psi = rng.uniform(-4, 4, (b, n))
+    state = init_state(pos, psi, ter, sim)
+    state = state.replace(toppled=rng.random((b, n)) < 0.2)
+    v = rng.uniform(-2, 2, (b, n)) * (rng.random((b, n)) < 0.9)  # beyond the limits, some zeros
+    omega = rng.uniform(-1.5, 1.5, (b, n)) * (rng.random((b, n)) < 0.8)
+    v[0, :3] = [1e9, -1e9, -0.0]
+    omega[0, :3] = [0.0, 1e-30, -1e9]
+    active = rng.random((b, n)) < 0.85
+    for act in (None, active):
+        fast, slow = _both(monkeypatch, lambda act=act: step_with_pose(state, v, omega, ter, robot, sim, active=act))
+        _assert_same(fast[0], slow[0], "state")
+        _assert_same(fast[1], slow[1], "pose")
+    # scalars and other leading shapes go the same way
+    for shape in [(n,), (2, 3, 4)]:
+        st = init_state(rng.uniform(-90, 90, shape + (2,)), rng.uniform(-3, 3, shape), ter, sim)
+        fast, slow = _both(monkeypatch, lambda st=st: step_with_pose(st, 0.7, -0.3, ter, robot, sim))
+        _assert_same(fast[0], slow[0], f"state {shape}")
+        _assert_same(fast[1], slow[1], f"pose {shape}")
+
+
+def test_compiled_step_refuses_non_finite_commands():
+    ter = TERRAINS["hills"]
+    sim = SimConfig()
+    state = init_state(np.zeros((1, 3, 2)), np.zeros((1, 3)), ter, sim)
+    for bad in (np.nan, np.inf, 1e300):  # 1e300 is inf in float32
+        v = np.array([[0.5, bad, 0.1]])
+        with pytest.raises(ValueError, match="finite"), np.errstate(over="ignore"):
+            step_with_pose(state, v, np.zeros((1, 3)), ter, RobotConfig(), sim)
+
+
+@pytest.mark.parametrize("size", [1, 2, 7, 100, 8192, 20001])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_hills_evaluate_equals_numpy_route(monkeypatch, size, dtype):
+    ter = dataclasses.replace(TERRAINS["hills"], base=1.5)
+    rng = np.random.default_rng(size)
+    x = rng.uniform(-100, 100, size).astype(dtype)
+    y = rng.uniform(-100, 100, size).astype(dtype)
+    fast, slow = _both(monkeypatch, lambda: ter.evaluate(x, y))
+    for f, s in zip(fast, slow, strict=True):
+        _assert_same(f, s, f"hills {size}")
+    # a 2-D query, a strided one and plain lists take the same route
+    xx, yy = x[: size // 2 * 2].reshape(2, -1), y[: size // 2 * 2].reshape(2, -1)
+    for args in [(xx, yy), (x[::3], y[::3]), (x[:3].tolist(), y[:3].tolist())]:
+        fast, slow = _both(monkeypatch, lambda args=args: ter.evaluate(*args))
+        for f, s in zip(fast, slow, strict=True):
+            _assert_same(f, s, "hills query")
+
+
+def _rollout(kwargs, steps=150):
+    env = um.parallel_env(max_cycles=steps, **kwargs)
+    obs, infos = env.reset(seed=11)
+    rng = np.random.default_rng(2)
+    out = [np.stack([obs[a] for a in env.agents])]
+    ended = 0
+    while env.agents:
+        acts = {a: rng.integers(0, 9) if kwargs.get("action_type") == "discrete"
+                else rng.uniform(-1.3, 1.3, 2).astype(np.float32) for a in env.agents}
+        obs, rew, term, trunc, infos = env.step(acts)
+        ended += sum(term.values())
+        w = env.world
+        out += [np.stack([obs[a] for a in obs]), np.array([rew[a] for a in rew]),
+                np.array([[term[a], trunc[a]] for a in term]), w.terms_block.copy(), w.state(),
+                w.robots.pos, w.pose.roll, w.pose.margin,
+                np.array([[infos[a]["reward_terms"][k] for k in env.reward_terms] for a in infos])]
+    return out, ended
+
+
+CONFIGS = [
+    {},
+    {"dtype": "float64"},
+    {"substeps": 2, "n_neighbours": 12},
+    {"n_neighbours": 0, "heightmap_patch": 3},
+    {"task": "mission", "controlled": "followers", "swap_neighbours": 4},
+    {"action_type": "discrete", "allocation": "fixed"},
+    {"boundary": "terminate", "start_spread": 195.0},
+    {"terrain": "hills", "start_spread": 60.0,  # steep: robots topple
+     "terrain_params": {"centers": [[0, 0], [20, 10], [-15, -20]], "heights": [25, -12, 18], "widths": [9, 8, 10]}},
+    {"topple": "penalty", "reward_weights": {"formation": -0.3, "collision": -2.5, "toppled": -7.0},
+     "terrain": "hills",
+     "terrain_params": {"centers": [[0, 0], [20, 10], [-15, -20]], "heights": [25, -12, 18], "widths": [9, 8, 10]}},
+    {"terrain": "sinusoid", "n_robots": 40, "formation": "grid", "start_spread": 90.0},
+]
+
+
+@pytest.mark.parametrize("kwargs", CONFIGS, ids=[str(i) for i in range(len(CONFIGS))])
+def test_env_rollout_equals_numpy_route(monkeypatch, kwargs):
+    (fast, ended_fast), (slow, ended_slow) = _both(monkeypatch, lambda: _rollout(kwargs))
+    assert ended_fast == ended_slow
+    assert len(fast) == len(slow)
+    for i, (f, s) in enumerate(zip(fast, slow, strict=True)):
+        _assert_same(f, s, f"item {i}")
+
+
+def test_steep_config_exercises_toppling():
+    """The toppling config above really topples robots (else it tests nothing)."""
+    _, ended = _rollout(CONFIGS[7])
+    assert ended > 0
+
+
+def test_vector_env_equals_numpy_route(monkeypatch):
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    def run():
+        venv = FormationVecEnv(num_envs=6, max_cycles=40)
+        obs, _ = venv.reset(seed=4)
+        rng = np.random.default_rng(0)
+        out = [obs]
+        for _ in range(90):  # past max_cycles: autoreset included
+            res = venv.step(rng.uniform(-1, 1, (6, venv.n, 2)).astype(np.float32))
+            out += [np.asarray(r) for r in res[:4]]
+        return out
+
+    fast, slow = _both(monkeypatch, run)
+    for i, (f, s) in enumerate(zip(fast, slow, strict=True)):
+        _assert_same(f, s, f"item {i}")

@@ -1,0 +1,77 @@
+"""Ray RLlib: one multi-agent PPO iteration on a local Ray instance that listens on
+127.0.0.1 only and keeps its files under the test's folder; checkpoint -> policy ->
+evaluation. Runs where the `rllib` extra is installed (CI's second environment)."""
+
+import os
+import subprocess
+
+import pytest
+
+ray = pytest.importorskip("ray")
+pytest.importorskip("ray.rllib")
+
+import undulating_marl as um  # noqa: E402
+from undulating_marl.integrations import rllib as um_rllib  # noqa: E402
+
+REAL_HOME = os.path.expanduser("~")  # read before any test points HOME elsewhere
+
+
+def _ray_listeners() -> list[str]:
+    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, check=True).stdout.splitlines()
+    me = f"pid={os.getpid()},"
+    return [line for line in out if any(k in line for k in ("ray", "gcs_server", "raylet", me))]
+
+
+@pytest.fixture
+def local_ray(tmp_path, tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))  # Ray writes ~/.ray/auth_token
+    # the test's temporary folders; a short one for Ray's sockets (paths < 107 bytes)
+    session = tmp_path_factory.mktemp("ray")
+    um_rllib.init_ray(temp_dir=str(session), num_cpus=2)
+    yield tmp_path, session
+    ray.shutdown()
+
+
+def test_one_ppo_iteration_on_loopback_only_ray(local_ray):
+    tmp, session = local_ray
+    config = um_rllib.ppo_config({"max_cycles": 30, "controlled": "followers"}, num_env_runners=1,
+                                 train_batch_size=300, minibatch_size=150, num_epochs=1)
+    results_home = os.path.join(REAL_HOME, "ray_results")
+    before = set(os.listdir(results_home)) if os.path.isdir(results_home) else set()
+    algo = um_rllib.build_algo(config, str(tmp / "logs"))
+    res = algo.train()
+    after = set(os.listdir(results_home)) if os.path.isdir(results_home) else set()
+    assert after == before, f"Ray wrote to {results_home}: {sorted(after - before)}"
+    assert os.listdir(tmp / "logs"), "the algorithm's log folder should be under the test's folder"
+    assert res["env_runners"]["num_env_steps_sampled"] >= 300
+    listeners = _ray_listeners()
+    assert listeners, "expected Ray's processes to listen somewhere"
+    hosts = {line: line.split()[3].rsplit(":", 1)[0].strip("[]") for line in listeners}
+    bad = [line for line, host in hosts.items() if host not in ("127.0.0.1", "::ffff:127.0.0.1", "::1")]
+    assert not bad, "Ray listens beyond loopback:\n" + "\n".join(bad)
+    assert not os.path.exists(os.path.expanduser("~/.ray/auth_token")) or \
+        os.path.expanduser("~").startswith(str(tmp))
+    path = algo.save(str(tmp / "ckpt")).checkpoint.path
+    algo.stop()
+    assert any(p.startswith("session_") for p in os.listdir(session))  # session files where we said
+
+    # the checkpoint as a policy through the PettingZoo interface
+    pol = um_rllib.RLlibPolicy(path, mapping="shared")
+    env = um.parallel_env(max_cycles=5, controlled="followers")
+    obs, _ = env.reset(seed=0)
+    acts = pol(obs)
+    assert set(acts) == set(env.agents)
+    assert all(env.action_space(a).contains(x) for a, x in acts.items())
+    env.step(acts)
+
+
+def test_mappings_and_errors():
+    assert um_rllib.policy_mapping("shared", ["robot_0", "robot_1"])[0] == {"shared"}
+    policies, fn = um_rllib.policy_mapping("leader_followers", ["robot_0", "robot_1"])
+    assert policies == {"leader", "followers"} and fn("robot_0") == "leader" and fn("robot_3") == "followers"
+    with pytest.raises(ValueError, match="leader"):
+        um_rllib.policy_mapping("leader_followers", ["robot_1", "robot_2"])
+    with pytest.raises(ValueError, match="mapping"):
+        um_rllib.policy_mapping("per_robot", ["robot_0"])
+    with pytest.raises(ValueError, match="no RLlib checkpoint"):
+        um_rllib.RLlibPolicy("/nonexistent/ckpt")

@@ -1,0 +1,167 @@
+"""The evaluation script: fixed seeds, measures, intervals, the files it writes."""
+
+import json
+import math
+
+import pytest
+
+from undulating_marl.envs.scenarios import scenario_settings
+from undulating_marl.tools.evaluation import (
+    EVAL_SEEDS,
+    QUICK_SEEDS,
+    evaluate,
+    main,
+    make_policy,
+    mean_ci,
+    run_episode,
+)
+
+
+def test_mean_ci_uses_the_t_interval_and_skips_missing():
+    s = mean_ci([1.0, 2.0, 3.0, None])
+    assert s["n"] == 3 and s["mean"] == 2.0
+    assert s["ci95"] == pytest.approx(4.302653 * 1.0 / math.sqrt(3), rel=1e-5)
+    assert mean_ci([None])["n"] == 0 and math.isnan(mean_ci([5.0])["ci95"])
+
+
+def test_episode_measures_on_flat_ground():
+    settings = scenario_settings("gathering", terrain="flat", max_cycles=300)
+    ep = run_episode(settings, "paper_no_tilt", seed=EVAL_SEEDS[0])
+    assert ep["success"] == 1.0 and ep["time_to_formation_s"] == ep["mission_time_s"] > 0
+    assert ep["mean_theta"] == 0.0 and ep["topples"] == 0.0
+    assert ep["final_formation_error_m"] <= 1.0
+    assert ep["cross_track_m"] is None
+    assert len(ep["trace"]["P"]) == ep["steps"]
+    again = run_episode(settings, "paper_no_tilt", seed=EVAL_SEEDS[0])
+    assert again["trace"] == ep["trace"]  # one seed, one episode
+
+
+def test_mission_reports_cross_track():
+    settings = scenario_settings("mission", terrain="flat", max_cycles=120)
+    ep = run_episode(settings, "paper_no_tilt", seed=1)
+    assert ep["cross_track_m"] is not None and ep["cross_track_m"] >= 0
+
+
+def test_policies_by_name_and_errors():
+    import undulating_marl as um
+
+    env = um.parallel_env()
+    for name in ("random", "paper", "paper_no_tilt", "lookahead"):
+        assert callable(make_policy(name, env))
+    with pytest.raises(ValueError, match="unknown policy"):
+        make_policy("greedy", env)
+    with pytest.raises(ValueError, match="no model file"):
+        make_policy("missing.zip", env)
+    assert len(QUICK_SEEDS) == 10 and len(EVAL_SEEDS) == 100 and set(QUICK_SEEDS) <= set(EVAL_SEEDS)
+
+
+def test_evaluate_writes_every_output_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "ev"
+    rc = main(["--policies", "random,paper_no_tilt", "--seeds", "2", "--out", str(out),
+               "--set", "max_cycles=40"])
+    assert rc == 0
+    for name in ("results.md", "results.json", "episodes.csv", "marl_eval.json", "measures.png", "traces.png",
+                 "episode_random_seed10000.gif", "episode_paper_no_tilt_seed10000.gif"):
+        assert (out / name).exists(), name
+    data = json.loads((out / "results.json").read_text())
+    assert data["seeds"] == [10000, 10001]
+    assert set(data["summary"]) == {"random", "paper_no_tilt"}
+    assert "term/collision" in data["summary"]["random"]
+    marl = json.loads((out / "marl_eval.json").read_text())
+    assert "absolute_metrics" in marl["undulating_marl"]["gathering"]["random"]["seed_10000"]
+    assert "| paper_no_tilt |" in (out / "results.md").read_text()
+    assert main(["--policies", "random", "--seeds", "1", "--out", str(out)]) == 2
+    assert "already holds" in capsys.readouterr().err
+    assert main(["--policies", "greedy", "--out", str(tmp_path / "y")]) == 2
+
+
+def test_evaluate_is_independent_of_the_other_policies():
+    settings = scenario_settings("gathering", max_cycles=30)
+    a = evaluate(settings, ["paper"], [5])
+    b = evaluate(settings, ["random", "paper"], [5])
+    assert a.episodes["paper"][0]["trace"] == b.episodes["paper"][0]["trace"]
+
+
+STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}}
+
+
+def test_evaluation_runs_through_topples_and_counts_toppled_robots(tmp_path):
+    # v0 crashed on the first topple ("action for agent(s) [...] whose episode has ended") and wrote nothing
+    settings = scenario_settings("gathering", **STEEP, max_cycles=80)
+    result = evaluate(settings, ["paper", "random"], [0, 1, 2])
+    topples = [e["topples"] for eps in result.episodes.values() for e in eps]
+    assert all(e["steps"] == 80 or e["success"] for eps in result.episodes.values() for e in eps)
+    assert any(0 < t < 9 for t in topples), topples  # counts robots, not 0-or-all
+    out = tmp_path / "ev"
+    rc = main(["--policies", "paper", "--seeds", "0-1", "--out", str(out), "--no-gif",
+               "--set", "terrain=procedural", "--set", 'terrain_params={"seed": 3, "steepness": 40.0}',
+               "--set", "max_cycles=60"])
+    assert rc == 0 and (out / "results.md").exists() and (out / "measures.png").exists()
+    assert json.loads((out / "results.json").read_text())["seeds"] == [0, 1]
+
+
+def test_evaluate_refuses_if_any_file_it_would_write_exists(tmp_path, capsys):
+    out = tmp_path / "ev"
+    out.mkdir()
+    (out / "results.md").write_text("the user's notes")  # no results.json: v0 overwrote this
+    rc = main(["--policies", "paper", "--seeds", "1", "--out", str(out), "--set", "max_cycles=5"])
+    assert rc == 2 and "results.md" in capsys.readouterr().err
+    assert (out / "results.md").read_text() == "the user's notes"
+    (out / "results.md").unlink()
+    (out / "episode_paper_seed10000.gif").write_text("a GIF the user kept")
+    assert main(["--policies", "paper", "--seeds", "1", "--out", str(out), "--set", "max_cycles=5"]) == 2
+    assert (out / "episode_paper_seed10000.gif").read_text() == "a GIF the user kept"
+    # --no-gif does not write it, so it does not clash
+    assert main(["--policies", "paper", "--seeds", "1", "--out", str(out), "--no-gif",
+                 "--set", "max_cycles=5"]) == 0
+    assert (out / "episode_paper_seed10000.gif").read_text() == "a GIF the user kept"
+
+
+def test_an_unusable_out_fails_before_the_first_episode(tmp_path, capsys, monkeypatch):
+    import undulating_marl.tools.evaluation as ev
+
+    calls = []
+    monkeypatch.setattr(ev, "run_episode", lambda *a, **k: calls.append(1))
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    assert main(["--policies", "paper", "--seeds", "1", "--out", str(f)]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert main(["--policies", "paper", "--seeds", "1", "--out", str(f / "below")]) == 2
+    assert "cannot be written" in capsys.readouterr().err
+    assert calls == []
+
+
+def test_policies_get_unique_labels(tmp_path):
+    from undulating_marl.tools.evaluation import policy_labels
+
+    a = str(tmp_path / "run_a" / "final_model.zip")
+    b = str(tmp_path / "run_b" / "final_model.zip")
+    ck = str(tmp_path / "run_a" / "checkpoints" / "ppo_500_steps.zip")
+    assert list(policy_labels(["paper", a, b, ck])) == ["paper", "run_a", "run_b", "run_a_ppo_500_steps"]
+    assert policy_labels([f"mine={a}"]) == {"mine": a}
+    with pytest.raises(ValueError, match="both be labelled 'run_a'"):
+        policy_labels([a, a])
+    with pytest.raises(ValueError, match="both be labelled 'paper'"):
+        policy_labels(["paper", "paper=random"])
+
+
+def test_two_models_of_one_name_are_two_rows(tmp_path):
+    import shutil
+
+    from undulating_marl.tools.evaluation import SHIPPED_MODEL
+
+    pytest.importorskip("stable_baselines3")
+    for run in ("run_a", "run_b"):
+        (tmp_path / run).mkdir()
+        shutil.copy(SHIPPED_MODEL, tmp_path / run / "final_model.zip")
+    out = tmp_path / "ev"
+    rc = main(["--policies", f"{tmp_path}/run_a/final_model.zip,{tmp_path}/run_b/final_model.zip",
+               "--seeds", "1", "--out", str(out), "--set", "max_cycles=5"])
+    assert rc == 0
+    data = json.loads((out / "results.json").read_text())
+    assert set(data["summary"]) == {"run_a", "run_b"}
+    assert (out / "episode_run_a_seed10000.gif").exists() and (out / "episode_run_b_seed10000.gif").exists()
+    marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]["gathering"]
+    assert set(marl) == {"run_a", "run_b"}
+    assert main(["--policies", f"{tmp_path}/run_a/final_model.zip,{tmp_path}/run_a/final_model.zip",
+                 "--seeds", "1", "--out", str(tmp_path / "ev2")]) == 2

@@ -1,0 +1,1 @@
+"""The physics and task core: terrain, robots and their models, formation, task, guidance laws, reward terms, the observation layout, the batched world and its spaces. Pure and batched; it imports nothing from the layers above it."""

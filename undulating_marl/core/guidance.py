@@ -1,0 +1,89 @@
+"""Guidance laws of the task: the steering goals, eq. (1) target chasing and eq. (5)
+speed consensus, batched over (B, n, ...).
+
+They belong to the core because the task itself uses them: with
+``controlled="followers"`` the leader is not an agent and the env drives it by
+:func:`leader_law` (the paper's leader, tilt stabilisation off), and every observation
+and the ``progress`` term are measured against :func:`steering_goals`. The scripted
+controller (:mod:`undulating_marl.baselines.controller`) builds on the same functions, so the
+env's leader and the scripted policy's leader are one law.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
+from undulating_marl.core.task import PATH_FOLLOWING, TaskConfig, TaskState
+
+__all__ = ["chase_rate", "consensus_speeds", "steering_goals", "leader_law", "LEADER_SIGMA", "LEADER_D0"]
+
+#: Eq. (1) gain (rad/s) and eq. (5) slow-down distance (m) of the env's scripted leader:
+#: the scripted controller's defaults (``ControllerConfig.sigma``, ``.d0``).
+LEADER_SIGMA = 0.8
+LEADER_D0 = 10.0
+
+
+def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float) -> np.ndarray:
+    """Eq. (1): omega = sigma * sign(e x f) * sin(arccos(e . f)) = sigma * sin(alpha).
+
+    ``e`` is the heading and ``f`` the unit vector to the goal, in the ground plane;
+    alpha is the signed angle from e to f (positive: goal on the left, turn left).
+    Zero when the robot is on its goal.
+    """
+    d = goal - pos
+    dist = np.sqrt((d * d).sum(axis=-1))
+    cross = np.cos(psi) * d[..., 1] - np.sin(psi) * d[..., 0]
+    return sigma * np.where(dist > 1e-9, cross / np.maximum(dist, 1e-9), 0.0).astype(psi.dtype)
+
+
+def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) -> np.ndarray:
+    """Eq. (5) speeds (B, n) from each robot's distance to its slot (B, n).
+
+    Leader (column 0): v_max / (1 + max_j d_j / d0). Follower i: v_max * d_i / max_j d_j,
+    so the farthest moves at v_max and all arrive together; 0 when every follower is
+    on its slot (the division is guarded). No follower overshoots its slot in one step:
+    its speed is capped at d_i / dt here.
+    """
+    dist_f = distances[:, 1:]
+    dmax = dist_f.max(axis=-1, keepdims=True) if dist_f.shape[-1] else np.zeros_like(distances[:, :1])
+    leader = v_max / (1.0 + dmax / d0)
+    follow = v_max * dist_f / np.maximum(dmax, 1e-9)
+    follow = np.minimum(follow, dist_f / dt)
+    return np.concatenate([leader, follow], axis=-1).astype(distances.dtype, copy=False)
+
+
+def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's steering goal (B, n, 2) and whether it has one (B, n).
+
+    Followers steer to their allocated slots. The leader steers to the current
+    waypoint while path following and has no goal otherwise (Figure 2: the followers
+    gather around a leader that waits; its "goal" is then its own position)."""
+    goals = task.targets.copy()
+    has = np.ones(task.distances.shape, dtype=bool)
+    following = task.phase == PATH_FOLLOWING
+    if task_cfg.kind == "mission" and following.any():
+        wp = task_cfg.waypoints[task.waypoint].astype(goals.dtype)
+        goals[following, 0] = wp[following]
+    has[:, 0] = following
+    return goals, has
+
+
+def leader_law(robots: RobotState, task: TaskState, task_cfg: TaskConfig, robot: RobotConfig, sim: SimConfig,
+               sigma: float = LEADER_SIGMA, d0: float = LEADER_D0) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (v, omega), each (B,), of the scripted leader (robot 0): the paper's
+    law with tilt stabilisation off, exactly column 0 of the scripted controller's
+    ``paper_no_tilt`` commands. It waits while the formation gathers, then chases the
+    current waypoint at its eq. (5) speed, never overshooting it in one step."""
+    dt = robots.psi.dtype
+    goals, has_goal = steering_goals(robots, task, task_cfg)
+    omega = np.clip(chase_rate(robots.pos[:, :1], robots.psi[:, :1], goals[:, :1], min(sigma, robot.omega_max)),
+                    -robot.omega_max, robot.omega_max)[:, 0]
+    v = consensus_speeds(task.distances.astype(dt, copy=False), robot.v_max, d0, sim.dt)[:, 0]
+    if task_cfg.kind == "mission":
+        wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
+        v = np.minimum(v, wd / sim.dt)
+    has = has_goal[:, 0]
+    v = np.where(has, v, dt.type(0.0))
+    omega = np.where(has, omega, dt.type(0.0))
+    return v.astype(dt, copy=False), omega.astype(dt, copy=False)

@@ -1,0 +1,189 @@
+"""The formation task: targets, allocation, phases and waypoints (Figure 2), batched.
+
+Pure functions over a :class:`TaskState` shaped by the batch. The env advances it after
+every physics step; the scripted controller only reads it. Phases:
+
+* ``GATHERING`` (0): followers chase their slots around the leader; the leader heads
+  for the first waypoint (if any) at its eq. (5) speed.
+* ``PATH_FOLLOWING`` (1): entered once the formation error is small; the leader
+  follows the waypoints. A waypoint is passed when the leader is within
+  ``waypoint_radius`` of it and the formation error is small again.
+* ``DONE`` (2): the last waypoint was passed (mission task), or the formation was
+  reached (gathering task).
+
+"Small" means the mean follower distance to its slot, P(k) / (n - 1), is at most
+``formation_tolerance`` metres. Targets are reallocated every control step by
+``allocation`` (``"fixed"``, ``"swap"`` = eq. 4, ``"optimal"``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from undulating_marl.core._validation import (
+    check_array,
+    check_choice,
+    check_int,
+    check_positive,
+    set_field,
+)
+from undulating_marl.core.formation import (
+    ALLOCATION_KINDS,
+    Formation,
+    allocate,
+    assigned_targets,
+    formation_targets,
+    target_distances,
+)
+
+__all__ = [
+    "GATHERING",
+    "PATH_FOLLOWING",
+    "DONE",
+    "TaskConfig",
+    "TaskState",
+    "circle_waypoints",
+    "init_task",
+    "update_task",
+]
+
+GATHERING, PATH_FOLLOWING, DONE = 0, 1, 2
+
+
+def circle_waypoints(center: Any = (0.0, 0.0), radius: float = 40.0, count: int = 8,
+                     start_angle: float = -np.pi / 2) -> np.ndarray:
+    """``count`` waypoints counter-clockwise on a circle, the last one back at the start."""
+    radius = check_positive("circle_waypoints", "radius", radius)
+    ang = start_angle + 2 * np.pi * np.arange(1, count + 1) / count
+    c = np.asarray(center, dtype=np.float64)
+    return np.column_stack([c[0] + radius * np.cos(ang), c[1] + radius * np.sin(ang)])
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskConfig:
+    """What the robots must do.
+
+    ``kind`` is ``"gathering"`` (reach the formation, then done) or ``"mission"``
+    (gather, then follow ``waypoints`` (W, 2) in metres to the last one).
+    """
+
+    kind: str = "gathering"
+    allocation: str = "swap"
+    formation_tolerance: float = 1.0
+    """Mean follower distance to its slot (m) below which the formation is reached."""
+    waypoint_radius: float = 3.0
+    """Distance (m) at which the leader has reached a waypoint."""
+    waypoints: Any = None
+    """(W, 2) waypoints for the mission; default: 8 on a 40 m circle around (0, 0)."""
+    swap_neighbours: int = 0
+    """Eq. (4) over every follower pair (0, the paper), or only over pairs among each
+    other's k nearest robots (k > 0): O(n k) per step, for hundreds of robots."""
+
+    def __post_init__(self) -> None:
+        check_choice("TaskConfig", "kind", self.kind, ("gathering", "mission"))
+        check_choice("TaskConfig", "allocation", self.allocation, ALLOCATION_KINDS)
+        check_int("TaskConfig", "swap_neighbours", self.swap_neighbours, minimum=0)
+        set_field(self, "formation_tolerance",
+                  check_positive("TaskConfig", "formation_tolerance", self.formation_tolerance))
+        set_field(self, "waypoint_radius", check_positive("TaskConfig", "waypoint_radius", self.waypoint_radius))
+        wp = circle_waypoints() if self.waypoints is None else self.waypoints
+        wp = check_array("TaskConfig", "waypoints", wp, ndim=2)
+        if wp.shape[1] != 2 or wp.shape[0] < 1:
+            raise ValueError(f"TaskConfig.waypoints must be (W, 2) with W >= 1, got {wp.shape}")
+        set_field(self, "waypoints", wp)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskState:
+    """Per-environment task progress. ``targets`` (B, n, 2) are each robot's slot now."""
+
+    assignment: np.ndarray
+    targets: np.ndarray
+    distances: np.ndarray
+    phase: np.ndarray
+    waypoint: np.ndarray
+    formation_reached: np.ndarray
+    steps_to_formation: np.ndarray
+    waypoints_passed: np.ndarray
+
+    def index(self, idx: Any) -> TaskState:
+        return TaskState(**{f.name: getattr(self, f.name)[idx] for f in dataclasses.fields(self)})
+
+
+def _targets(pos: np.ndarray, psi: np.ndarray, formation: Formation, assignment: np.ndarray) -> np.ndarray:
+    slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
+    return assigned_targets(slots, assignment)
+
+
+def _small(distances: np.ndarray, cfg: TaskConfig) -> np.ndarray:
+    n_f = max(distances.shape[-1] - 1, 1)
+    return distances[:, 1:].sum(axis=-1) / n_f <= cfg.formation_tolerance
+
+
+def init_task(pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskConfig) -> TaskState:
+    """Task state at reset: initial allocation, phase GATHERING."""
+    bsz, n = psi.shape
+    if n != formation.n:
+        raise ValueError(f"formation has {formation.n} slots but there are {n} robots")
+    fixed = np.tile(np.arange(n, dtype=np.intp), (bsz, 1))
+    slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
+    asg = allocate(cfg.allocation, pos, slots, fixed, cfg.swap_neighbours)
+    targets = assigned_targets(slots, asg)
+    d = target_distances(pos, targets)
+    return TaskState(
+        assignment=asg,
+        targets=targets,
+        distances=d,
+        phase=np.full(bsz, GATHERING, dtype=np.int64),
+        waypoint=np.zeros(bsz, dtype=np.int64),
+        formation_reached=np.zeros(bsz, dtype=bool),
+        steps_to_formation=np.full(bsz, -1, dtype=np.int64),
+        waypoints_passed=np.zeros(bsz, dtype=np.int64),
+    )
+
+
+def update_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Formation,
+                cfg: TaskConfig, step_count: np.ndarray) -> TaskState:
+    """After a physics step: reallocate targets, then advance phases and waypoints.
+
+    ``step_count`` (B,) is the number of steps taken so far in each environment (used
+    to record the first step at which the formation was reached).
+    """
+    slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
+    asg = allocate(cfg.allocation, pos, slots, task.assignment, cfg.swap_neighbours)
+    targets = assigned_targets(slots, asg)
+    d = target_distances(pos, targets)
+    small = _small(d, cfg)
+    phase = task.phase.copy()
+    waypoint = task.waypoint.copy()
+    passed = task.waypoints_passed.copy()
+    first = small & ~task.formation_reached
+    steps_to = np.where(first, step_count, task.steps_to_formation)
+    reached = task.formation_reached | small
+
+    gathering = phase == GATHERING
+    if cfg.kind == "gathering":
+        phase = np.where(gathering & small, DONE, phase)
+    else:
+        phase = np.where(gathering & small, PATH_FOLLOWING, phase)
+        following = task.phase == PATH_FOLLOWING
+        wp = cfg.waypoints[np.minimum(waypoint, len(cfg.waypoints) - 1)]
+        near = np.linalg.norm(pos[:, 0] - wp.astype(pos.dtype), axis=-1) <= cfg.waypoint_radius
+        advance = following & near & small
+        waypoint = waypoint + advance
+        passed = passed + advance
+        phase = np.where(following & (waypoint >= len(cfg.waypoints)), DONE, phase)
+        waypoint = np.minimum(waypoint, len(cfg.waypoints) - 1)
+    return TaskState(
+        assignment=asg,
+        targets=targets,
+        distances=d,
+        phase=phase,
+        waypoint=waypoint,
+        formation_reached=reached,
+        steps_to_formation=steps_to,
+        waypoints_passed=passed,
+    )

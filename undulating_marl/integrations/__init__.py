@@ -1,0 +1,1 @@
+"""Integrations with RL libraries that need extras: Ray RLlib and TorchRL."""

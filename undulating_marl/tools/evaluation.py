@@ -1,0 +1,182 @@
+"""Evaluate policies on a fixed, named set of seeds and summarise with 95% intervals.
+
+Each episode runs through the PettingZoo env (the interface a user's policy sees),
+one env per seed, so a policy's numbers do not depend on what else was evaluated.
+
+Policies by name (:func:`make_policy`): ``random``, the scripted variants
+(``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``; see
+:mod:`undulating_marl.baselines.controller`),
+or the path of a saved Stable-Baselines3 model (``.zip``; PPO unless written
+``a2c:path.zip`` and so on), or ``rllib:<checkpoint folder>`` for an RLlib checkpoint
+(:mod:`undulating_marl.integrations.rllib`). A model acts deterministically on each robot's own
+observation.
+
+The measures and their statistics are in :mod:`undulating_marl.tools.measures`, the reports
+in :mod:`undulating_marl.tools.report`; this module labels the policies, runs them
+(:func:`evaluate`) and is the ``undulating-marl evaluate`` command (:func:`main`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from undulating_marl.baselines.policies import TRUST_WARNING, SB3Policy
+from undulating_marl.tools.measures import MEASURES, EvalResult, make_policy, mean_ci, run_episode, summarise
+from undulating_marl.tools.report import (
+    check_out_dir,
+    format_stat,
+    markdown_table,
+    report_paths,
+    write_report,
+)
+from undulating_marl.tools.seeds import EVAL_SEEDS, QUICK_SEEDS, parse_seeds
+
+__all__ = ["EVAL_SEEDS", "QUICK_SEEDS", "MEASURES", "make_policy", "SB3Policy", "run_episode",
+           "evaluate", "summarise", "mean_ci", "policy_labels", "report_paths", "check_out_dir", "format_stat",
+           "markdown_table", "write_report", "EvalResult", "default_policies", "SHIPPED_MODEL", "main"]
+
+
+def _default_label(spec: str) -> str:
+    """Row label of a policy spec: its name, a model file's name without ``.zip`` (its
+    run folder's name for ``final_model.zip``, run folder and name for a checkpoint),
+    ``rllib_<folder>`` for an RLlib checkpoint."""
+    if spec.startswith("rllib:"):
+        return "rllib_" + os.path.basename(os.path.normpath(spec[len("rllib:"):]))
+    if not spec.endswith(".zip"):
+        return spec
+    algo, sep, path = spec.partition(":")
+    if sep and not os.path.exists(spec):
+        spec = path
+    path = os.path.normpath(os.path.abspath(spec))
+    folder, stem = os.path.dirname(path), os.path.splitext(os.path.basename(path))[0]
+    if os.path.basename(folder) == "checkpoints":  # <run>/checkpoints/ppo_500000_steps.zip
+        return f"{os.path.basename(os.path.dirname(folder))}_{stem}"
+    if stem == "final_model":  # every train_ppo run saves this name: the run folder tells them apart
+        return os.path.basename(folder) or stem
+    return stem
+
+
+def policy_labels(policies: Sequence[str]) -> dict[str, str]:
+    """``label -> spec`` for policy specs, each ``spec`` or ``label=spec``; ``ValueError``
+    if two policies would get one label (their rows, JSON entries and GIFs would collide)."""
+    out: dict[str, str] = {}
+    for item in policies:
+        item = item.strip()
+        label, sep, rest = item.partition("=")
+        if sep and label and rest and not any(c in label for c in "/\\:"):
+            spec = rest
+        else:
+            label, spec = _default_label(item), item
+        if not label or any(c in label for c in "/\\\n|") or label.startswith("."):
+            raise ValueError(f"policy label {label!r} (of {item!r}) is not a usable name")
+        if label in out:
+            raise ValueError(f"policies {out[label]!r} and {spec!r} would both be labelled {label!r}; "
+                             f"name them apart with label=path, e.g. {label}_2={spec}")
+        out[label] = spec
+    if not out:
+        raise ValueError("no policy given")
+    return out
+
+
+def evaluate(settings: dict[str, Any], policies: Sequence[str] | dict[str, str], seeds: Sequence[int],
+             progress: Callable[[int, int, str], None] | None = None) -> EvalResult:
+    """Every policy on every seed; ``progress(done, total, label)`` after each episode.
+
+    ``policies`` are specs (``paper``, ``runs/a/final_model.zip``, ``label=spec``) or a
+    ``label -> spec`` dict; results are keyed by label (:func:`policy_labels`)."""
+    labels = dict(policies) if isinstance(policies, dict) else policy_labels(policies)
+    episodes: dict[str, list[dict[str, Any]]] = {}
+    total, done = len(labels) * len(seeds), 0
+    for label, spec in labels.items():
+        episodes[label] = []
+        for s in seeds:
+            episodes[label].append(run_episode(settings, spec, s))
+            done += 1
+            if progress is not None:
+                progress(done, total, f"{label} seed {s}")
+    return EvalResult(dict(settings), tuple(seeds), episodes, {p: summarise(e) for p, e in episodes.items()},
+                      labels)
+
+
+def default_policies() -> list[str]:
+    """random, the paper's controller with and without tilt stabilisation, the
+    ``lookahead`` and ``safe_lookahead`` variants, and the shipped PPO model when present."""
+    pols = ["random", "paper_no_tilt", "paper", "lookahead", "safe_lookahead"]
+    if os.path.exists(SHIPPED_MODEL):
+        try:
+            import stable_baselines3  # noqa: F401
+
+            pols.append(SHIPPED_MODEL)
+        except ImportError:
+            pass
+    return pols
+
+
+#: The PPO model trained by ``baselines/train_ppo.py`` with its defaults, if shipped.
+SHIPPED_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                             "baselines", "models", "ppo_gathering.zip")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``undulating-marl evaluate`` / ``python baselines/evaluate.py``."""
+    import argparse
+    import sys
+    import time
+
+    from undulating_marl.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS, parse_settings, scenario_settings
+    from undulating_marl.tools.seeds import SEED_SETS
+
+    ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
+                                 description="Compare policies on a fixed seed set of a named scenario.",
+                                 epilog=f"Warning: {TRUST_WARNING}.")
+    ap.add_argument("--scenario", default=DEFAULT_SCENARIO, choices=sorted(SCENARIOS))
+    ap.add_argument("--policies", default=None,
+                    help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead, "
+                         "safe_lookahead and the shipped PPO model); a .zip path is an SB3 model, "
+                         "rllib:<folder> an RLlib checkpoint, label=spec names a row")
+    ap.add_argument("--model", action="append", default=[],
+                    help="add a saved SB3 model (.zip, or label=path.zip), repeatable; load only models you trust")
+    ap.add_argument("--full", action="store_true", help=f"the full seed set ({len(EVAL_SEEDS)} seeds) "
+                    f"instead of the quick one ({len(QUICK_SEEDS)})")
+    ap.add_argument("--seeds", default=None,
+                    help="seeds: a set name (" + ", ".join(SEED_SETS) + "), NAME:K for its first K, a range "
+                         "a-b, a comma-separated list of these and seeds, or a lone K for the first K of the "
+                         "default set (see undulating_marl.tools.seeds)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
+    ap.add_argument("--out", default="out/evaluation", help="output folder")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace report files already in --out (nothing else there is touched)")
+    ap.add_argument("--no-gif", action="store_true", help="skip the per-policy GIFs")
+    args = ap.parse_args(argv)
+    try:
+        settings = scenario_settings(args.scenario, **parse_settings(args.set))
+        specs = args.policies.split(",") if args.policies else default_policies()
+        labels = policy_labels([*specs, *args.model])
+        default = EVAL_SEEDS if args.full else QUICK_SEEDS
+        seeds = parse_seeds(args.seeds, EVAL_SEEDS) if args.seeds is not None else default
+        import undulating_marl as um
+
+        probe = um.parallel_env(**settings)
+        for spec in labels.values():
+            make_policy(spec, probe)  # unknown names and mismatched models fail before any work
+        gifs = () if args.no_gif else tuple(labels)
+        check_out_dir(args.out, report_paths(args.out, gifs, seeds[0]), args.overwrite)
+    except ValueError as exc:
+        print(f"evaluate: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar = "#" * int(30 * done / total)
+        print(f"\r[{bar:30s}] {done}/{total} episodes  {label:28s} {time.perf_counter() - t0:6.1f} s",
+              end="" if done < total else "\n", flush=True)
+
+    result = evaluate(settings, labels, seeds, progress)
+    title = f"Evaluation: scenario `{args.scenario}`"
+    paths = write_report(result, args.out, title, gifs, overwrite=args.overwrite)
+    print(markdown_table(result, title))
+    print("wrote " + ", ".join(sorted(paths.values())))
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    return 0

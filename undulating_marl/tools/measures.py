@@ -1,0 +1,190 @@
+"""Measures of one episode and their statistics over seeds.
+
+:func:`run_episode` runs one episode of a policy through the PettingZoo env (the
+interface a user's policy sees) and returns its measures, the reward-term sums and the
+per-step traces; :func:`mean_ci` and :func:`summarise` give the 95% t-intervals over
+seeds; :class:`EvalResult` holds a whole evaluation.
+
+Measures of one episode (:data:`MEASURES`), then every reward term's episode sum:
+
+=========================  =========================================================
+``success``                1 if the task was completed (gathering: formation reached;
+                           mission: last waypoint passed)
+``time_to_formation_s``    first time the mean follower distance to its slot was within
+                           the tolerance (s); missing if never
+``mission_time_s``         time at which the task was completed (s); missing if never
+``mean_theta``             the paper's tilt, mean over steps and robots
+``max_theta``              its maximum
+``min_Q_m``                shortest distance between two robots over the episode (m)
+``collision_steps``        steps with two robots closer than two body radii
+``topples``                robots toppled by the end
+``final_formation_error_m`` mean follower distance to its slot at the end, P / (n - 1)
+``cross_track_m``          mission only: the leader's mean distance from the closed
+                           polyline of waypoints while path following; missing otherwise
+``return``                 sum over steps of the mean reward of the agents
+``term/<name>``            sum over steps of the mean of each named reward term
+=========================  =========================================================
+
+Intervals are the t-distribution's 95% interval of the mean over seeds (episodes
+where a measure is missing are left out of that measure, and the count is given).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from undulating_marl.baselines.controller import CONTROLLER_VARIANTS
+from undulating_marl.baselines.policies import Policy, RandomPolicy, SB3Policy, ScriptedPolicy
+from undulating_marl.core.rewards import REWARD_TERMS
+
+__all__ = ["MEASURES", "make_policy", "run_episode", "mean_ci", "summarise", "EvalResult"]
+
+MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "max_theta", "min_Q_m",
+            "collision_steps", "topples", "final_formation_error_m", "cross_track_m", "return")
+
+
+def make_policy(spec: str, env: Any, seed: int = 0) -> Policy:
+    """A policy for ``env`` by name: ``random``, a scripted variant
+    (:data:`~undulating_marl.baselines.controller.CONTROLLER_VARIANTS`), the path of a saved SB3
+    model (``.zip``; PPO unless written ``a2c:path.zip`` and so on) or
+    ``rllib:<checkpoint folder>``. Model files are unpickled: load only models you trust."""
+    if spec == "random":
+        return RandomPolicy(env, seed=seed)
+    if spec in CONTROLLER_VARIANTS:
+        return ScriptedPolicy(env, spec)
+    if spec.startswith("rllib:"):
+        from undulating_marl.integrations.rllib import RLlibPolicy
+
+        return RLlibPolicy(spec[len("rllib:"):], env=env)
+    if spec.endswith(".zip"):
+        algo, sep, path = spec.partition(":")
+        if sep and not os.path.exists(spec):
+            return SB3Policy(path, algo, env=env)
+        return SB3Policy(spec, env=env)
+    raise ValueError(f"unknown policy {spec!r}: use random, {', '.join(sorted(CONTROLLER_VARIANTS))}, "
+                     "the path of a saved SB3 model (.zip) or rllib:<checkpoint folder>")
+
+
+def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:
+    """Distance from point p (2,) to the closed polyline through the waypoints."""
+    a = waypoints
+    b = np.roll(waypoints, -1, axis=0)
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    d = a + t[:, None] * ab - p
+    return float(np.sqrt((d * d).sum(-1)).min())
+
+
+def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: bool = False,
+                keep_positions: bool = False) -> dict[str, Any]:
+    """One episode of ``policy_spec`` on ``parallel_env(**settings)`` from ``seed``.
+
+    Returns the measures, the reward-term sums, traces of P, Q, mean theta, phase and
+    waypoint per step, with ``keep_positions`` the robots' positions and headings
+    (steps + 1, n, ...) from the start on, and with ``render`` the RGB frames."""
+    import undulating_marl as um
+    from undulating_marl.core.task import DONE, PATH_FOLLOWING
+
+    env = um.parallel_env(render_mode="rgb_array" if render else None, **settings)
+    policy = make_policy(policy_spec, env, seed=seed)
+    obs, info = env.reset(seed=seed)
+    w = env.world
+    frames = [env.render()] if render else []
+    P, Q, theta_trace, phases, wps = [], [], [], [], []
+    positions = [w.robots.pos[0].astype(float).copy()] if keep_positions else []
+    headings = [w.robots.psi[0].astype(float).copy()] if keep_positions else []
+    thetas: list[float] = []
+    ret = 0.0
+    terms = dict.fromkeys(REWARD_TERMS, 0.0)
+    collisions, done_step = 0, None
+    cross: list[float] = []
+    r2 = 2.0 * env.config.robot.body_radius
+    for k in range(env.config.max_cycles):
+        obs, rew, term, trunc, info = env.step(policy(obs))
+        m = w.measures()
+        P.append(float(m["P"][0]))
+        Q.append(float(m["Q"][0]))
+        acted = list(info)
+        th = [info[a]["reward_terms"]["tilt"] for a in acted]
+        thetas.extend(th)
+        theta_trace.append(float(np.mean(th)) if th else math.nan)
+        if acted:
+            ret += float(np.mean([rew[a] for a in acted]))
+            for t in REWARD_TERMS:
+                terms[t] += float(np.mean([info[a]["reward_terms"][t] for a in acted]))
+        collisions += int(Q[-1] < r2)
+        phases.append(int(w.task.phase[0]))
+        wps.append(int(w.task.waypoint[0]))
+        if keep_positions:
+            positions.append(w.robots.pos[0].astype(float).copy())
+            headings.append(w.robots.psi[0].astype(float).copy())
+        if w.task_cfg.kind == "mission" and int(w.task.phase[0]) == PATH_FOLLOWING:
+            cross.append(_cross_track(w.robots.pos[0, 0].astype(float), w.task_cfg.waypoints))
+        if done_step is None and int(w.task.phase[0]) == DONE:
+            done_step = k + 1
+        if render:
+            frames.append(env.render())
+        if not env.agents:
+            break
+    env.close()
+    dt = env.config.dt
+    stf = int(w.task.steps_to_formation[0])
+    n_f = max(env.config.n_robots - 1, 1)
+    out = {
+        "policy": policy_spec, "seed": seed, "steps": len(P),
+        "success": float(int(w.task.phase[0]) == DONE),
+        "time_to_formation_s": stf * dt if stf >= 0 else None,
+        "mission_time_s": done_step * dt if done_step is not None else None,
+        "mean_theta": float(np.mean(thetas)) if thetas else None,
+        "max_theta": float(np.max(thetas)) if thetas else None,
+        "min_Q_m": float(np.min(Q)) if Q else None,
+        "collision_steps": float(collisions),
+        "topples": float(w.robots.toppled[0].sum()),
+        "final_formation_error_m": P[-1] / n_f if P else None,
+        "cross_track_m": float(np.mean(cross)) if cross else None,
+        "return": ret,
+        **{f"term/{t}": v for t, v in terms.items()},
+        "trace": {"P": P, "Q": Q, "theta": theta_trace, "phase": phases, "waypoint": wps},
+    }
+    if keep_positions:
+        out["positions"] = np.array(positions)
+        out["headings"] = np.array(headings)
+    if render:
+        out["frames"] = frames
+    return out
+
+
+def mean_ci(values: Sequence[float | None]) -> dict[str, float | int]:
+    """Mean, 95% t-interval half-width, and count of the non-missing values."""
+    a = np.asarray([v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))],
+                   dtype=float)
+    n = len(a)
+    if n == 0:
+        return {"mean": math.nan, "ci95": math.nan, "n": 0}
+    if n == 1:
+        return {"mean": float(a[0]), "ci95": math.nan, "n": 1}
+    from scipy.stats import t
+
+    half = float(t.ppf(0.975, n - 1) * a.std(ddof=1) / math.sqrt(n))
+    return {"mean": float(a.mean()), "ci95": half, "n": n}
+
+
+def summarise(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float | int]]:
+    keys = [*MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
+    return {k: mean_ci([e[k] for e in episodes]) for k in keys}
+
+
+@dataclasses.dataclass
+class EvalResult:
+    settings: dict[str, Any]
+    seeds: tuple[int, ...]
+    episodes: dict[str, list[dict[str, Any]]]
+    summary: dict[str, dict[str, dict[str, float | int]]]
+    specs: dict[str, str] = dataclasses.field(default_factory=dict)
+    """label -> policy spec (the keys of ``episodes`` and ``summary`` are labels)."""

@@ -1,0 +1,205 @@
+"""Reports of an evaluation: Markdown, JSON, CSV and marl-eval tables, plots and GIFs.
+
+:func:`write_report` writes them into a folder and refuses, before writing anything,
+to replace a file that is already there unless asked (:func:`check_out_dir`, which the
+command lines also call before the first episode).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from undulating_marl.core.rewards import REWARD_TERMS
+from undulating_marl.tools.measures import MEASURES, EvalResult, run_episode
+
+__all__ = ["TABLE", "REPORT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir",
+           "write_report"]
+
+#: Columns of the Markdown table: (measure, header, format).
+TABLE = (("success", "success", "{:.2f}"), ("time_to_formation_s", "time to formation (s)", "{:.1f}"),
+         ("mission_time_s", "mission time (s)", "{:.1f}"), ("mean_theta", "mean theta", "{:.4f}"),
+         ("max_theta", "max theta", "{:.3f}"), ("min_Q_m", "min Q (m)", "{:.2f}"),
+         ("collision_steps", "collision steps", "{:.1f}"), ("topples", "topples", "{:.2f}"),
+         ("final_formation_error_m", "final formation error (m)", "{:.2f}"),
+         ("cross_track_m", "leader cross-track (m)", "{:.2f}"), ("return", "return", "{:.1f}"))
+
+
+def format_stat(stat: dict[str, Any], fmt: str, n_total: int) -> str:
+    """``mean ± ci95`` of a :func:`mean_ci` result, with ``(n=k)`` when values are missing."""
+    if stat["n"] == 0:
+        return "-"
+    text = fmt.format(stat["mean"])
+    if not math.isnan(stat["ci95"]):
+        text += " ± " + fmt.format(stat["ci95"])
+    if stat["n"] < n_total:
+        text += f" (n={stat['n']})"
+    return text
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    if list(seeds) == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}..{seeds[-1]}"
+    return ", ".join(map(str, seeds[:12])) + (", ..." if len(seeds) > 12 else "")
+
+
+def markdown_table(result: EvalResult, title: str) -> str:
+    n = len(result.seeds)
+    cols = [c for c in TABLE if any(result.summary[p][c[0]]["n"] for p in result.summary)]
+    lines = [f"# {title}", "",
+             f"{n} seeds ({_seed_text(result.seeds)}); mean ± 95% t-interval over seeds; "
+             "(n=k): the measure exists in k episodes only.", "",
+             "| policy | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---:|" * len(cols)]
+    for p, summ in result.summary.items():
+        lines.append(f"| {p} | " + " | ".join(format_stat(summ[c[0]], c[2], n) for c in cols) + " |")
+    lines += ["", "Reward terms (episode sums, mean over agents):", "",
+              "| policy | " + " | ".join(REWARD_TERMS) + " |", "|---|" + "---:|" * len(REWARD_TERMS)]
+    for p, summ in result.summary.items():
+        lines.append(f"| {p} | " + " | ".join(format_stat(summ[f"term/{t}"], "{:.2f}", n)
+                                                      for t in REWARD_TERMS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+#: The files :func:`write_report` writes besides the GIFs, by kind.
+REPORT_FILES = {"markdown": "results.md", "json": "results.json", "csv": "episodes.csv",
+                "marl_eval": "marl_eval.json", "measures_plot": "measures.png", "traces_plot": "traces.png"}
+
+
+def gif_name(label: str, seed: int) -> str:
+    return f"episode_{label}_seed{seed}.gif"
+
+
+def report_paths(out: str, gif_labels: Sequence[str] = (), gif_seed: int | None = None) -> list[str]:
+    """Every path :func:`write_report` would write into ``out``."""
+    paths = [os.path.join(out, name) for name in REPORT_FILES.values()]
+    if gif_labels:
+        paths += [os.path.join(out, gif_name(lab, gif_seed)) for lab in gif_labels]
+    return paths
+
+
+def check_out_dir(out: str, planned: Sequence[str], overwrite: bool) -> None:
+    """Fail before any work if ``out`` cannot take the report: it is a file, cannot be
+    made or written, or (without ``overwrite``) already holds a file of ``planned``."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"--out {out!r} is a file, not a folder")
+    if not overwrite:
+        clash = [p for p in planned if os.path.lexists(p)]
+        if clash:
+            raise ValueError(f"{out} already holds {', '.join(os.path.basename(c) for c in clash)}; pass "
+                             "--overwrite to replace them or choose another --out")
+    try:
+        os.makedirs(out, exist_ok=True)
+        import tempfile
+
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {out!r} cannot be written: {exc.strerror or exc}") from exc
+    dirs = [p for p in planned if os.path.isdir(p)]
+    if dirs:
+        raise ValueError(f"{dirs[0]!r} is a folder where the report writes a file")
+
+
+def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequence[str] = (),
+                 gif_seed: int | None = None, overwrite: bool = False) -> dict[str, str]:
+    """Markdown, JSON, CSV and marl-eval-style JSON tables, plots and a GIF per label of
+    ``gif_policies`` into ``out``. Refuses (``ValueError``, before writing anything) if
+    one of those files exists, unless ``overwrite``. Returns the written paths by kind."""
+    import csv
+    import json
+
+    seed = result.seeds[0] if gif_seed is None else gif_seed
+    unknown = [g for g in gif_policies if g not in result.episodes]
+    if unknown:
+        raise ValueError(f"GIFs asked for {unknown}, which are not labels of this result ({list(result.episodes)})")
+    check_out_dir(out, report_paths(out, gif_policies, seed), overwrite)
+    paths: dict[str, str] = {k: os.path.join(out, v) for k, v in REPORT_FILES.items()}
+    table = markdown_table(result, title)
+    with open(paths["markdown"], "w") as f:
+        f.write(table)
+    slim = {p: [{k: v for k, v in e.items() if k not in ("trace", "frames", "positions", "headings")}
+                for e in eps]
+            for p, eps in result.episodes.items()}
+    with open(paths["json"], "w") as f:
+        json.dump({"settings": {k: repr(v) if not isinstance(v, int | float | str | bool | None) else v
+                                for k, v in result.settings.items()},
+                   "seeds": list(result.seeds), "policies": result.specs, "summary": result.summary,
+                   "episodes": slim}, f, indent=1)
+    keys = ["policy", "seed", "steps", *MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
+    with open(paths["csv"], "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(keys)
+        for label, eps in slim.items():
+            for e in eps:
+                wr.writerow([label if k == "policy" else ("" if e[k] is None else e[k]) for k in keys])
+    # marl-eval's raw layout: env -> task -> algorithm -> run -> {"absolute_metrics": ...}
+    task = str(result.settings.get("task", "gathering"))
+    marl = {"undulating_marl": {task: {p: {
+        f"seed_{e['seed']}": {"absolute_metrics": {
+            k.replace("/", "_"): [float(e[k])] for k in keys[3:] if e[k] is not None}}
+        for e in eps} for p, eps in slim.items()}}}
+    with open(paths["marl_eval"], "w") as f:
+        json.dump(marl, f, indent=1)
+    try:
+        _plots(result, out)
+    except ImportError as exc:
+        print(f"no plots: {exc} (pip install 'undulating_marl[render]')")
+        del paths["measures_plot"], paths["traces_plot"]
+    for label in gif_policies:
+        from undulating_marl.envs.rendering import save_video
+
+        ep = run_episode(result.settings, result.specs.get(label, label), seed, render=True)
+        paths[f"gif_{label}"] = save_video(ep["frames"][::2], os.path.join(out, gif_name(label, seed)), fps=8,
+                                           overwrite=overwrite)
+    return paths
+
+
+def _plots(result: EvalResult, out: str) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = {}
+    main = [("success", "success rate"), ("time_to_formation_s", "time to formation (s)"),
+            ("mean_theta", "mean theta"), ("min_Q_m", "min Q (m)"), ("collision_steps", "collision steps"),
+            ("final_formation_error_m", "final formation error (m)")]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
+    names = list(result.summary)
+    for ax, (key, label) in zip(axes.ravel(), main, strict=True):
+        means = [result.summary[p][key]["mean"] for p in names]
+        errs = [result.summary[p][key]["ci95"] for p in names]
+        errs = [0.0 if math.isnan(e) else e for e in errs]
+        ax.bar(range(len(names)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
+        ax.set_xticks(range(len(names)), [p for p in names], rotation=25, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=9)
+    fig.suptitle(f"{len(result.seeds)} seeds, mean and 95% interval", fontsize=10)
+    fig.tight_layout()
+    paths["measures_plot"] = os.path.join(out, REPORT_FILES["measures_plot"])
+    fig.savefig(paths["measures_plot"], dpi=100)
+    plt.close(fig)
+
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    dt = float(result.settings.get("dt", 1.2))
+    for i, p in enumerate(names):
+        tr = result.episodes[p][0]["trace"]
+        t = np.arange(1, len(tr["P"]) + 1) * dt
+        a1.plot(t, tr["P"], color=f"C{i}", label=p)
+        a2.plot(t, tr["Q"], color=f"C{i}")
+        a3.plot(t, tr["theta"], color=f"C{i}")
+    a1.set_ylabel("P(k): formation error (m)")
+    a2.set_ylabel("Q(k): shortest distance (m)")
+    a2.axhline(2.0, color="r", lw=0.8, ls="--")
+    a3.set_ylabel("mean theta")
+    a3.set_xlabel("time (s)")
+    a1.legend(fontsize=8)
+    a1.set_title(f"seed {result.seeds[0]}", fontsize=9)
+    fig.tight_layout()
+    paths["traces_plot"] = os.path.join(out, REPORT_FILES["traces_plot"])
+    fig.savefig(paths["traces_plot"], dpi=100)
+    plt.close(fig)
+    return paths

@@ -48,9 +48,9 @@ from undulating_marl.core.robot import (
     init_state,
     pose,
     step_with_pose,
-    worst_margin,
 )
 from undulating_marl.core.robots import make_robot_model
+from undulating_marl.core.starts import sample_starts
 from undulating_marl.core.task import DONE, TaskConfig, TaskState, init_task, update_task
 from undulating_marl.core.terrain import (
     DEFAULT_BOUNDS,
@@ -247,6 +247,8 @@ class World:
         self.task_cfg: TaskConfig = config.task_config  # type: ignore[attr-defined]
         self.robot_cfg: RobotConfig = config.robot
         self.weights = config.reward_weights.as_dict()
+        # float32 weights for the compiled sum: numpy rounds a Python float so against a float32 term
+        self._weights32 = np.array([self.weights[k] for k in REWARD_TERMS], dtype=np.float32)
         self.n = config.n_robots
         self.rng = np.random.default_rng()
         self.robots: RobotState | None = None
@@ -266,49 +268,6 @@ class World:
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def _start_poses(self, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """Random start poses in the start square, at least 3 body radii apart, each on
-        ground where the robot's stability margin is at least ``start_margin`` whatever
-        its heading (:func:`robot.worst_margin`)."""
-        cx, cy = self.terrain.bounds.center
-        half = 0.5 * min(self.config.start_spread, *self.terrain.bounds.size)
-        min_d = 3.0 * self.robot_cfg.body_radius
-        pos = np.empty((count, self.n, 2))
-        psi = np.empty((count, self.n))
-        unstable = 0
-        for b in range(count):
-            pts: list[np.ndarray] = []
-            for _ in range(1000 * self.n):  # capped rejection sampling
-                p = self.rng.uniform(-half, half, 2) + (cx, cy)
-                if all(np.hypot(*(p - q)) >= min_d for q in pts):
-                    pts.append(p)
-                    if len(pts) == self.n:
-                        # Stability is checked once for the whole team (one terrain call);
-                        # unstable points are dropped and drawn again. Where every point
-                        # is stable, the draws are those of spacing alone.
-                        ok = self._stable(np.array(pts))
-                        if ok.all():
-                            break
-                        unstable += int((~ok).sum())
-                        pts = [q for q, good in zip(pts, ok, strict=True) if good]
-            if len(pts) < self.n:
-                why = (f"{unstable} of the points drawn were on ground too steep to start on (stability margin "
-                       f"below start_margin={self.config.start_margin} for some heading); lower start_margin, "
-                       "move the start square (start_spread) or use a gentler terrain" if unstable else
-                       "raise start_spread")
-                raise ValueError(f"cannot place {self.n} robots {min_d} m apart in a {2 * half} m square: {why}")
-            pos[b] = pts
-            # drawn per environment, so environment 0 of a batch starts like a single env
-            psi[b] = self.rng.uniform(-np.pi, np.pi, self.n)
-        return pos, psi
-
-    def _stable(self, points: np.ndarray) -> np.ndarray:
-        """(k,) bool: ground at each point (k, 2) is stable enough to start on."""
-        dt = self.sim.np_dtype
-        _, hx, hy = self.terrain.evaluate(points[:, 0].astype(dt), points[:, 1].astype(dt))
-        grad = np.stack([hx, hy], axis=-1).astype(np.float64)
-        return worst_margin(grad, self.robot_cfg) >= self.config.start_margin  # type: ignore[no-any-return]
-
     def reset(self, seed: int | None = None, envs: np.ndarray | None = None) -> None:
         """Reset all environments, or only those in the boolean mask ``envs``."""
         if seed is not None:
@@ -316,7 +275,8 @@ class World:
         if self.config.terrain_randomize:
             self.terrain, self.origin = local_frame(self.config.build_terrain(int(self.rng.integers(2**31))))
         idx = np.arange(self.batch) if envs is None else np.flatnonzero(envs)
-        pos, psi = self._start_poses(len(idx))
+        pos, psi = sample_starts(self.rng, len(idx), self.n, self.terrain, self.robot_cfg, self.sim,
+                                 self.config.start_spread, self.config.start_margin)
         fresh = init_state(pos, psi, self.terrain, self.sim)
         fresh_task = init_task(fresh.pos, fresh.psi, self.formation, self.task_cfg)
         if self.robots is None or envs is None:
@@ -370,7 +330,7 @@ class World:
         is reset. ``actions`` are already validated (see ``_actions``)."""
         was_alive = self.alive.copy()
         terms = self.step_actions(actions)
-        rewards = self.rewards(terms)
+        rewards = self._block_rewards(self._terms_block)
         term, trunc = self.done_flags()
         term &= was_alive
         trunc &= was_alive
@@ -478,13 +438,15 @@ class World:
         return terms
 
     def rewards(self, terms: Mapping[str, np.ndarray]) -> np.ndarray:
-        """(B, n) weighted sum of ``terms`` with the config's weights."""
-        if (_kernels.HAVE_NUMBA and terms is self.last_terms and self._terms_block is not None
-                and tuple(self.weights) == REWARD_TERMS):
-            # float32 weights: numpy rounds a Python float so against a float32 term
-            w = np.array(list(self.weights.values()), dtype=np.float32)
-            return _step_kernels.combine(self._terms_block, w)
+        """(B, n) weighted sum of any ``terms`` (name -> (B, n)) with the config's weights."""
         return combine(terms, self.weights)
+
+    def _block_rewards(self, block: np.ndarray) -> np.ndarray:
+        """(B, n) weighted sum of a term block (terms in ``REWARD_TERMS`` order), the
+        same numbers as :meth:`rewards` of its rows, compiled where numba is."""
+        if _kernels.HAVE_NUMBA:
+            return _step_kernels.combine(block, self._weights32)
+        return combine(dict(zip(REWARD_TERMS, block, strict=True)), self.weights)
 
     def done_flags(self) -> tuple[np.ndarray, np.ndarray]:
         """(terminated, truncated), each (B, n) bool, for robots alive before this step."""

@@ -20,8 +20,9 @@ A run folder is never mixed with another run: ``--out`` that already holds a run
 is refused unless ``--resume`` continues that run or ``--overwrite`` deletes its files
 first (only the files a run writes; nothing else in the folder). ``--resume`` must name
 an existing checkpoint, checked before anything is written. ``--time-budget S`` stops
-training after S seconds, and Ctrl-C stops it at once; either way the final model,
-the learning curve and the timing are written.
+training after S seconds, and Ctrl-C stops it at the end of the current step (a second
+Ctrl-C at once); either way the final model, the learning curve and the timing are
+written.
 
 Resume with ``--resume <checkpoint.zip>``: it continues the step count and appends to
 the same TensorBoard run. Run ``python baselines/train_ppo.py --help``, or
@@ -158,24 +159,32 @@ def versions() -> dict[str, str]:
             "pettingzoo": pettingzoo.__version__, "undulating_marl": undulating_marl.__version__}
 
 
-def time_budget_callback(seconds: float):
-    """An SB3 callback that stops training once ``seconds`` of wall-clock time passed
-    (its ``hit`` says whether it did)."""
+def stop_callback(seconds: float):
+    """An SB3 callback that stops training at the end of a step, never in the middle of
+    one (a checkpoint being written, say), once ``seconds`` of wall-clock time passed
+    (0: no limit) or once Ctrl-C was pressed. Its ``reason`` says which
+    (``"time_budget"``, ``"interrupted"``, or None). While it is installed, the first
+    Ctrl-C asks for that stop and a second one interrupts at once."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    class TimeBudget(BaseCallback):
+    class Stop(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.deadline = time.perf_counter() + seconds
-            self.hit = False
+            self.deadline = time.perf_counter() + seconds if seconds > 0 else None
+            self.reason: str | None = None
+
+        def on_sigint(self, signum: int, frame: Any) -> None:
+            if self.reason == "interrupted":
+                raise KeyboardInterrupt
+            self.reason = "interrupted"
+            print("\nCtrl-C: stopping after this step and saving (Ctrl-C again to abort at once)", flush=True)
 
         def _on_step(self) -> bool:
-            if time.perf_counter() >= self.deadline:
-                self.hit = True
-                return False
-            return True
+            if self.reason is None and self.deadline is not None and time.perf_counter() >= self.deadline:
+                self.reason = "time_budget"
+            return self.reason is None
 
-    return TimeBudget()
+    return Stop()
 
 
 def make_callbacks(args: Args, out: str, n_slots: int, n_robots: int):
@@ -280,20 +289,26 @@ def train(args: Args) -> str:
     t0 = time.perf_counter()
     start_steps = model.num_timesteps
     callbacks = make_callbacks(args, out, env.num_envs, env.config.n_robots)
-    stopped = "completed"
-    if args.time_budget > 0:
-        from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.callbacks import CallbackList
 
-        budget = time_budget_callback(args.time_budget)
-        callbacks = CallbackList([callbacks, budget])
+    stop = stop_callback(args.time_budget)
+    callbacks = CallbackList([callbacks, stop])
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, stop.on_sigint)
     try:
         model.learn(remaining, callback=callbacks, progress_bar=args.progress_bar, reset_num_timesteps=reset,
                     tb_log_name="ppo")
-    except KeyboardInterrupt:
-        stopped = "interrupted"
+    except KeyboardInterrupt:  # the second Ctrl-C: mid-step, so what the step was writing may be partial
+        stop.reason = "interrupted"
         print("\ninterrupted: writing the model, curve and timing so far")
-    if stopped == "completed" and args.time_budget > 0 and budget.hit:
-        stopped = "time_budget"
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    stopped = stop.reason or "completed"
     seconds = time.perf_counter() - t0
     trained = model.num_timesteps - start_steps
     model.save(final)

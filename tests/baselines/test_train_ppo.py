@@ -67,8 +67,9 @@ def test_ctrl_c_still_writes_the_model_curve_and_timing(tmp_path):
         time.sleep(0.2)
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    stdout, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
+    assert "stopping after this step" in stdout  # a graceful stop: never in the middle of writing a checkpoint
     timing = json.loads((out / "timing.json").read_text())
     assert timing["stopped"] == "interrupted" and timing["timesteps"] > 0
     assert (out / "final_model.zip").exists() and (out / "learning_curve.csv").exists()

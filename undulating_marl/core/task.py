@@ -71,7 +71,10 @@ class TaskConfig:
     """
 
     kind: str = "gathering"
+    """``"gathering"``: reach the formation, then done; ``"mission"``: then follow the
+    waypoints to the last one."""
     allocation: str = "swap"
+    """Target allocation each control step: ``"swap"`` (eq. (4)), ``"fixed"`` or ``"optimal"``."""
     formation_tolerance: float = 1.0
     """Mean follower distance to its slot (m) below which the formation is reached."""
     waypoint_radius: float = 3.0

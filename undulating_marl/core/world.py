@@ -95,36 +95,52 @@ class EnvConfig:
     """
 
     n_robots: int = 10
+    """Robots per environment, the leader (robot 0) included (2 to 10,000)."""
     formation: Any = "paper"
     """Formation name (``formation.FORMATION_KINDS``), (n, 2) array or Formation."""
     formation_spacing: float = 10.0
+    """Metres per unit of a named formation's offsets (the paper's formation: 10 m)."""
     terrain: Any = None
     """None: 14 seeded Gaussian hills over [-100, 100]^2 m (heights -6..10 m)."""
     terrain_params: Mapping[str, Any] | None = None
+    """The fields of the terrain kind named by ``terrain`` (or ``cell_size``/``origin`` of a
+    heightmap array or file)."""
     terrain_randomize: bool = False
     """Redraw the terrain from the episode's seed at every reset: the default hills,
     ``"hills"`` (``terrain_params`` are ``GaussianHillsTerrain.random``'s: ``n_hills``,
     ``bounds``, ``height_range``, ``width_range``) or ``"procedural"`` (its ``seed`` is
     drawn; the other parameters stay). Any other terrain is refused at construction."""
     task: str = "gathering"
+    """``"gathering"`` (reach the formation around a waiting leader) or ``"mission"``
+    (gather, then follow the waypoints; Figure 2)."""
     waypoints: Any = None
+    """(W, 2) mission waypoints in map coordinates; None: 8 on a 40 m circle around the
+    map's centre."""
     allocation: str = "swap"
+    """Target allocation each step: ``"swap"`` (eq. (4)), ``"fixed"`` or ``"optimal"``."""
     swap_neighbours: int = 0
     """Eq. (4) over all follower pairs (0) or over k-nearest pairs (see TaskConfig)."""
     formation_tolerance: float = 1.0
+    """Mean follower distance to its slot (m) at which the formation counts as reached."""
     waypoint_radius: float = 3.0
+    """Distance (m) at which the leader has reached a waypoint."""
     controlled: str = "followers"
     """``"followers"`` (the default scenario: the leader runs the paper's leader law) or
     ``"all"`` robots, the leader included, are agents."""
     action_type: str = "continuous"
+    """``"continuous"`` (Box(-1, 1, (2,))) or ``"discrete"`` (Discrete(9))."""
     dt: float = 1.2
+    """Control step (s); the paper's sampling interval is 1.2 s (at most an hour)."""
     substeps: int = 1
+    """Arc sub-steps per control step (see ``SimConfig.substeps``; 1 to 1,000)."""
     max_cycles: int = 300
     """Steps before truncation (the default scenario's 300 steps are 6 minutes at dt 1.2 s)."""
     topple: str = "terminate"
     """A toppled robot ends its agent's episode (``"terminate"``) or is only penalised
     and keeps driving (``"penalty"``)."""
     boundary: str = "clip"
+    """At the terrain's border: ``"clip"`` holds the robot there, ``"terminate"`` also ends
+    its episode."""
     start_spread: float = 60.0
     """Side (m) of the square, centred on the field, where robots start."""
     start_margin: float = 0.3
@@ -133,11 +149,16 @@ class EnvConfig:
     and stay comfortably stable. Reset raises ``ValueError`` if the start square has too
     little such ground."""
     n_neighbours: int = 4
+    """Nearest other robots in each observation (3 entries each; 0 to 256)."""
     obs_scale: float = 20.0
+    """Length scale s (m) of the observation's tanh(d / s) distances."""
     heightmap_patch: int = 0
     """Side (cells) of an egocentric height patch in the observation; 0 for none."""
     patch_spacing: float = 2.0
+    """Distance (m) between the height patch's sample points."""
     reward_weights: Any = None
+    """A RewardWeights or a mapping term -> weight (others keep their defaults; see
+    :mod:`undulating_marl.core.rewards`)."""
     robot: Any = None
     """A RobotConfig or a mapping of its fields."""
     robot_model: Any = "diff_drive"
@@ -145,6 +166,7 @@ class EnvConfig:
     (``"diff_drive"``: speed and yaw rate; ``"ackermann"``: speed and steering) or a
     :class:`~undulating_marl.core.robots.RobotModel`."""
     dtype: str = "float32"
+    """Floating dtype of the state: ``"float32"`` (fast) or ``"float64"``."""
 
     def __post_init__(self) -> None:
         check_int("EnvConfig", "n_robots", self.n_robots, minimum=2, maximum=MAX_ROBOTS)

@@ -277,7 +277,7 @@ def test_a_dem_far_from_the_origin_is_simulated_in_a_local_frame():
 @pytest.mark.parametrize("field, value", [
     ("dt", 1e39), ("formation_spacing", 1e39), ("obs_scale", 1e39), ("start_spread", 1e39),
     ("dt", 1e-40), ("n_neighbours", 10**6), ("heightmap_patch", 10**4), ("substeps", 10**6),
-    ("n_robots", 10**7), ("max_cycles", 10**12), ("start_margin", 1.0),
+    ("n_robots", 10**7), ("max_cycles", 2**63), ("start_margin", 1.0),
 ])
 def test_settings_that_would_overflow_or_exhaust_memory_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):

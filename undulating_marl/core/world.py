@@ -176,7 +176,7 @@ class EnvConfig:
         check_choice("EnvConfig", "task", self.task, ("gathering", "mission"))
         check_choice("EnvConfig", "controlled", self.controlled, ("all", "followers"))
         check_choice("EnvConfig", "action_type", self.action_type, ("continuous", "discrete"))
-        check_int("EnvConfig", "max_cycles", self.max_cycles, minimum=1, maximum=10**8)
+        check_int("EnvConfig", "max_cycles", self.max_cycles, minimum=1, maximum=2**62)  # an int64 step count
         check_choice("EnvConfig", "topple", self.topple, ("terminate", "penalty"))
         set_field(self, "start_spread", check_positive("EnvConfig", "start_spread", self.start_spread))
         set_field(self, "start_margin", check_range("EnvConfig", "start_margin", self.start_margin, 0.0, 1.0,

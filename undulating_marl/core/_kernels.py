@@ -12,7 +12,7 @@ Python routes.
 
 The kernels give the same results as those routes, bit for bit: they do the same
 float64 (or float32) operations in the same order, numba compiles without fast-math
-(no reassociation, no fused multiply-add), and ``tests/test_kernels.py`` compares the
+(no reassociation, no fused multiply-add), and ``tests/core/test_kernels.py`` compares the
 two on random cases (ties, duplicates, lines of robots) and whole rollouts. Among
 neighbours at exactly the same distance both list the lower index first.
 

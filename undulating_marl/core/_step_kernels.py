@@ -6,7 +6,7 @@ dozens of small numpy operations; on one environment of 10 robots each numpy cal
 costs more than the arithmetic it does, so this is what the single environment's speed
 rests on.
 
-Same numbers, bit for bit, as the numpy routes (``tests/test_step_kernels.py`` checks
+Same numbers, bit for bit, as the numpy routes (``tests/core/test_step_kernels.py`` checks
 it on random states, every terrain kind, both dtypes, several sub-steps, and whole
 rollouts):
 

@@ -130,7 +130,7 @@ class SimConfig:
     """Control step (s); the paper's sampling interval is 1.2 s."""
     substeps: int = 1
     """Arc sub-steps per control step. Each costs two terrain lookups; one is accurate
-    to millimetres per step on the default fields (see ``tests/test_robot.py``), more
+    to millimetres per step on the default fields (see ``tests/core/test_robot.py``), more
     only matter on terrain that bends sharply within one step's travel."""
     boundary: str = "clip"
     """At the terrain's border: ``"clip"`` holds the robot at the edge, ``"terminate"``

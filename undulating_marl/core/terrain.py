@@ -660,7 +660,7 @@ class ProceduralTerrain(Terrain):
       first tipping angle is 26.6 degrees nose down. On seeds 0-199 of the default
       field the median slope is 3.9 degrees and the steepest point of any seed 19.1
       degrees, so no start and no path topples the default robot (measured on the
-      interpolated surface by ``tests/test_terrain.py``).
+      interpolated surface by ``tests/core/test_terrain.py``).
     * ``amplitude`` (m): the field is scaled so that its largest |height| is this. Its
       steepness then depends on the seed and on ``feature_size``; the v0 default
       (amplitude 6 m, feature size 40 m) was steeper than 26.6 degrees over 5-24% of

@@ -70,7 +70,7 @@ def init_ray(address: str | None = None, temp_dir: str | None = None, num_cpus: 
     # Ray binds its servers to the node's network address unless it treats the machine as
     # a single-node (Windows/macOS-style) install; this flag, read by Ray's own processes
     # from the environment and by this one from its constants, keeps every port on
-    # 127.0.0.1 (checked with `ss -ltnp` in tests/test_rllib.py).
+    # 127.0.0.1 (checked with `ss -ltnp` in tests/integrations/test_rllib.py).
     os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     from ray._private import ray_constants
 

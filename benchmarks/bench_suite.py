@@ -432,9 +432,9 @@ def report(res: dict[str, Any]) -> str:
         lines += ["", f"The absolute targets (5,000 env-steps/s, 2 M robot-steps/s, 500 k controller robot-steps/s, "
                   f"500 env-steps/s) were set on "
                   f"the machine of the issues, where mpe2 `simple_spread_v3` ran about 550 env-steps/s; on this "
-                  f"machine it ran {spread:,.0f}, so absolute figures here are {550 / spread:.1f}x slower for the "
-                  "same code. The ratio targets compare like with like on any machine."]
-    lines += ["", "## What is in the way of the missed targets", "", *_IN_THE_WAY]
+                  f"machine it ran {spread:,.0f}, so this machine runs the same code at about {spread / 550:.2f}x "
+                  "the speed of that one. The ratio targets compare like with like on any machine."]
+    lines += ["", "## What limits each figure (profiled on the AMD machine, 2026-12-13)", "", *_IN_THE_WAY]
     return "\n".join(lines) + "\n"
 
 

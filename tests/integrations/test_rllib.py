@@ -63,6 +63,12 @@ def test_one_ppo_iteration_on_loopback_only_ray(local_ray):
     assert set(acts) == set(env.agents)
     assert all(env.action_space(a).contains(x) for a, x in acts.items())
     env.step(acts)
+    # ... and through an evaluation episode on a field where robots topple: it answers for env.agents only
+    from undulating_marl.tools.measures import run_episode
+
+    steep = {"max_cycles": 120, "terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}}
+    ep = run_episode(steep, f"rllib:{path}", seed=0)
+    assert ep["steps"] == 120 and ep["topples"] >= 1, (ep["steps"], ep["topples"])
 
 
 def test_mappings_and_errors():

@@ -89,3 +89,44 @@ def test_rollout_is_identical_with_and_without_kernels(monkeypatch, kwargs):
     assert len(fast) == len(slow)
     for f, s in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(f, s)
+
+
+@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="needs numba")
+@pytest.mark.parametrize("batch, n", [(128, 10), (70, 60)])
+def test_parallel_kernels_give_the_serial_numbers(batch, n, monkeypatch):
+    rng = np.random.default_rng(batch)
+    pos = rng.uniform(-40, 40, (batch, n, 2)).astype(np.float32)
+    par = _kernels.nearest_from_positions(pos, 4)
+    slots = rng.uniform(-40, 40, (batch, n, 2))
+    asg_par = np.tile(np.arange(n), (batch, 1))
+    _kernels.swap_pass(pos.astype(np.float64), slots, asg_par)
+    monkeypatch.setattr(_kernels, "PARALLEL_MIN_BATCH", 10**9)
+    ser = _kernels.nearest_from_positions(pos, 4)
+    asg_ser = np.tile(np.arange(n), (batch, 1))
+    _kernels.swap_pass(pos.astype(np.float64), slots, asg_ser)
+    assert all(np.array_equal(a, b) for a, b in zip(par, ser, strict=True))
+    np.testing.assert_array_equal(asg_par, asg_ser)
+
+
+@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="needs numba")
+def test_batched_envs_in_threads_use_the_serial_kernels_and_agree():
+    import threading
+
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    def run(out, key):
+        vec = FormationVecEnv(96, max_cycles=50, controlled="all")
+        obs, _ = vec.reset(seed=1)
+        acts = np.random.default_rng(2).uniform(-1, 1, (96, 10, 2)).astype(np.float32)
+        for _ in range(10):
+            obs, *_ = vec.step(acts)
+        out[key] = obs
+
+    out: dict = {}
+    threads = [threading.Thread(target=run, args=(out, k)) for k in range(2)]
+    for t in threads:
+        t.start()
+    run(out, "main")  # the main thread's parallel kernels run at the same time
+    for t in threads:
+        t.join(timeout=120)
+    assert np.array_equal(out[0], out["main"]) and np.array_equal(out[1], out["main"])

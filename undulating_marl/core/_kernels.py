@@ -29,6 +29,7 @@ machine pays the compile time (about 2 s).
 from __future__ import annotations
 
 import os
+import threading
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,18 @@ _numba = _load()
 HAVE_NUMBA: bool = _numba is not None
 """True when the compiled kernels are in use."""
 
+#: From this many environments on, the per-environment kernels (neighbour search, eq. (4)
+#: pass) run in parallel over environments (numba ``prange``). Environments are
+#: independent, so the numbers are the same; below it, threads cost more than they save.
+#: Only the main thread launches parallel kernels: numba's default threading layer
+#: (workqueue) must not be entered by two threads at once, so envs stepped from other
+#: threads use the serial kernels.
+PARALLEL_MIN_BATCH = 64
+
+
+def _parallel(batch: int) -> bool:
+    return batch >= PARALLEL_MIN_BATCH and threading.current_thread() is threading.main_thread()
+
 if _numba is not None:
 
     def _jit(func: Any) -> Any:
@@ -59,23 +72,42 @@ if _numba is not None:
         except Exception:  # no writable cache location: compile per process instead
             return _numba.njit(cache=False, nogil=True, fastmath=False)(func)
 
+    def _jit_parallel(func: Any) -> Any:
+        """The same function compiled with ``parallel=True``, for large batches."""
+        try:
+            return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True)(func)
+        except Exception:
+            return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True)(func)
+
+    @_jit
+    def _swap_env(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, d: np.ndarray) -> None:  # pragma: no cover
+        """Eq. (4) over all follower pairs of one environment, in place; ``d`` (n, n) scratch."""
+        n = asg.shape[0]
+        for i in range(n):
+            for s in range(n):
+                dx = pos[i, 0] - slots[s, 0]
+                dy = pos[i, 1] - slots[s, 1]
+                d[i, s] = np.sqrt(dx * dx + dy * dy)
+        for i in range(1, n):
+            for j in range(i + 1, n):
+                ai = asg[i]
+                aj = asg[j]
+                if d[i, aj] + d[j, ai] < d[i, ai] + d[j, aj]:
+                    asg[i] = aj
+                    asg[j] = ai
+
     @_jit
     def _swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:  # pragma: no cover
         bsz, n = asg.shape
         d = np.empty((n, n), dtype=np.float64)
         for b in range(bsz):
-            for i in range(n):
-                for s in range(n):
-                    dx = pos[b, i, 0] - slots[b, s, 0]
-                    dy = pos[b, i, 1] - slots[b, s, 1]
-                    d[i, s] = np.sqrt(dx * dx + dy * dy)
-            for i in range(1, n):
-                for j in range(i + 1, n):
-                    ai = asg[b, i]
-                    aj = asg[b, j]
-                    if d[i, aj] + d[j, ai] < d[i, ai] + d[j, aj]:
-                        asg[b, i] = aj
-                        asg[b, j] = ai
+            _swap_env(pos[b], slots[b], asg[b], d)
+
+    @_jit_parallel
+    def _swap_pass_par(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:  # pragma: no cover
+        bsz, n = asg.shape
+        for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial pass
+            _swap_env(pos[b], slots[b], asg[b], np.empty((n, n), dtype=np.float64))
 
     @_jit
     def _swap_pair(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, i: int, j: int) -> None:  # pragma: no cover
@@ -113,6 +145,116 @@ if _numba is not None:
         return v < w or (v == w and j < i)
 
     @_jit
+    def _knn_env(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray, dk: np.ndarray,
+                 best: np.ndarray, bi: np.ndarray, cell: np.ndarray, items: np.ndarray) -> None:  # pragma: no cover
+        """One environment's k nearest (``pos`` (n, 2), outputs (n, k)); the last four
+        arrays are scratch: ``best``/``bi`` (k,), ``cell``/``items`` (n,)."""
+        n = pos.shape[0]
+        if n <= 32:  # few robots: all pairs, in index order
+            for i in range(n):
+                xi, yi = pos[i, 0], pos[i, 1]
+                m = 0
+                for j in range(n):
+                    if j == i:
+                        continue
+                    ddx = pos[j, 0] - xi
+                    ddy = pos[j, 1] - yi
+                    v = ddx * ddx + ddy * ddy
+                    if m == k:
+                        if not v < best[k - 1]:
+                            continue
+                        q = k - 1
+                    else:
+                        q = m
+                        m += 1
+                    while q > 0 and v < best[q - 1]:
+                        best[q] = best[q - 1]
+                        bi[q] = bi[q - 1]
+                        q -= 1
+                    best[q] = v
+                    bi[q] = j
+                for q in range(k):
+                    j = bi[q]
+                    order[i, q] = j
+                    rx[i, q] = pos[j, 0] - xi
+                    ry[i, q] = pos[j, 1] - yi
+                    dk[i, q] = best[q]
+            return
+        x0, x1 = np.float64(pos[0, 0]), np.float64(pos[0, 0])
+        y0, y1 = np.float64(pos[0, 1]), np.float64(pos[0, 1])
+        for i in range(1, n):
+            x0 = min(x0, np.float64(pos[i, 0]))
+            x1 = max(x1, np.float64(pos[i, 0]))
+            y0 = min(y0, np.float64(pos[i, 1]))
+            y1 = max(y1, np.float64(pos[i, 1]))
+        # square cells of side s, about one robot per cell over the bounding box
+        # (a long thin box gets cells of its length / n: still about one robot each)
+        s = max(np.sqrt((x1 - x0) * (y1 - y0) / n), max(x1 - x0, y1 - y0) / n, 1e-9)
+        gx = min(int((x1 - x0) / s) + 1, 4096)
+        gy = min(int((y1 - y0) / s) + 1, 4096)
+        start = np.zeros(gx * gy + 1, dtype=np.int64)
+        for i in range(n):
+            cx = min(int((np.float64(pos[i, 0]) - x0) / s), gx - 1)
+            cy = min(int((np.float64(pos[i, 1]) - y0) / s), gy - 1)
+            cell[i] = cy * gx + cx
+            start[cell[i] + 1] += 1
+        for c in range(gx * gy):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        for i in range(n):
+            items[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+        for i in range(n):
+            xi, yi = pos[i, 0], pos[i, 1]
+            cxi, cyi = cell[i] % gx, cell[i] // gx
+            m = 0
+            r = 0
+            while True:
+                for cy in range(max(cyi - r, 0), min(cyi + r, gy - 1) + 1):
+                    # a ring's top and bottom rows whole, its inner rows' two end cells
+                    if cy == cyi - r or cy == cyi + r:
+                        lo, hi, step = max(cxi - r, 0), min(cxi + r, gx - 1), 1
+                    else:
+                        lo, hi, step = cxi - r, cxi + r, 2 * r
+                    for cx in range(lo, hi + 1, step):
+                        if cx < 0 or cx >= gx:
+                            continue
+                        c = cy * gx + cx
+                        for t in range(start[c], start[c + 1]):
+                            j = items[t]
+                            if j == i:
+                                continue
+                            ddx = pos[j, 0] - xi
+                            ddy = pos[j, 1] - yi
+                            v = ddx * ddx + ddy * ddy
+                            if m == k:
+                                if not _before(v, j, best[k - 1], bi[k - 1]):
+                                    continue
+                                q = k - 1
+                            else:
+                                q = m
+                                m += 1
+                            while q > 0 and _before(v, j, best[q - 1], bi[q - 1]):
+                                best[q] = best[q - 1]
+                                bi[q] = bi[q - 1]
+                                q -= 1
+                            best[q] = v
+                            bi[q] = j
+                if r >= max(cxi, gx - 1 - cxi, cyi, gy - 1 - cyi):
+                    break  # every cell scanned
+                # Robots outside rings 0..r are at least r * s away; stop when the k-th
+                # best is clearly nearer (the margin covers rounding of cells and d2).
+                if m == k and np.float64(best[k - 1]) < (r * s) * (r * s) * (1.0 - 1e-4):
+                    break
+                r += 1
+            for q in range(k):
+                j = bi[q]
+                order[i, q] = j
+                rx[i, q] = pos[j, 0] - xi
+                ry[i, q] = pos[j, 1] - yi
+                dk[i, q] = best[q]
+
+    @_jit
     def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
                   dk: np.ndarray) -> None:  # pragma: no cover
         bsz, n, _ = pos.shape
@@ -121,109 +263,15 @@ if _numba is not None:
         cell = np.empty(n, dtype=np.int64)
         items = np.empty(n, dtype=np.int64)
         for b in range(bsz):
-            if n <= 32:  # few robots: all pairs, in index order
-                for i in range(n):
-                    xi, yi = pos[b, i, 0], pos[b, i, 1]
-                    m = 0
-                    for j in range(n):
-                        if j == i:
-                            continue
-                        ddx = pos[b, j, 0] - xi
-                        ddy = pos[b, j, 1] - yi
-                        v = ddx * ddx + ddy * ddy
-                        if m == k:
-                            if not v < best[k - 1]:
-                                continue
-                            q = k - 1
-                        else:
-                            q = m
-                            m += 1
-                        while q > 0 and v < best[q - 1]:
-                            best[q] = best[q - 1]
-                            bi[q] = bi[q - 1]
-                            q -= 1
-                        best[q] = v
-                        bi[q] = j
-                    for q in range(k):
-                        j = bi[q]
-                        order[b, i, q] = j
-                        rx[b, i, q] = pos[b, j, 0] - xi
-                        ry[b, i, q] = pos[b, j, 1] - yi
-                        dk[b, i, q] = best[q]
-                continue
-            x0, x1 = np.float64(pos[b, 0, 0]), np.float64(pos[b, 0, 0])
-            y0, y1 = np.float64(pos[b, 0, 1]), np.float64(pos[b, 0, 1])
-            for i in range(1, n):
-                x0 = min(x0, np.float64(pos[b, i, 0]))
-                x1 = max(x1, np.float64(pos[b, i, 0]))
-                y0 = min(y0, np.float64(pos[b, i, 1]))
-                y1 = max(y1, np.float64(pos[b, i, 1]))
-            # square cells of side s, about one robot per cell over the bounding box
-            # (a long thin box gets cells of its length / n: still about one robot each)
-            s = max(np.sqrt((x1 - x0) * (y1 - y0) / n), max(x1 - x0, y1 - y0) / n, 1e-9)
-            gx = min(int((x1 - x0) / s) + 1, 4096)
-            gy = min(int((y1 - y0) / s) + 1, 4096)
-            start = np.zeros(gx * gy + 1, dtype=np.int64)
-            for i in range(n):
-                cx = min(int((np.float64(pos[b, i, 0]) - x0) / s), gx - 1)
-                cy = min(int((np.float64(pos[b, i, 1]) - y0) / s), gy - 1)
-                cell[i] = cy * gx + cx
-                start[cell[i] + 1] += 1
-            for c in range(gx * gy):
-                start[c + 1] += start[c]
-            fill = start[:-1].copy()
-            for i in range(n):
-                items[fill[cell[i]]] = i
-                fill[cell[i]] += 1
-            for i in range(n):
-                xi, yi = pos[b, i, 0], pos[b, i, 1]
-                cxi, cyi = cell[i] % gx, cell[i] // gx
-                m = 0
-                r = 0
-                while True:
-                    for cy in range(max(cyi - r, 0), min(cyi + r, gy - 1) + 1):
-                        # a ring's top and bottom rows whole, its inner rows' two end cells
-                        if cy == cyi - r or cy == cyi + r:
-                            lo, hi, step = max(cxi - r, 0), min(cxi + r, gx - 1), 1
-                        else:
-                            lo, hi, step = cxi - r, cxi + r, 2 * r
-                        for cx in range(lo, hi + 1, step):
-                            if cx < 0 or cx >= gx:
-                                continue
-                            c = cy * gx + cx
-                            for t in range(start[c], start[c + 1]):
-                                j = items[t]
-                                if j == i:
-                                    continue
-                                ddx = pos[b, j, 0] - xi
-                                ddy = pos[b, j, 1] - yi
-                                v = ddx * ddx + ddy * ddy
-                                if m == k:
-                                    if not _before(v, j, best[k - 1], bi[k - 1]):
-                                        continue
-                                    q = k - 1
-                                else:
-                                    q = m
-                                    m += 1
-                                while q > 0 and _before(v, j, best[q - 1], bi[q - 1]):
-                                    best[q] = best[q - 1]
-                                    bi[q] = bi[q - 1]
-                                    q -= 1
-                                best[q] = v
-                                bi[q] = j
-                    if r >= max(cxi, gx - 1 - cxi, cyi, gy - 1 - cyi):
-                        break  # every cell scanned
-                    # Robots outside rings 0..r are at least r * s away; stop when the k-th
-                    # best is clearly nearer (the margin covers rounding of cells and d2).
-                    if m == k and np.float64(best[k - 1]) < (r * s) * (r * s) * (1.0 - 1e-4):
-                        break
-                    r += 1
-                for q in range(k):
-                    j = bi[q]
-                    order[b, i, q] = j
-                    rx[b, i, q] = pos[b, j, 0] - xi
-                    ry[b, i, q] = pos[b, j, 1] - yi
-                    dk[b, i, q] = best[q]
+            _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], best, bi, cell, items)
+
+    @_jit_parallel
+    def _knn_grid_par(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
+                      dk: np.ndarray) -> None:  # pragma: no cover
+        bsz, n, _ = pos.shape
+        for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial search
+            _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], np.empty(k, dtype=pos.dtype),
+                     np.empty(k, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
 
 
 def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -236,14 +284,15 @@ def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndar
     shape = pos.shape[:2] + (k,)
     order = np.empty(shape, dtype=np.intp)
     rx, ry, dk = (np.empty(shape, dtype=pos.dtype) for _ in range(3))
-    _knn_grid(pos, k, order, rx, ry, dk)
+    (_knn_grid_par if _parallel(pos.shape[0]) else _knn_grid)(pos, k, order, rx, ry, dk)
     return order, rx, ry, dk
 
 
 def swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:
     """The eq. (4) pass over all follower pairs, in place on ``asg`` (B, n) intp, with
     distances from ``pos`` and ``slots`` (B, n, 2) float64. Compiled route only."""
-    _swap_pass(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(slots, dtype=np.float64), asg)
+    run = _swap_pass_par if _parallel(asg.shape[0]) else _swap_pass
+    run(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(slots, dtype=np.float64), asg)
 
 
 def swap_pass_near(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, k: int) -> None:

@@ -23,7 +23,15 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from undulating_marl.baselines.policies import TRUST_WARNING, SB3Policy
-from undulating_marl.tools.measures import MEASURES, EvalResult, make_policy, mean_ci, run_episode, summarise
+from undulating_marl.tools.measures import (
+    MEASURES,
+    EvalResult,
+    make_policy,
+    mean_ci,
+    model_spec,
+    run_episode,
+    summarise,
+)
 from undulating_marl.tools.report import (
     check_out_dir,
     format_stat,
@@ -46,10 +54,7 @@ def _default_label(spec: str) -> str:
         return "rllib_" + os.path.basename(os.path.normpath(spec[len("rllib:"):]))
     if not spec.endswith(".zip"):
         return spec
-    algo, sep, path = spec.partition(":")
-    if sep and not os.path.exists(spec):
-        spec = path
-    path = os.path.normpath(os.path.abspath(spec))
+    path = os.path.normpath(os.path.abspath(model_spec(spec)[1]))
     folder, stem = os.path.dirname(path), os.path.splitext(os.path.basename(path))[0]
     if os.path.basename(folder) == "checkpoints":  # <run>/checkpoints/ppo_500000_steps.zip
         return f"{os.path.basename(os.path.dirname(folder))}_{stem}"

@@ -43,7 +43,7 @@ from undulating_marl.baselines.controller import CONTROLLER_VARIANTS
 from undulating_marl.baselines.policies import Policy, RandomPolicy, SB3Policy, ScriptedPolicy
 from undulating_marl.core.rewards import REWARD_TERMS
 
-__all__ = ["MEASURES", "make_policy", "run_episode", "mean_ci", "summarise", "EvalResult"]
+__all__ = ["MEASURES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "EvalResult"]
 
 MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "max_theta", "min_Q_m",
             "collision_steps", "topples", "final_formation_error_m", "cross_track_m", "return")
@@ -63,12 +63,19 @@ def make_policy(spec: str, env: Any, seed: int = 0) -> Policy:
 
         return RLlibPolicy(spec[len("rllib:"):], env=env)
     if spec.endswith(".zip"):
-        algo, sep, path = spec.partition(":")
-        if sep and not os.path.exists(spec):
-            return SB3Policy(path, algo, env=env)
-        return SB3Policy(spec, env=env)
+        algo, path = model_spec(spec)
+        return SB3Policy(path, algo, env=env)
     raise ValueError(f"unknown policy {spec!r}: use random, {', '.join(sorted(CONTROLLER_VARIANTS))}, "
                      "the path of a saved SB3 model (.zip) or rllib:<checkpoint folder>")
+
+
+def model_spec(spec: str) -> tuple[str, str]:
+    """``(algorithm, path)`` of an SB3 model spec: ``path.zip`` (PPO) or ``a2c:path.zip``
+    (a path that exists with its colon is taken whole)."""
+    algo, sep, path = spec.partition(":")
+    if sep and not os.path.exists(spec):
+        return algo, path
+    return "PPO", spec
 
 
 def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:

@@ -243,6 +243,15 @@ class EnvConfig:
                 return GaussianHillsTerrain.random(seed=seed or 0, **params)
         return make_terrain(self.terrain, params)
 
+    @classmethod
+    def resolve(cls, config: EnvConfig | None, settings: Mapping[str, Any]) -> EnvConfig:
+        """``config`` as given, or one built from keyword ``settings`` (a misspelled name
+        raises ``ValueError`` naming it); giving both is refused. Every entry point's
+        ``__init__(config=None, **settings)`` calls this."""
+        if config is not None and settings:
+            raise ValueError("pass either config or keyword settings, not both")
+        return config if config is not None else from_mapping(cls, settings)
+
     @property
     def obs_size(self) -> int:
         """Length of one robot's observation (:func:`observations.size`)."""

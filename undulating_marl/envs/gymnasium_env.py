@@ -30,7 +30,6 @@ import numpy as np
 
 from undulating_marl.core import spaces
 from undulating_marl.core._actions import check_continuous, check_discrete
-from undulating_marl.core._validation import from_mapping
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig, World
@@ -47,12 +46,8 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **settings: Any):
-        if render_mode not in (None, "human", "rgb_array"):
-            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
-        if config is not None and settings:
-            raise ValueError("pass either config or keyword settings, not both")
-        self.config = config if config is not None else from_mapping(EnvConfig, settings)
-        self.render_mode = render_mode
+        self._set_render_mode(render_mode)
+        self.config = EnvConfig.resolve(config, settings)
         self.world = World(self.config, batch=1)
         self.cols = np.arange(1 if self.config.controlled == "followers" else 0, self.config.n_robots)
         space = spaces.observation_space(self.config)
@@ -63,7 +58,6 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
             self.action_space: gymnasium.Space = gymnasium.spaces.MultiDiscrete([len(DISCRETE_ACTIONS)] * k)
         else:
             self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (2 * k,), np.float32)
-        self._renderer: Any = None
         self._done = True
 
     def _obs(self) -> np.ndarray:

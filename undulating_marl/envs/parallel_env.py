@@ -76,14 +76,8 @@ class FormationEnv(RenderMixin, ParallelEnv):
                 "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **settings: Any):
-        if render_mode not in (None, "human", "rgb_array"):
-            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
-        if config is not None and settings:
-            raise ValueError("pass either config or keyword settings, not both")
-        from undulating_marl.core._validation import from_mapping
-
-        self.config = config if config is not None else from_mapping(EnvConfig, settings)
-        self.render_mode = render_mode
+        self._set_render_mode(render_mode)
+        self.config = EnvConfig.resolve(config, settings)
         self.world = World(self.config, batch=1)
         n = self.config.n_robots
         first = 1 if self.config.controlled == "followers" else 0
@@ -95,7 +89,6 @@ class FormationEnv(RenderMixin, ParallelEnv):
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
         self.state_space = spaces.state_space(self.config)
-        self._renderer = None
         self._needs_reset = True
         self._live: tuple[list[str], list[int]] | None = None
 

@@ -132,6 +132,16 @@ class RenderMixin:
     render_mode: str | None
     _renderer: Any
 
+    #: The render modes every env of this package offers.
+    RENDER_MODES = (None, "human", "rgb_array")
+
+    def _set_render_mode(self, render_mode: str | None) -> None:
+        """Check and keep ``render_mode``; the renderer is made on the first ``render()``."""
+        if render_mode not in self.RENDER_MODES:
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self._renderer = None
+
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             import gymnasium

@@ -37,7 +37,7 @@ import numpy as np
 
 from undulating_marl.core import spaces
 from undulating_marl.core._actions import check_continuous, check_discrete
-from undulating_marl.core._validation import check_int, from_mapping
+from undulating_marl.core._validation import check_int
 from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig, World
 
 __all__ = ["FormationVecEnv"]
@@ -49,9 +49,7 @@ class FormationVecEnv:
     render_mode = None
 
     def __init__(self, num_envs: int = 64, config: EnvConfig | None = None, **settings: Any):
-        if config is not None and settings:
-            raise ValueError("pass either config or keyword settings, not both")
-        self.config = config if config is not None else from_mapping(EnvConfig, settings)
+        self.config = EnvConfig.resolve(config, settings)
         self.num_envs = check_int("FormationVecEnv", "num_envs", num_envs, minimum=1)
         if self.config.terrain_randomize and num_envs > 1:
             raise ValueError("FormationVecEnv: terrain_randomize draws one terrain for the whole batch at "

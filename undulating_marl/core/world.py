@@ -21,7 +21,6 @@ import numpy as np
 from undulating_marl.core import _kernels, _step_kernels
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core._validation import (
-    check_array,
     check_bool,
     check_choice,
     check_int,
@@ -222,10 +221,8 @@ class EnvConfig:
         # The simulation runs in the map's local frame (centred on its bounds, see
         # terrain.local_frame): waypoints given in map coordinates move with it.
         origin = terrain.bounds.center
-        set_field(self, "frame_origin", (float(origin[0]), float(origin[1])))
-        if self.waypoints is not None and origin != (0.0, 0.0):
-            wp = check_array("EnvConfig", "waypoints", self.waypoints, ndim=2)
-            local_wp = wp - np.asarray(origin) if wp.shape[-1:] == (2,) else wp
+        if self.waypoints is not None and origin != (0.0, 0.0):  # TaskConfig validated them as (W, 2)
+            local_wp = self.task_config.waypoints - np.asarray(origin)
             set_field(self, "task_config", dataclasses.replace(self.task_config, waypoints=local_wp))
 
     def build_terrain(self, seed: int | None) -> Terrain:

@@ -9,7 +9,7 @@ Settings are the fields of :class:`~undulating_marl.core.world.EnvConfig` (unkno
 raise ``ValueError``).
 
 * Observation: the controlled robots' egocentric observations (the PettingZoo env's,
-  see :mod:`undulating_marl.core.world`) concatenated in robot order, ``Box`` of
+  see :mod:`undulating_marl.core.observations`) concatenated in robot order, ``Box`` of
   ``n_controlled * obs_size``.
 * Action: ``Box(-1, 1, (n_controlled * 2,))``, (v, omega) per robot in order, or
   ``MultiDiscrete([9] * n_controlled)`` with ``action_type="discrete"``.

@@ -44,11 +44,11 @@ Rendering
 Version history
     v1 (0.2.0): the bare env is the default scenario (``controlled="followers"``,
     ``max_cycles=300``; v0 had every robot an agent and 500 steps); the default
-    procedural field is drivable (99th-percentile slope 12 degrees, ``steepness``);
+    procedural field is drivable (99th-percentile slope 10 degrees, ``steepness``);
     robots start only where their stability margin is at least ``start_margin`` for
     every heading; maps are simulated in a frame centred on their bounds (float32
     precision no longer depends on where a DEM lies), and the default mission waypoints
-    circle the map's centre. On the default hills with the scenarios' settings the same
+    circle the map's centre; ``reward_terms`` gains ``climb`` (weight 0). On the default hills with the scenarios' settings the same
     seed and actions give the same results as v0.
     v0: first release.
 """

@@ -145,6 +145,18 @@ if _numba is not None:
         return v < w or (v == w and j < i)
 
     @_jit
+    def _emit(pos: np.ndarray, i: int, k: int, best: np.ndarray, bi: np.ndarray, order: np.ndarray,
+              rx: np.ndarray, ry: np.ndarray, dk: np.ndarray) -> None:  # pragma: no cover
+        """Write robot i's k nearest (indices ``bi``, squared distances ``best``) and their offsets."""
+        xi, yi = pos[i, 0], pos[i, 1]
+        for q in range(k):
+            j = bi[q]
+            order[i, q] = j
+            rx[i, q] = pos[j, 0] - xi
+            ry[i, q] = pos[j, 1] - yi
+            dk[i, q] = best[q]
+
+    @_jit
     def _knn_env(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray, dk: np.ndarray,
                  best: np.ndarray, bi: np.ndarray, cell: np.ndarray, items: np.ndarray) -> None:  # pragma: no cover
         """One environment's k nearest (``pos`` (n, 2), outputs (n, k)); the last four
@@ -173,12 +185,7 @@ if _numba is not None:
                         q -= 1
                     best[q] = v
                     bi[q] = j
-                for q in range(k):
-                    j = bi[q]
-                    order[i, q] = j
-                    rx[i, q] = pos[j, 0] - xi
-                    ry[i, q] = pos[j, 1] - yi
-                    dk[i, q] = best[q]
+                _emit(pos, i, k, best, bi, order, rx, ry, dk)
             return
         x0, x1 = np.float64(pos[0, 0]), np.float64(pos[0, 0])
         y0, y1 = np.float64(pos[0, 1]), np.float64(pos[0, 1])
@@ -247,12 +254,7 @@ if _numba is not None:
                 if m == k and np.float64(best[k - 1]) < (r * s) * (r * s) * (1.0 - 1e-4):
                     break
                 r += 1
-            for q in range(k):
-                j = bi[q]
-                order[i, q] = j
-                rx[i, q] = pos[j, 0] - xi
-                ry[i, q] = pos[j, 1] - yi
-                dk[i, q] = best[q]
+            _emit(pos, i, k, best, bi, order, rx, ry, dk)
 
     @_jit
     def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,

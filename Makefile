@@ -10,7 +10,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	# torch first, pinned: a bare torch (or SB3 before torch) pulls a multi-GB CUDA build
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[fast,test,render,training]"
+	$(PY) -m pip install -q -e ".[test,render,training]"
 	touch $@
 
 ## Run the main job: the baseline evaluation on the default scenario (quick seed set), into out/demo.
@@ -24,7 +24,7 @@ $(RLLIB_VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(RLLIB_VENV)
 	$(RLLIB_VENV)/bin/python -m pip install -q --upgrade pip
 	$(RLLIB_VENV)/bin/python -m pip install -q torch==2.13.0
-	$(RLLIB_VENV)/bin/python -m pip install -q -e ".[fast,test,render,training,rllib]"
+	$(RLLIB_VENV)/bin/python -m pip install -q -e ".[test,render,training,rllib]"
 	touch $@
 
 ## Lint and run the test suite (latest dependencies, then the RLlib / gymnasium 1.2.2 environment).

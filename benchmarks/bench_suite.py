@@ -59,12 +59,6 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
-def _kernels_on() -> bool:
-    from undulating_marl.core import _kernels
-
-    return _kernels.HAVE_NUMBA
-
-
 def _skip(name: str, exc: BaseException) -> dict[str, Any]:
     print(f"  {name}: skipped ({type(exc).__name__}: {exc})", flush=True)
     return {"skipped": f"{type(exc).__name__}: {exc}"}
@@ -134,21 +128,6 @@ def section_single(repeats: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- batched
-class _numpy_routes:
-    """Within the block, run without the compiled kernels (undulating_marl.core._kernels)."""
-
-    def __enter__(self) -> None:
-        from undulating_marl.core import _kernels
-
-        self._was = _kernels.HAVE_NUMBA
-        _kernels.HAVE_NUMBA = False
-
-    def __exit__(self, *exc: Any) -> None:
-        from undulating_marl.core import _kernels
-
-        _kernels.HAVE_NUMBA = self._was
-
-
 def _ours_batched(batch: int, n: int, repeats: int, **settings: Any) -> dict[str, Any]:
     from undulating_marl.envs.vector import FormationVecEnv
 
@@ -170,9 +149,6 @@ def section_batched(repeats: int, batches: tuple[int, ...]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for b in batches:
         row: dict[str, Any] = {"ours": _ours_batched(b, 10, repeats)}
-        if b == 1024 and _kernels_on():
-            with _numpy_routes():
-                row["ours_numpy"] = _ours_batched(b, 10, repeats)
         for scen in ("diff_drive", "navigation"):
             if scen == "navigation" and b > 1024:
                 row[f"vmas_{scen}"] = {"skipped": "navigation's lidar makes B=8192 take minutes per repeat here"}
@@ -283,13 +259,6 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
         r = _pz_rate(env, repeats)
         out["single_env"][label] = r
         print(f"  300 robots, one ParallelEnv, allocation {label}: {r['median']:,.0f} env-steps/s", flush=True)
-        if _kernels_on() and label in ("swap", "fixed"):
-            with _numpy_routes():
-                env = um.parallel_env(max_cycles=10**9, n_robots=300, formation="grid", start_spread=150.0,
-                                      controlled="all", **extra)
-                r = _pz_rate(env, repeats)
-            out["single_env_numpy"] = {**out.get("single_env_numpy", {}), label: r}
-            print(f"  300 robots, {label}, numpy routes: {r['median']:,.0f} env-steps/s", flush=True)
     base = GaussianHillsTerrain.random(seed=0, n_hills=14)
     for side in (64, 256, 1024) if quick else (64, 256, 1024, 4096):
         hm = HeightmapTerrain.from_terrain(base, side)
@@ -364,10 +333,6 @@ def report(res: dict[str, Any]) -> str:
             o, v, nv = _m(row["ours"]), _m(row.get("vmas_diff_drive")), _m(row.get("vmas_navigation"))
             lines.append(f"| {b} | {o:,.0f} | {v:,.0f} | {o / v:.2f}x | {nv:,.0f} |")
         r1024 = res["batched"].get("1024", {})
-        if "ours_numpy" in r1024:
-            o, v = _m(r1024["ours_numpy"]), _m(r1024.get("vmas_diff_drive"))
-            lines += ["", f"Without the compiled kernels (numpy routes, `UNDULATING_MARL_NO_NUMBA=1`), B=1024: "
-                      f"{o:,.0f} robot-steps/s, {o / v:.2f}x VMAS diff-drive."]
         targets.append(("batched B=1024 >= 2,000,000 robot-steps/s (issues 5, 6)",
                         _verdict(_m(r1024.get("ours")), TARGETS["batched_robot_steps"])))
         targets.append(("batched B=1024 >= 1.5x VMAS diff-drive (issue 6)",
@@ -410,8 +375,6 @@ def report(res: dict[str, Any]) -> str:
         lines += ["", "One ParallelEnv with 300 robots (env-steps/s):", "", "| allocation | env-steps/s |", "|---|---:|"]
         for k, r in g["single_env"].items():
             lines.append(f"| {k} | {_m(r):,.0f} |")
-        for k, r in g.get("single_env_numpy", {}).items():
-            lines.append(f"| {k}, numpy routes (no compiled kernels) | {_m(r):,.0f} |")
         best = max((_m(r) for r in g["single_env"].values()), default=float("nan"))
         targets.append(("300 robots in one env >= 500 env-steps/s (issue 6), best allocation",
                         _verdict(best, TARGETS["single_300_robots"])))
@@ -459,10 +422,10 @@ def _growth_fit(robots: dict[str, Any]) -> list[str]:
 
 
 _IN_THE_WAY = [
-    "- One environment (B = 1, the 5,000 absolute target; the 8x mpe2 one is met): with the `fast` extra "
+    "- One environment (B = 1, the 5,000 absolute target; the 8x mpe2 one is met): "
     "the robot step and pose, the hills terrain, the observations, the reward terms, the reward and the "
     "flags are compiled kernels with numpy's own ufuncs for every sin, cos, exp, arcsin, arctan and tanh "
-    "in between (bit-identical to the numpy routes; before them a step was about 100 numpy calls, 930 us "
+    "in between (bit-identical to the numpy reference in tests/reference; before them a step was about 100 numpy calls, 930 us "
     "on the AMD machine). Measured there on 2026-12-13 after them (timeit medians, 445 us per step): the "
     "physics step with its pose and two hills lookups 82 us, eq. (2) targets + eq. (4) + phases "
     "(`task.update_task`, still numpy: the targets are a float32 matmul, which BLAS may round with fused "
@@ -470,13 +433,14 @@ _IN_THE_WAY = [
     "dict 24 us, the action check 20 us, the rest (goals, collisions, the reward and flag dicts, "
     "dataclass construction) about 190 us. Not done: compiling the transcendental functions too, because "
     "numba's float32 sin/cos/exp/tanh (the C library's) differ from numpy's SIMD ones in the last bit for "
-    "15-40% of inputs, so results would then depend on whether numba is installed.",
+    "15-40% of inputs, so every result of formation_v1 would change (a version bump) for a gain we have not "
+    "measured.",
     "- Batched (B = 1024, the 2 M absolute target; the 1.5x VMAS one is met): numpy runs each operation "
     "on one core, VMAS's torch uses both. The compiled eq. (4) pass and neighbour search removed the "
     "sequential and the (B, n, n) parts; what is left is elementwise work over (B, n) arrays (terrain "
     "with its gradient twice per step, pose, observations, terms).",
     "- 300 robots in one env: eq. (4) over all pairs is O(n^2) sequential comparisons per step by its "
-    "definition (compiled now). With numba the neighbour features, the collision term and Q(k) come from a "
+    "definition (compiled now). The neighbour features, the collision term and Q(k) come from a "
     "cell-grid neighbour search (about O(n k)), and `swap_neighbours=k` restricts eq. (4) to pairs found "
     "the same way, so the whole step is near-linear. What remains is the PettingZoo API's per-agent "
     "plumbing: under cProfile (2026-12-13) building the 300 info dicts of named terms took 0.9 ms of a "

@@ -157,13 +157,13 @@ def test_pass_for_many_robots_matches_the_plain_sequential_pass(spread):
                 ai, aj = a[i], a[j]
                 if dm[b, i, aj] + dm[b, j, ai] < dm[b, i, ai] + dm[b, j, aj]:
                     a[i], a[j] = aj, ai
-    np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start), want)  # n > 24: list route
-    from undulating_marl.core.formation import _swap_pass_pairs
+    np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start), want)
+    from tests.reference.numpy_routes import swap_pass_pairs
 
     pi, pj = np.triu_indices(n, 1)
     keep = pi >= 1
-    got = [_swap_pass_pairs(pos[b], slots[b], start[b], pi[keep], pj[keep]) for b in range(2)]
-    np.testing.assert_array_equal(np.stack(got), want)  # the pair route of the neighbour pass
+    got = [swap_pass_pairs(pos[b], slots[b], start[b], pi[keep], pj[keep]) for b in range(2)]
+    np.testing.assert_array_equal(np.stack(got), want)  # the reference's pair pass of the neighbour pass
 
 
 def _plain_pass(pos, slots, start):
@@ -185,8 +185,7 @@ def _plain_pass(pos, slots, start):
 @pytest.mark.parametrize("n", [3, 4, 10, 24, 25, 40])
 @pytest.mark.parametrize("b", [1, 7, 40, 130])
 def test_every_swap_route_equals_the_plain_pass(n, b):
-    # Small batches take the list route, large ones test all pairs first and then run
-    # the lists, the vectorised pass or the jumping pass on the environments that gain.
+    # Small batches run the serial kernel, large ones the parallel one (over environments).
     rng = np.random.default_rng(100 * n + b)
     slots = rng.uniform(-50, 50, (b, n, 2))
     spread = rng.choice([0.3, 3.0, 40.0], size=(b, 1, 1))  # few, some and many swaps

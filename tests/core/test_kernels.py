@@ -1,13 +1,13 @@
-"""The compiled kernels (numba, extra ``fast``) against the numpy / Python routes."""
+"""The compiled kernels (eq. (4), neighbour search) against the numpy reference
+(``tests/reference/numpy_routes.py``)."""
 
 import numpy as np
 import pytest
 
 import undulating_marl as um
+from tests.reference import numpy_routes
 from undulating_marl.core import _kernels
 from undulating_marl.core.formation import allocate_pairwise_swap
-
-pytestmark = pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed (extra 'fast')")
 
 
 def _case(seed, b, n):
@@ -20,18 +20,14 @@ def _case(seed, b, n):
 
 
 @pytest.mark.parametrize("n,b", [(3, 1), (4, 50), (10, 1), (10, 33), (10, 200), (24, 20), (25, 3), (60, 2)])
-def test_swap_kernel_equals_numpy_routes(monkeypatch, n, b):
+def test_swap_kernel_equals_numpy_reference(n, b):
     pos, slots, start = _case(n * 1000 + b, b, n)
     fast = allocate_pairwise_swap(pos, slots, start)
-    monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
-    slow = allocate_pairwise_swap(pos, slots, start)
-    np.testing.assert_array_equal(fast, slow)
+    np.testing.assert_array_equal(fast, numpy_routes.allocate_pairwise_swap(pos, slots, start))
     assert np.any(fast != start)
     for k in (3, 6):
-        monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
-        slow_k = allocate_pairwise_swap(pos, slots, start, neighbours=k)
-        monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
-        np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start, neighbours=k), slow_k)
+        np.testing.assert_array_equal(allocate_pairwise_swap(pos, slots, start, neighbours=k),
+                                      numpy_routes.allocate_pairwise_swap(pos, slots, start, neighbours=k))
 
 
 def _all_pairs_nearest(pos, k):
@@ -72,7 +68,7 @@ def test_neighbour_search_equals_all_pairs(layout, dtype):
 @pytest.mark.parametrize("kwargs", [{}, {"n_robots": 30, "formation": "grid", "n_neighbours": 5, "start_spread": 80.0},
                                     {"n_robots": 60, "formation": "grid", "n_neighbours": 0, "start_spread": 40.0},
                                     {"task": "mission", "controlled": "followers", "swap_neighbours": 4}])
-def test_rollout_is_identical_with_and_without_kernels(monkeypatch, kwargs):
+def test_rollout_is_identical_to_the_numpy_reference(monkeypatch, kwargs):
     def rollout():
         env = um.parallel_env(max_cycles=120, **kwargs)
         obs, _ = env.reset(seed=5)
@@ -84,14 +80,13 @@ def test_rollout_is_identical_with_and_without_kernels(monkeypatch, kwargs):
         return out
 
     fast = rollout()
-    monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
+    numpy_routes.install(monkeypatch)
     slow = rollout()
     assert len(fast) == len(slow)
     for f, s in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(f, s)
 
 
-@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="needs numba")
 @pytest.mark.parametrize("batch, n", [(128, 10), (70, 60)])
 def test_parallel_kernels_give_the_serial_numbers(batch, n, monkeypatch):
     rng = np.random.default_rng(batch)
@@ -108,7 +103,6 @@ def test_parallel_kernels_give_the_serial_numbers(batch, n, monkeypatch):
     np.testing.assert_array_equal(asg_par, asg_ser)
 
 
-@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="needs numba")
 def test_batched_envs_in_threads_use_the_serial_kernels_and_agree():
     import threading
 
@@ -130,3 +124,14 @@ def test_batched_envs_in_threads_use_the_serial_kernels_and_agree():
     for t in threads:
         t.join(timeout=120)
     assert np.array_equal(out[0], out["main"]) and np.array_equal(out[1], out["main"])
+
+
+def test_without_numba_the_import_says_what_to_install():
+    import subprocess
+    import sys
+
+    code = "import sys; sys.modules['numba'] = None; import undulating_marl"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0
+    assert "ImportError: undulating_marl needs numba" in res.stderr
+    assert "pip install 'numba>=0.59'" in res.stderr

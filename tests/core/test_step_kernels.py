@@ -1,5 +1,6 @@
 """The compiled step, pose, hills terrain, observations and reward terms
-(``undulating_marl.core._step_kernels``) give the numpy routes' numbers bit for bit."""
+(``undulating_marl.core._step_kernels``) give the numbers of the numpy reference
+(``tests/reference/numpy_routes.py``) bit for bit."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.core import _kernels
+from tests.reference import numpy_routes
 from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, step_with_pose
 from undulating_marl.core.terrain import (
     FlatTerrain,
@@ -21,16 +22,14 @@ from undulating_marl.core.terrain import (
     Terrain,
 )
 
-pytestmark = pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed (extra 'fast')")
 
-
-def _both(monkeypatch, fn):
-    """fn() with the kernels, then with the numpy routes."""
-    monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
+def _both(monkeypatch, fn, reference_fn=None):
+    """fn() with the kernels, then (reference_fn or fn)() with every stage swapped for
+    its numpy reference."""
     fast = fn()
-    monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
-    slow = fn()
-    monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
+    with monkeypatch.context() as m:
+        numpy_routes.install(m)
+        slow = (reference_fn or fn)()
     return fast, slow
 
 
@@ -58,6 +57,17 @@ class _Float64Terrain(Terrain):
         return 0.02 * x * y, 0.02 * y, 0.02 * x
 
 
+class _Rounded(Terrain):
+    """``terrain``'s answers rounded to the dtype of the query: what the compiled step
+    does with a terrain that answers in another dtype."""
+
+    def __init__(self, terrain):
+        self.terrain, self.bounds = terrain, terrain.bounds
+
+    def evaluate(self, x, y):
+        return tuple(np.asarray(a).astype(np.asarray(x).dtype) for a in self.terrain.evaluate(x, y))
+
+
 TERRAINS = {
     "hills": GaussianHillsTerrain.random(seed=3, n_hills=14),
     "steep_hills": GaussianHillsTerrain(centers=[[0, 0], [20, 10]], heights=[30, -20], widths=[8, 7]),
@@ -73,8 +83,9 @@ TERRAINS = {
 @pytest.mark.parametrize("terrain", sorted(TERRAINS))
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("substeps", [1, 3])
-def test_step_with_pose_equals_numpy_route(monkeypatch, terrain, dtype, substeps):
+def test_step_with_pose_equals_numpy_reference(monkeypatch, terrain, dtype, substeps):
     ter = TERRAINS[terrain]
+    ref = _Rounded(ter) if terrain == "user_float64" else ter
     rng = np.random.default_rng(hash((terrain, dtype, substeps)) % 2**32)
     b, n = 5, 13
     robot = RobotConfig()
@@ -89,13 +100,15 @@ def test_step_with_pose_equals_numpy_route(monkeypatch, terrain, dtype, substeps
     omega[0, :3] = [0.0, 1e-30, -1e9]
     active = rng.random((b, n)) < 0.85
     for act in (None, active):
-        fast, slow = _both(monkeypatch, lambda act=act: step_with_pose(state, v, omega, ter, robot, sim, active=act))
+        fast, slow = _both(monkeypatch, lambda act=act: step_with_pose(state, v, omega, ter, robot, sim, active=act),
+                           lambda act=act: step_with_pose(state, v, omega, ref, robot, sim, active=act))
         _assert_same(fast[0], slow[0], "state")
         _assert_same(fast[1], slow[1], "pose")
     # scalars and other leading shapes go the same way
     for shape in [(n,), (2, 3, 4)]:
         st = init_state(rng.uniform(-90, 90, shape + (2,)), rng.uniform(-3, 3, shape), ter, sim)
-        fast, slow = _both(monkeypatch, lambda st=st: step_with_pose(st, 0.7, -0.3, ter, robot, sim))
+        fast, slow = _both(monkeypatch, lambda st=st: step_with_pose(st, 0.7, -0.3, ter, robot, sim),
+                           lambda st=st: step_with_pose(st, 0.7, -0.3, ref, robot, sim))
         _assert_same(fast[0], slow[0], f"state {shape}")
         _assert_same(fast[1], slow[1], f"pose {shape}")
 
@@ -112,7 +125,7 @@ def test_compiled_step_refuses_non_finite_commands():
 
 @pytest.mark.parametrize("size", [1, 2, 7, 100, 8192, 20001])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_hills_evaluate_equals_numpy_route(monkeypatch, size, dtype):
+def test_hills_evaluate_equals_numpy_reference(monkeypatch, size, dtype):
     ter = dataclasses.replace(TERRAINS["hills"], base=1.5)
     rng = np.random.default_rng(size)
     x = rng.uniform(-100, 100, size).astype(dtype)
@@ -165,7 +178,7 @@ CONFIGS = [
 
 
 @pytest.mark.parametrize("kwargs", CONFIGS, ids=[str(i) for i in range(len(CONFIGS))])
-def test_env_rollout_equals_numpy_route(monkeypatch, kwargs):
+def test_env_rollout_equals_numpy_reference(monkeypatch, kwargs):
     (fast, ended_fast), (slow, ended_slow) = _both(monkeypatch, lambda: _rollout(kwargs))
     assert ended_fast == ended_slow
     assert len(fast) == len(slow)
@@ -179,7 +192,7 @@ def test_steep_config_exercises_toppling():
     assert ended > 0
 
 
-def test_vector_env_equals_numpy_route(monkeypatch):
+def test_vector_env_equals_numpy_reference(monkeypatch):
     from undulating_marl.envs.vector import FormationVecEnv
 
     def run():
@@ -195,3 +208,22 @@ def test_vector_env_equals_numpy_route(monkeypatch):
     fast, slow = _both(monkeypatch, run)
     for i, (f, s) in enumerate(zip(fast, slow, strict=True)):
         _assert_same(f, s, f"item {i}")
+
+
+def test_a_terrain_answering_in_another_dtype_is_rounded_to_the_state():
+    sim = SimConfig(dtype="float32")
+    state = init_state(np.zeros((2, 3, 2)) + 5.0, np.zeros((2, 3)), TERRAINS["user_float64"], sim)
+    new, p = step_with_pose(state, 0.8, 0.1, TERRAINS["user_float64"], RobotConfig(), sim)
+    assert new.pos.dtype == new.z.dtype == new.grad.dtype == p.theta.dtype == np.float32
+    assert np.isfinite(new.pos).all() and (new.pos[..., 0] > 5.0).all()
+
+
+def test_a_terrain_answering_the_wrong_shape_is_named():
+    class Bad(_Float64Terrain):
+        def evaluate(self, x, y):
+            return np.zeros(3), np.zeros(3), np.zeros(3)
+
+    sim = SimConfig()
+    state = init_state(np.zeros((1, 4, 2)), np.zeros((1, 4)), FlatTerrain(), sim)
+    with pytest.raises(ValueError, match="Bad.evaluate returned height of shape"):
+        step_with_pose(state, 0.5, 0.0, Bad(), RobotConfig(), sim)

@@ -1,55 +1,55 @@
-"""Compiled kernels for the sequential parts of the core, when numba is installed.
+"""Compiled kernels for the sequential parts of the core: the eq. (4) swap pass and the
+k-nearest-neighbour search.
 
-Two parts of a step do not vectorise well in numpy: the eq. (4) swap pass (each swap
-changes the later comparisons, so it is a loop over pairs) and finding every robot's k
-nearest neighbours (the numpy route builds all n^2 distances and sorts many short
-rows). With the optional extra ``fast`` (``pip install "undulating_marl[fast]"``, i.e.
-numba) they run as compiled loops, the neighbour search through a cell grid for more
-than 32 robots (about O(n k) instead of O(n^2)); the collision term and Q(k) then come
-from each robot's nearest neighbour. Without numba the callers in
-:mod:`undulating_marl.core.formation` and :mod:`undulating_marl.core.world` take their numpy /
-Python routes.
+The eq. (4) pass is sequential (each swap changes the later comparisons) and the
+neighbour search would build all n^2 distances and sort many short rows in numpy; here
+both are compiled loops, the neighbour search through a cell grid for more than 32
+robots (about O(n k) instead of O(n^2)). The collision term and Q(k) come from each
+robot's nearest neighbour. The robot step, its pose, the hills terrain, the
+observations and the reward terms are compiled in :mod:`undulating_marl.core._step_kernels`.
 
-The kernels give the same results as those routes, bit for bit: they do the same
-float64 (or float32) operations in the same order, numba compiles without fast-math
-(no reassociation, no fused multiply-add), and ``tests/core/test_kernels.py`` compares the
-two on random cases (ties, duplicates, lines of robots) and whole rollouts. Among
-neighbours at exactly the same distance both list the lower index first.
+**One route.** Since 0.3.0 numba is a required dependency and these kernels are the
+only runtime route; importing the package without numba raises ``ImportError`` saying
+so. Until 0.2.0 every stage also had a numpy route for machines without numba. Why one
+route, and this one, by measurement (Intel Xeon, 2 cores, 2026-12-14, median of 5): the
+numpy routes stepped one env of 10 robots at 1,680 env-steps/s against 5,709 compiled
+(0.29x) and B=1024 at 1.29 M robot-steps/s against 1.98 M (0.65x; 0.95x VMAS against
+2.0x in ``benchmarks/RESULTS.md``), so nobody who cares about speed ran them, while
+every change to the core had to be written twice and kept bit-identical. They live on, unchanged, as the
+readable reference in ``tests/reference/numpy_routes.py``.
 
-The robot step, its pose, the hills terrain, the observations and the reward terms
-have compiled routes of their own in :mod:`undulating_marl.core._step_kernels`, under the
-same switch and the same bit-for-bit rule.
+**Same numbers as the reference, bit for bit:** the kernels do the same float64 (or
+float32) operations in the same order, numba compiles without fast-math (no
+reassociation, no fused multiply-add), and ``tests/core/test_kernels.py`` compares them
+with the reference on random cases (ties, duplicates, lines of robots) and whole
+rollouts. Among neighbours at exactly the same distance both list the lower index first.
 
-Set the environment variable ``UNDULATING_MARL_NO_NUMBA=1`` before import to use the
-numpy routes even where numba is installed (for comparison, or to skip compilation).
 Compiled code is cached on disk next to this file, so only the first import on a
 machine pays the compile time (about 2 s).
 """
 
 from __future__ import annotations
 
-import os
 import threading
 from typing import Any
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "swap_pass", "swap_pass_near", "nearest_from_positions"]
+__all__ = ["swap_pass", "swap_pass_near", "nearest_from_positions"]
 
 
 def _load() -> Any:
-    if os.environ.get("UNDULATING_MARL_NO_NUMBA", "") not in ("", "0"):
-        return None
     try:
         import numba
-    except Exception:  # not installed, or built against another numpy: use numpy
-        return None
+    except Exception as exc:  # not installed, or built against another numpy
+        raise ImportError(
+            "undulating_marl needs numba (a required dependency since 0.3.0): its core step runs as "
+            f"compiled kernels. Install it with `pip install 'numba>=0.59'` ({type(exc).__name__}: {exc})"
+        ) from exc
     return numba
 
 
 _numba = _load()
-HAVE_NUMBA: bool = _numba is not None
-"""True when the compiled kernels are in use."""
 
 #: From this many environments on, the per-environment kernels (neighbour search, eq. (4)
 #: pass) run in parallel over environments (numba ``prange``). Environments are
@@ -63,217 +63,216 @@ PARALLEL_MIN_BATCH = 64
 def _parallel(batch: int) -> bool:
     return batch >= PARALLEL_MIN_BATCH and threading.current_thread() is threading.main_thread()
 
-if _numba is not None:
 
-    def _jit(func: Any) -> Any:
-        """Compile lazily, cached on disk where numba finds a writable place for it."""
-        try:
-            return _numba.njit(cache=True, nogil=True, fastmath=False)(func)
-        except Exception:  # no writable cache location: compile per process instead
-            return _numba.njit(cache=False, nogil=True, fastmath=False)(func)
+def _jit(func: Any) -> Any:
+    """Compile lazily, cached on disk where numba finds a writable place for it."""
+    try:
+        return _numba.njit(cache=True, nogil=True, fastmath=False)(func)
+    except Exception:  # no writable cache location: compile per process instead
+        return _numba.njit(cache=False, nogil=True, fastmath=False)(func)
 
-    def _jit_parallel(func: Any) -> Any:
-        """The same function compiled with ``parallel=True``, for large batches."""
-        try:
-            return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True)(func)
-        except Exception:
-            return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True)(func)
+def _jit_parallel(func: Any) -> Any:
+    """The same function compiled with ``parallel=True``, for large batches."""
+    try:
+        return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True)(func)
+    except Exception:
+        return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True)(func)
 
-    @_jit
-    def _swap_env(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, d: np.ndarray) -> None:  # pragma: no cover
-        """Eq. (4) over all follower pairs of one environment, in place; ``d`` (n, n) scratch."""
-        n = asg.shape[0]
-        for i in range(n):
-            for s in range(n):
-                dx = pos[i, 0] - slots[s, 0]
-                dy = pos[i, 1] - slots[s, 1]
-                d[i, s] = np.sqrt(dx * dx + dy * dy)
-        for i in range(1, n):
-            for j in range(i + 1, n):
-                ai = asg[i]
-                aj = asg[j]
-                if d[i, aj] + d[j, ai] < d[i, ai] + d[j, aj]:
-                    asg[i] = aj
-                    asg[j] = ai
+@_jit
+def _swap_env(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, d: np.ndarray) -> None:  # pragma: no cover
+    """Eq. (4) over all follower pairs of one environment, in place; ``d`` (n, n) scratch."""
+    n = asg.shape[0]
+    for i in range(n):
+        for s in range(n):
+            dx = pos[i, 0] - slots[s, 0]
+            dy = pos[i, 1] - slots[s, 1]
+            d[i, s] = np.sqrt(dx * dx + dy * dy)
+    for i in range(1, n):
+        for j in range(i + 1, n):
+            ai = asg[i]
+            aj = asg[j]
+            if d[i, aj] + d[j, ai] < d[i, ai] + d[j, aj]:
+                asg[i] = aj
+                asg[j] = ai
 
-    @_jit
-    def _swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:  # pragma: no cover
-        bsz, n = asg.shape
-        d = np.empty((n, n), dtype=np.float64)
-        for b in range(bsz):
-            _swap_env(pos[b], slots[b], asg[b], d)
+@_jit
+def _swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:  # pragma: no cover
+    bsz, n = asg.shape
+    d = np.empty((n, n), dtype=np.float64)
+    for b in range(bsz):
+        _swap_env(pos[b], slots[b], asg[b], d)
 
-    @_jit_parallel
-    def _swap_pass_par(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:  # pragma: no cover
-        bsz, n = asg.shape
-        for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial pass
-            _swap_env(pos[b], slots[b], asg[b], np.empty((n, n), dtype=np.float64))
+@_jit_parallel
+def _swap_pass_par(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:  # pragma: no cover
+    bsz, n = asg.shape
+    for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial pass
+        _swap_env(pos[b], slots[b], asg[b], np.empty((n, n), dtype=np.float64))
 
-    @_jit
-    def _swap_pair(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, i: int, j: int) -> None:  # pragma: no cover
-        """Eq. (4) for one pair of one environment, in place (float64, as in formation.py)."""
-        x = asg[i]
-        y = asg[j]
-        xi, yi = pos[i, 0], pos[i, 1]
-        xj, yj = pos[j, 0], pos[j, 1]
-        ux, uy = slots[x, 0], slots[x, 1]
-        vx, vy = slots[y, 0], slots[y, 1]
-        if (np.sqrt((xi - vx) * (xi - vx) + (yi - vy) * (yi - vy))
-                + np.sqrt((xj - ux) * (xj - ux) + (yj - uy) * (yj - uy))
-                < np.sqrt((xi - ux) * (xi - ux) + (yi - uy) * (yi - uy))
-                + np.sqrt((xj - vx) * (xj - vx) + (yj - vy) * (yj - vy))):
-            asg[i] = y
-            asg[j] = x
+@_jit
+def _swap_pair(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, i: int, j: int) -> None:  # pragma: no cover
+    """Eq. (4) for one pair of one environment, in place (float64, as in formation.py)."""
+    x = asg[i]
+    y = asg[j]
+    xi, yi = pos[i, 0], pos[i, 1]
+    xj, yj = pos[j, 0], pos[j, 1]
+    ux, uy = slots[x, 0], slots[x, 1]
+    vx, vy = slots[y, 0], slots[y, 1]
+    if (np.sqrt((xi - vx) * (xi - vx) + (yi - vy) * (yi - vy))
+            + np.sqrt((xj - ux) * (xj - ux) + (yj - uy) * (yj - uy))
+            < np.sqrt((xi - ux) * (xi - ux) + (yi - uy) * (yi - uy))
+            + np.sqrt((xj - vx) * (xj - vx) + (yj - vy) * (yj - vy))):
+        asg[i] = y
+        asg[j] = x
 
-    @_jit
-    def _swap_pass_codes(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, codes: np.ndarray,
-                         n: int) -> None:  # pragma: no cover
-        for b in range(codes.shape[0]):
-            prev = -1
-            for p in range(codes.shape[1]):
-                c = codes[b, p]
-                if c == prev:  # sorted codes i * n + j: each pair once, in order
-                    continue
-                prev = c
-                i = c // n
-                if i >= 1:  # the leader keeps slot 0
-                    _swap_pair(pos[b], slots[b], asg[b], i, c % n)
+@_jit
+def _swap_pass_codes(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, codes: np.ndarray,
+                     n: int) -> None:  # pragma: no cover
+    for b in range(codes.shape[0]):
+        prev = -1
+        for p in range(codes.shape[1]):
+            c = codes[b, p]
+            if c == prev:  # sorted codes i * n + j: each pair once, in order
+                continue
+            prev = c
+            i = c // n
+            if i >= 1:  # the leader keeps slot 0
+                _swap_pair(pos[b], slots[b], asg[b], i, c % n)
 
-    @_jit
-    def _before(v: Any, j: int, w: Any, i: int) -> bool:  # pragma: no cover
-        """(v, j) < (w, i): by distance, then by index (a stable sort's order)."""
-        return v < w or (v == w and j < i)
+@_jit
+def _before(v: Any, j: int, w: Any, i: int) -> bool:  # pragma: no cover
+    """(v, j) < (w, i): by distance, then by index (a stable sort's order)."""
+    return v < w or (v == w and j < i)
 
-    @_jit
-    def _emit(pos: np.ndarray, i: int, k: int, best: np.ndarray, bi: np.ndarray, order: np.ndarray,
-              rx: np.ndarray, ry: np.ndarray, dk: np.ndarray) -> None:  # pragma: no cover
-        """Write robot i's k nearest (indices ``bi``, squared distances ``best``) and their offsets."""
-        xi, yi = pos[i, 0], pos[i, 1]
-        for q in range(k):
-            j = bi[q]
-            order[i, q] = j
-            rx[i, q] = pos[j, 0] - xi
-            ry[i, q] = pos[j, 1] - yi
-            dk[i, q] = best[q]
+@_jit
+def _emit(pos: np.ndarray, i: int, k: int, best: np.ndarray, bi: np.ndarray, order: np.ndarray,
+          rx: np.ndarray, ry: np.ndarray, dk: np.ndarray) -> None:  # pragma: no cover
+    """Write robot i's k nearest (indices ``bi``, squared distances ``best``) and their offsets."""
+    xi, yi = pos[i, 0], pos[i, 1]
+    for q in range(k):
+        j = bi[q]
+        order[i, q] = j
+        rx[i, q] = pos[j, 0] - xi
+        ry[i, q] = pos[j, 1] - yi
+        dk[i, q] = best[q]
 
-    @_jit
-    def _knn_env(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray, dk: np.ndarray,
-                 best: np.ndarray, bi: np.ndarray, cell: np.ndarray, items: np.ndarray) -> None:  # pragma: no cover
-        """One environment's k nearest (``pos`` (n, 2), outputs (n, k)); the last four
-        arrays are scratch: ``best``/``bi`` (k,), ``cell``/``items`` (n,)."""
-        n = pos.shape[0]
-        if n <= 32:  # few robots: all pairs, in index order
-            for i in range(n):
-                xi, yi = pos[i, 0], pos[i, 1]
-                m = 0
-                for j in range(n):
-                    if j == i:
-                        continue
-                    ddx = pos[j, 0] - xi
-                    ddy = pos[j, 1] - yi
-                    v = ddx * ddx + ddy * ddy
-                    if m == k:
-                        if not v < best[k - 1]:
-                            continue
-                        q = k - 1
-                    else:
-                        q = m
-                        m += 1
-                    while q > 0 and v < best[q - 1]:
-                        best[q] = best[q - 1]
-                        bi[q] = bi[q - 1]
-                        q -= 1
-                    best[q] = v
-                    bi[q] = j
-                _emit(pos, i, k, best, bi, order, rx, ry, dk)
-            return
-        x0, x1 = np.float64(pos[0, 0]), np.float64(pos[0, 0])
-        y0, y1 = np.float64(pos[0, 1]), np.float64(pos[0, 1])
-        for i in range(1, n):
-            x0 = min(x0, np.float64(pos[i, 0]))
-            x1 = max(x1, np.float64(pos[i, 0]))
-            y0 = min(y0, np.float64(pos[i, 1]))
-            y1 = max(y1, np.float64(pos[i, 1]))
-        # square cells of side s, about one robot per cell over the bounding box
-        # (a long thin box gets cells of its length / n: still about one robot each)
-        s = max(np.sqrt((x1 - x0) * (y1 - y0) / n), max(x1 - x0, y1 - y0) / n, 1e-9)
-        gx = min(int((x1 - x0) / s) + 1, 4096)
-        gy = min(int((y1 - y0) / s) + 1, 4096)
-        start = np.zeros(gx * gy + 1, dtype=np.int64)
-        for i in range(n):
-            cx = min(int((np.float64(pos[i, 0]) - x0) / s), gx - 1)
-            cy = min(int((np.float64(pos[i, 1]) - y0) / s), gy - 1)
-            cell[i] = cy * gx + cx
-            start[cell[i] + 1] += 1
-        for c in range(gx * gy):
-            start[c + 1] += start[c]
-        fill = start[:-1].copy()
-        for i in range(n):
-            items[fill[cell[i]]] = i
-            fill[cell[i]] += 1
+@_jit
+def _knn_env(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray, dk: np.ndarray,
+             best: np.ndarray, bi: np.ndarray, cell: np.ndarray, items: np.ndarray) -> None:  # pragma: no cover
+    """One environment's k nearest (``pos`` (n, 2), outputs (n, k)); the last four
+    arrays are scratch: ``best``/``bi`` (k,), ``cell``/``items`` (n,)."""
+    n = pos.shape[0]
+    if n <= 32:  # few robots: all pairs, in index order
         for i in range(n):
             xi, yi = pos[i, 0], pos[i, 1]
-            cxi, cyi = cell[i] % gx, cell[i] // gx
             m = 0
-            r = 0
-            while True:
-                for cy in range(max(cyi - r, 0), min(cyi + r, gy - 1) + 1):
-                    # a ring's top and bottom rows whole, its inner rows' two end cells
-                    if cy == cyi - r or cy == cyi + r:
-                        lo, hi, step = max(cxi - r, 0), min(cxi + r, gx - 1), 1
-                    else:
-                        lo, hi, step = cxi - r, cxi + r, 2 * r
-                    for cx in range(lo, hi + 1, step):
-                        if cx < 0 or cx >= gx:
-                            continue
-                        c = cy * gx + cx
-                        for t in range(start[c], start[c + 1]):
-                            j = items[t]
-                            if j == i:
-                                continue
-                            ddx = pos[j, 0] - xi
-                            ddy = pos[j, 1] - yi
-                            v = ddx * ddx + ddy * ddy
-                            if m == k:
-                                if not _before(v, j, best[k - 1], bi[k - 1]):
-                                    continue
-                                q = k - 1
-                            else:
-                                q = m
-                                m += 1
-                            while q > 0 and _before(v, j, best[q - 1], bi[q - 1]):
-                                best[q] = best[q - 1]
-                                bi[q] = bi[q - 1]
-                                q -= 1
-                            best[q] = v
-                            bi[q] = j
-                if r >= max(cxi, gx - 1 - cxi, cyi, gy - 1 - cyi):
-                    break  # every cell scanned
-                # Robots outside rings 0..r are at least r * s away; stop when the k-th
-                # best is clearly nearer (the margin covers rounding of cells and d2).
-                if m == k and np.float64(best[k - 1]) < (r * s) * (r * s) * (1.0 - 1e-4):
-                    break
-                r += 1
+            for j in range(n):
+                if j == i:
+                    continue
+                ddx = pos[j, 0] - xi
+                ddy = pos[j, 1] - yi
+                v = ddx * ddx + ddy * ddy
+                if m == k:
+                    if not v < best[k - 1]:
+                        continue
+                    q = k - 1
+                else:
+                    q = m
+                    m += 1
+                while q > 0 and v < best[q - 1]:
+                    best[q] = best[q - 1]
+                    bi[q] = bi[q - 1]
+                    q -= 1
+                best[q] = v
+                bi[q] = j
             _emit(pos, i, k, best, bi, order, rx, ry, dk)
+        return
+    x0, x1 = np.float64(pos[0, 0]), np.float64(pos[0, 0])
+    y0, y1 = np.float64(pos[0, 1]), np.float64(pos[0, 1])
+    for i in range(1, n):
+        x0 = min(x0, np.float64(pos[i, 0]))
+        x1 = max(x1, np.float64(pos[i, 0]))
+        y0 = min(y0, np.float64(pos[i, 1]))
+        y1 = max(y1, np.float64(pos[i, 1]))
+    # square cells of side s, about one robot per cell over the bounding box
+    # (a long thin box gets cells of its length / n: still about one robot each)
+    s = max(np.sqrt((x1 - x0) * (y1 - y0) / n), max(x1 - x0, y1 - y0) / n, 1e-9)
+    gx = min(int((x1 - x0) / s) + 1, 4096)
+    gy = min(int((y1 - y0) / s) + 1, 4096)
+    start = np.zeros(gx * gy + 1, dtype=np.int64)
+    for i in range(n):
+        cx = min(int((np.float64(pos[i, 0]) - x0) / s), gx - 1)
+        cy = min(int((np.float64(pos[i, 1]) - y0) / s), gy - 1)
+        cell[i] = cy * gx + cx
+        start[cell[i] + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    for i in range(n):
+        items[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    for i in range(n):
+        xi, yi = pos[i, 0], pos[i, 1]
+        cxi, cyi = cell[i] % gx, cell[i] // gx
+        m = 0
+        r = 0
+        while True:
+            for cy in range(max(cyi - r, 0), min(cyi + r, gy - 1) + 1):
+                # a ring's top and bottom rows whole, its inner rows' two end cells
+                if cy == cyi - r or cy == cyi + r:
+                    lo, hi, step = max(cxi - r, 0), min(cxi + r, gx - 1), 1
+                else:
+                    lo, hi, step = cxi - r, cxi + r, 2 * r
+                for cx in range(lo, hi + 1, step):
+                    if cx < 0 or cx >= gx:
+                        continue
+                    c = cy * gx + cx
+                    for t in range(start[c], start[c + 1]):
+                        j = items[t]
+                        if j == i:
+                            continue
+                        ddx = pos[j, 0] - xi
+                        ddy = pos[j, 1] - yi
+                        v = ddx * ddx + ddy * ddy
+                        if m == k:
+                            if not _before(v, j, best[k - 1], bi[k - 1]):
+                                continue
+                            q = k - 1
+                        else:
+                            q = m
+                            m += 1
+                        while q > 0 and _before(v, j, best[q - 1], bi[q - 1]):
+                            best[q] = best[q - 1]
+                            bi[q] = bi[q - 1]
+                            q -= 1
+                        best[q] = v
+                        bi[q] = j
+            if r >= max(cxi, gx - 1 - cxi, cyi, gy - 1 - cyi):
+                break  # every cell scanned
+            # Robots outside rings 0..r are at least r * s away; stop when the k-th
+            # best is clearly nearer (the margin covers rounding of cells and d2).
+            if m == k and np.float64(best[k - 1]) < (r * s) * (r * s) * (1.0 - 1e-4):
+                break
+            r += 1
+        _emit(pos, i, k, best, bi, order, rx, ry, dk)
 
-    @_jit
-    def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
+@_jit
+def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
+              dk: np.ndarray) -> None:  # pragma: no cover
+    bsz, n, _ = pos.shape
+    best = np.empty(k, dtype=pos.dtype)  # the k best so far, ascending, and their indices
+    bi = np.empty(k, dtype=np.int64)
+    cell = np.empty(n, dtype=np.int64)
+    items = np.empty(n, dtype=np.int64)
+    for b in range(bsz):
+        _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], best, bi, cell, items)
+
+@_jit_parallel
+def _knn_grid_par(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
                   dk: np.ndarray) -> None:  # pragma: no cover
-        bsz, n, _ = pos.shape
-        best = np.empty(k, dtype=pos.dtype)  # the k best so far, ascending, and their indices
-        bi = np.empty(k, dtype=np.int64)
-        cell = np.empty(n, dtype=np.int64)
-        items = np.empty(n, dtype=np.int64)
-        for b in range(bsz):
-            _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], best, bi, cell, items)
-
-    @_jit_parallel
-    def _knn_grid_par(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
-                      dk: np.ndarray) -> None:  # pragma: no cover
-        bsz, n, _ = pos.shape
-        for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial search
-            _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], np.empty(k, dtype=pos.dtype),
-                     np.empty(k, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
+    bsz, n, _ = pos.shape
+    for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial search
+        _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], np.empty(k, dtype=pos.dtype),
+                 np.empty(k, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
 
 
 def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -281,7 +280,7 @@ def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndar
     through a cell grid above (about O(n k) per environment instead of O(n^2)). Returns ``order`` (B, n, k) intp,
     nearest first, ties by lower index, and the neighbours' ``x_j - x_i``, ``y_j - y_i``
     and squared distance, each (B, n, k) in the dtype of ``pos``, computed exactly as
-    the all-pairs route computes them. Needs 1 <= k <= n - 1. Compiled route only."""
+    the all-pairs route computes them. Needs 1 <= k <= n - 1."""
     pos = np.ascontiguousarray(pos)
     shape = pos.shape[:2] + (k,)
     order = np.empty(shape, dtype=np.intp)
@@ -292,16 +291,16 @@ def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndar
 
 def swap_pass(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray) -> None:
     """The eq. (4) pass over all follower pairs, in place on ``asg`` (B, n) intp, with
-    distances from ``pos`` and ``slots`` (B, n, 2) float64. Compiled route only."""
+    distances from ``pos`` and ``slots`` (B, n, 2) float64."""
     run = _swap_pass_par if _parallel(asg.shape[0]) else _swap_pass
     run(np.ascontiguousarray(pos, dtype=np.float64), np.ascontiguousarray(slots, dtype=np.float64), asg)
 
 
 def swap_pass_near(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, k: int) -> None:
     """The eq. (4) pass over the pairs (i, j), i < j, where j is among i's k nearest or i
-    among j's (as ``formation._neighbour_pairs``), for all environments at once, in
+    among j's (see ``formation.allocate_pairwise_swap``), for all environments at once, in
     place on ``asg`` (B, n) intp; ``pos``, ``slots`` (B, n, 2) float64. Needs
-    1 <= k <= n - 1. Compiled route only."""
+    1 <= k <= n - 1."""
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     slots = np.ascontiguousarray(slots, dtype=np.float64)
     order = nearest_from_positions(pos, k)[0]

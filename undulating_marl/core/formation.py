@@ -13,7 +13,6 @@ offset 0 is the leader's and must be (0, 0).
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -217,102 +216,28 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
 
     Every swap strictly lowers the total distance, so the result is never worse than
     the input. The leader (robot 0) keeps slot 0. Batched over B. The pass is
-    sequential (a swap changes the later comparisons), so it is O(n^2) per environment:
-    small batches run it on Python lists, large ones vectorise it over B. Distances are
-    compared in float64 on every route, so they agree exactly.
+    sequential (a swap changes the later comparisons), so it is O(n^2) per environment;
+    it runs compiled, over all environments in one call (in parallel over environments
+    for large batches, see :mod:`undulating_marl.core._kernels`). Distances are compared
+    in float64.
 
     ``neighbours`` = k > 0 restricts the pass to pairs of robots among each other's k
-    nearest (by ground distance), in the same order: O(n k) instead of O(n^2), for
-    swarms of hundreds. With k >= n - 1 it is the full pass.
-
-    With numba installed (extra ``fast``) both passes run compiled, over all
-    environments in one call, with the same result (the k-nearest pairs then come from
-    the cell-grid neighbour search).
+    nearest (by ground distance, ties by lower index; from the cell-grid neighbour
+    search), in the same lexicographic order: O(n k) instead of O(n^2), for swarms of
+    hundreds. With k >= n - 1 it is the full pass. The readable reference of both passes
+    is ``tests/reference/numpy_routes.py``.
     """
     asg = np.array(assignment, dtype=np.intp, copy=True)
     n = asg.shape[-1]
     if n < 3:
         return asg
-    pos64 = np.asarray(pos, dtype=np.float64)
-    slots64 = np.asarray(slots, dtype=np.float64)
+    pos64 = np.ascontiguousarray(pos, dtype=np.float64)
+    slots64 = np.ascontiguousarray(slots, dtype=np.float64)
     if 0 < neighbours < n - 1:
-        if _kernels.HAVE_NUMBA:  # every environment in one compiled call
-            _kernels.swap_pass_near(pos64, slots64, asg, neighbours)
-            return asg
-        for b in range(asg.shape[0]):
-            pi, pj = _neighbour_pairs(pos64[b], neighbours)
-            asg[b] = _swap_pass_pairs(pos64[b], slots64[b], asg[b], pi, pj)
-        return asg
-    if _kernels.HAVE_NUMBA:  # the same pass, compiled (see undulating_marl.core._kernels)
+        _kernels.swap_pass_near(pos64, slots64, asg, neighbours)
+    else:
         _kernels.swap_pass(pos64, slots64, asg)
-        return asg
-    dm = distance_matrix(pos64, slots64)
-    if asg.shape[0] * n <= 320 or n > 24:
-        rows = asg.tolist()
-        for b, (d, a) in enumerate(zip(dm.tolist(), rows, strict=True)):
-            changed = False
-            for i in range(1, n):
-                di = d[i]
-                for j in range(i + 1, n):
-                    ai, aj = a[i], a[j]
-                    dj = d[j]
-                    if di[aj] + dj[ai] < di[ai] + dj[aj]:
-                        a[i], a[j] = aj, ai
-                        changed = True
-            if changed:
-                asg[b] = a
-        return asg
-    # Vectorised over B. Work on robot-major columns: col[i] is robot i's assignment
-    # (B,), cur[i] its current distance; d(i, slot) is gathered from the flat matrix.
-    bsz = asg.shape[0]
-    flat = dm.reshape(-1)
-    base = np.arange(bsz) * (n * n)
-    cols = [asg[:, i].copy() for i in range(n)]
-    rowoff = [base + i * n for i in range(n)]
-    cur = [flat[rowoff[i] + cols[i]] for i in range(n)]
-    for i in range(1, n):
-        for j in range(i + 1, n):
-            a, c = cols[i], cols[j]
-            swapped = flat[rowoff[i] + c] + flat[rowoff[j] + a]
-            swap = swapped < cur[i] + cur[j]
-            if swap.any():
-                cols[i], cols[j] = np.where(swap, c, a), np.where(swap, a, c)
-                cur[i] = flat[rowoff[i] + cols[i]]
-                cur[j] = flat[rowoff[j] + cols[j]]
-    return np.stack(cols, axis=1).astype(np.intp, copy=False)
-
-
-def _neighbour_pairs(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Follower pairs (i, j), i < j, in lexicographic order, where j is among i's ``k``
-    nearest robots or i among j's (nearest by ground distance, ties by lower index)."""
-    n = len(pos)
-    gx = pos[:, None, 0] - pos[None, :, 0]
-    gy = pos[:, None, 1] - pos[None, :, 1]
-    gap = gx * gx + gy * gy
-    np.fill_diagonal(gap, np.inf)
-    near = np.argsort(gap, axis=1, kind="stable")[:, :k]
-    i = np.repeat(np.arange(n), k)
-    j = near.ravel()
-    codes = np.unique(np.minimum(i, j) * n + np.maximum(i, j))  # sorted: lexicographic
-    i, j = np.divmod(codes, n)
-    keep = i >= 1  # the leader keeps slot 0
-    return i[keep], j[keep]
-
-
-def _swap_pass_pairs(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, pi: np.ndarray,
-                     pj: np.ndarray) -> np.ndarray:
-    """The eq. (4) pass over the pairs (pi[p], pj[p]) in order, for one environment.
-    Distances are ``sqrt(dx*dx + dy*dy)`` in float64, as in :func:`distance_matrix`."""
-    a = asg.tolist()
-    P, S = pos.tolist(), slots.tolist()
-    sqrt = math.sqrt
-    for i, j in zip(pi.tolist(), pj.tolist(), strict=True):
-        x, y = a[i], a[j]
-        (xi, yi), (xj, yj), (ux, uy), (vx, vy) = P[i], P[j], S[x], S[y]
-        if (sqrt((xi - vx) * (xi - vx) + (yi - vy) * (yi - vy)) + sqrt((xj - ux) * (xj - ux) + (yj - uy) * (yj - uy))
-                < sqrt((xi - ux) * (xi - ux) + (yi - uy) * (yi - uy)) + sqrt((xj - vx) * (xj - vx) + (yj - vy) * (yj - vy))):
-            a[i], a[j] = y, x
-    return np.asarray(a, dtype=np.intp)
+    return asg
 
 
 def allocate_optimal(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:

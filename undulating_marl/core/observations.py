@@ -6,10 +6,10 @@ Each robot observes a float32 vector, egocentric and bounded (``s`` is
 neighbour block has ``3 * n_neighbours`` entries and the height patch
 ``heightmap_patch ** 2``. :func:`layout` resolves the slices for a config,
 :func:`bounds` gives the space's low and high, and :func:`table` the text table below
-(the same table the env's and the world's docstrings point to). The numpy route of
-:meth:`World.observations` writes each part through :func:`index`; the compiled route
-(``_step_kernels.observations``) writes the same parts in the same order and is tested
-bit for bit against it.
+(the same table the env's and the world's docstrings point to). The compiled
+observation (``_step_kernels.observations``) writes each part at the start
+:func:`index` gives it, and is tested bit for bit against the numpy reference in
+``tests/reference/numpy_routes.py``, which writes the parts through :func:`index` too.
 
 The steering goal is the allocated slot for a follower, the current waypoint for the
 leader in the mission task (its own position, i.e. distance 0, when gathering).

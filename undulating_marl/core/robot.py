@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _kernels, _step_kernels
+from undulating_marl.core import _step_kernels
 from undulating_marl.core._validation import (
     check_bool,
     check_choice,
@@ -314,74 +314,27 @@ def step_with_pose(
     """:func:`step`, also returning the :func:`pose` of the new state (computed once,
     since the topple check needs it anyway).
 
-    With numba installed this runs as compiled kernels (:mod:`undulating_marl.core._step_kernels`)
-    with the same result, bit for bit; the numpy code below is the reference."""
-    if _kernels.HAVE_NUMBA:
-        fast = _step_kernels.step_with_pose(state, v, omega, terrain, robot, sim, active)
-        if fast is not None:
-            return fast  # type: ignore[no-any-return]
-    dt = state.psi.dtype
+    The step runs as compiled kernels (:mod:`undulating_marl.core._step_kernels`), split
+    only at the terrain lookups so that any :class:`Terrain` plugs in; the numpy
+    reference it reproduces bit for bit is ``tests/reference/numpy_routes.py``."""
     shape = state.psi.shape
-    v = np.asarray(v, dtype=dt)
-    omega = np.asarray(omega, dtype=dt)
-    if v.shape != shape:
-        v = np.broadcast_to(v, shape)
-    if omega.shape != shape:
-        omega = np.broadcast_to(omega, shape)
-    v, omega = limit_commands(v, omega, robot)
-    moving = None if active is None else np.asarray(active, dtype=bool)
-    if sim.freeze_toppled:
-        moving = ~state.toppled if moving is None else moving & ~state.toppled
-    if moving is not None:
-        v = v * moving
-        omega = omega * moving
+    two = shape if len(shape) == 2 else ((1, state.psi.size) if len(shape) < 2 else (-1, shape[-1]))
+    dt = state.psi.dtype
 
-    h = dt.type(sim.dt / sim.substeps)
-    dpsi = omega * h
-    # The turn is the same in every sub-step, so are the chord factor and the offset of
-    # the mean heading. Driving backwards (v < 0) moves along heading + pi, turning the
-    # same way: a signed chord.
-    chord = (v * h) * _chord_factor(dpsi)
-    half_turn = 0.5 * dpsi
-    b = terrain.bounds
-    x, y = state.pos[..., 0], state.pos[..., 1]
-    gx, gy = state.grad[..., 0], state.grad[..., 1]
-    psi = state.psi
-    oob = None
-    z = state.z
-    c, sn = np.cos(psi), np.sin(psi)
-    for _ in range(sim.substeps):
-        psi_end = psi + dpsi
-        mid = psi + half_turn
-        cm, sm = np.cos(mid) * chord, np.sin(mid) * chord
-        sf = gx * c + gy * sn
-        c0 = 1.0 / np.sqrt(1.0 + sf * sf)
-        xp, yp = b.clip(x + cm * c0, y + sm * c0)
-        _, gxp, gyp = terrain.evaluate(xp, yp)
-        c, sn = np.cos(psi_end), np.sin(psi_end)
-        sf = gxp * c + gyp * sn
-        k = 0.5 * (c0 + 1.0 / np.sqrt(1.0 + sf * sf))
-        xn, yn = x + cm * k, y + sm * k
-        x, y = b.clip(xn, yn)
-        out = (x != xn) | (y != yn)
-        oob = out if oob is None else oob | out
-        z, gx, gy = terrain.evaluate(x, y)
-        psi = psi_end
-    psi = np.mod(psi + dt.type(np.pi), dt.type(2 * np.pi)) - dt.type(np.pi)
-    psi = psi.astype(dt, copy=False)
-    p = _pose(psi, gx, gy, state.toppled, robot, c, sn)
-    new = RobotState(
-        pos=_stack2(x, y),
-        psi=psi,
-        z=z,
-        grad=_stack2(gx, gy),
-        v=v,  # fresh arrays: limit_commands never returns its input
-        omega=omega,
-        distance=state.distance + np.abs(v) * dt.type(sim.dt),
-        toppled=p.toppled,
-        out_of_bounds=oob,
-    )
-    return new, p
+    def flat(a: Any, dtype: Any = None) -> np.ndarray:
+        a = np.asarray(a, dtype=dtype)
+        return a if a.shape == shape and len(shape) == 2 else np.broadcast_to(a, shape).reshape(two)
+
+    act = None if active is None else flat(active, bool)
+    out = _step_kernels.step_arrays(
+        state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
+        state.distance.reshape(two), state.toppled.reshape(two), flat(v, dt), flat(omega, dtype=dt), terrain,
+        robot, sim, act)
+    pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin = (
+        a.reshape(shape + a.shape[2:]) for a in out)
+    new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
+                     out_of_bounds=oob)
+    return new, Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=top)
 
 
 def predict(

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _kernels, _step_kernels
+from undulating_marl.core import _step_kernels
 from undulating_marl.core._validation import (
     MAX_ABS,
     MAX_HEIGHT,
@@ -326,42 +326,10 @@ class GaussianHillsTerrain(Terrain):
         cx, cy, amp, neg_inv, k_mul, base2 = cache[dt]
         shape = x.shape
         x, y = x.reshape(-1), y.reshape(-1)
-        if _kernels.HAVE_NUMBA:  # the same operations, compiled (see _step_kernels)
-            h, hx, hy = _step_kernels.hills_evaluate(np.ascontiguousarray(x), np.ascontiguousarray(y),
-                                                     cx, cy, amp, neg_inv, k_mul, base2)
-            return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
-        # g_i = a_i exp(-r_i^2 / (2 s_i^2)); d g_i / dx = -2 g_i dx_i inv_i = g_i k_i dx_i.
-        # Two routes with the same operations in the same order (so bit-identical
-        # results whatever the batch size): one array op over all hills for few points,
-        # a loop over hills with in-place updates for many (no big temporaries) and for
-        # one point (numpy would sum a (K, 1) array pairwise, not in hill order).
-        if 1 < x.size < 2048:
-            dx = x[None, :] - cx[:, None]
-            dy = y[None, :] - cy[:, None]
-            g = np.exp((dx * dx + dy * dy) * neg_inv[:, None]) * amp[:, None]
-            k = g * k_mul[:, None]
-            h, hx, hy = g.sum(axis=0), (k * dx).sum(axis=0), (k * dy).sum(axis=0)
-        else:
-            dx, dy, g, tmp = (np.empty_like(x) for _ in range(4))
-            h = hx = hy = None
-            for i in range(len(cx)):
-                np.subtract(x, cx[i], out=dx)
-                np.subtract(y, cy[i], out=dy)
-                np.multiply(dx, dx, out=g)
-                np.multiply(dy, dy, out=tmp)
-                g += tmp
-                g *= neg_inv[i]
-                np.exp(g, out=g)
-                g *= amp[i]
-                h = g.copy() if h is None else np.add(h, g, out=h)
-                g *= k_mul[i]
-                np.multiply(g, dx, out=tmp)
-                hx = tmp.copy() if hx is None else np.add(hx, tmp, out=hx)
-                np.multiply(g, dy, out=tmp)
-                hy = tmp.copy() if hy is None else np.add(hy, tmp, out=hy)
-            if h is None:
-                h, hx, hy = np.zeros_like(x), np.zeros_like(x), np.zeros_like(x)
-        h = (h + dt.type(self.base)).astype(dt, copy=False)
+        # g_i = a_i exp(-r_i^2 / (2 s_i^2)); d g_i / dx = g_i k_i dx_i, summed in hill order
+        # (compiled, see _step_kernels.hills_evaluate; reference in tests/reference).
+        h, hx, hy = _step_kernels.hills_evaluate(np.ascontiguousarray(x), np.ascontiguousarray(y),
+                                                 cx, cy, amp, neg_inv, k_mul, base2)
         return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
 
 

@@ -382,28 +382,12 @@ class World:
             self._goals = steering_goals(self.robots, self.task, self.task_cfg)[0]
         return self._goals
 
-    def _pairwise_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(dx, dy, d2), each (B, n, n): x_j - x_i, y_j - y_i and the squared distance
-        (diagonal inf) of the current state, computed once per step when needed: without
-        numba by the collision term, Q and the neighbour features (with numba they use
-        :meth:`_nearest_parts`)."""
-        if self._pair is None:
-            assert self.robots is not None
-            pos = self.robots.pos
-            dx = pos[:, None, :, 0] - pos[:, :, None, 0]
-            dy = pos[:, None, :, 1] - pos[:, :, None, 1]
-            d2 = dx * dx + dy * dy
-            idx = np.arange(self.n)
-            d2[:, idx, idx] = np.inf
-            self._pair = (dx, dy, d2)
-        return self._pair
-
     def _nearest_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(order, rx, ry, d2), each (B, n, K) with K = max(n_neighbours, 1) capped at
         n - 1: every robot's K nearest others (nearest first, ties by lower index), their
         offsets x_j - x_i, y_j - y_i and squared distances, the same numbers as
-        :meth:`_pairwise_parts` holds, from the compiled neighbour search (all pairs for
-        few robots, a cell grid for many). Cached per step. Compiled route only."""
+        an all-pairs search would give, from the compiled neighbour search (all pairs for
+        few robots, a cell grid for many). Cached per step."""
         if self._near is None:
             assert self.robots is not None
             k = min(max(self.config.n_neighbours, 1), self.n - 1)
@@ -413,15 +397,11 @@ class World:
     def _collisions(self) -> np.ndarray:
         """(B, n) bool: a robot within two body radii of another."""
         thr = (2.0 * self.robot_cfg.body_radius) ** 2
-        if _kernels.HAVE_NUMBA:  # nearest other within the radius <=> any other
-            return self._nearest_parts()[3][..., 0] < thr
-        return (self._pairwise_parts()[2] < thr).any(-1)
+        return self._nearest_parts()[3][..., 0] < thr  # nearest other within the radius <=> any other
 
     def _min_d2(self) -> np.ndarray:
         """(B,) smallest squared distance between two robots of each environment."""
-        if _kernels.HAVE_NUMBA:
-            return self._nearest_parts()[3][..., 0].min(axis=-1)
-        return self._pairwise_parts()[2].min(axis=(-2, -1))
+        return self._nearest_parts()[3][..., 0].min(axis=-1)
 
     def step(self, v: np.ndarray, omega: np.ndarray, effort: np.ndarray) -> dict[str, np.ndarray]:
         """Advance every environment one control step under commands (B, n).
@@ -451,19 +431,22 @@ class World:
         # computed in the state's dtype and rounded once to float32 on the way in.
         block = np.empty((len(REWARD_TERMS), self.batch, self.n), dtype=np.float32)
         k = len(COMPILED_TERMS)
-        alive = self.alive.astype(np.float32) if not self.alive.all() else np.float32(1.0)
-        if _kernels.HAVE_NUMBA:  # the compiled terms in one kernel (the same numbers)
-            _step_kernels.reward_terms(
-                goals_before, robots.pos, new.pos, new_task.distances, p, robots.toppled, inputs.topple_ends,
-                new_task.phase, task.phase, DONE, inputs.collision, effort, self.alive, out=block[:k])
-        else:
-            compute_terms(inputs, alive, block[:k], COMPILED_TERMS)
-        if len(REWARD_TERMS) > k:
+        self._compiled_terms(inputs, block[:k])
+        if len(REWARD_TERMS) > k:  # terms added to the registry: their Python functions
+            alive = self.alive.astype(np.float32) if not self.alive.all() else np.float32(1.0)
             compute_terms(inputs, alive, block[k:], REWARD_TERMS[k:])
         terms = dict(zip(REWARD_TERMS, block, strict=True))
         self._terms_block = block
         self.last_terms = terms
         return terms
+
+    def _compiled_terms(self, inputs: TermInputs, out: np.ndarray) -> None:
+        """The built-in terms (``rewards.COMPILED_TERMS``) in one kernel, into ``out``
+        (terms, B, n): the numbers of their functions in :mod:`undulating_marl.core.rewards`."""
+        _step_kernels.reward_terms(
+            inputs.goals_before, inputs.pos_before, inputs.pos_after, inputs.slot_distance, self.pose,
+            inputs.toppled_before, inputs.topple_ends, inputs.phase_after, inputs.phase_before, DONE,
+            inputs.collision, inputs.effort, self.alive, out=out)
 
     def rewards(self, terms: Mapping[str, np.ndarray]) -> np.ndarray:
         """(B, n) weighted sum of any ``terms`` (name -> (B, n)) with the config's weights."""
@@ -471,100 +454,23 @@ class World:
 
     def _block_rewards(self, block: np.ndarray) -> np.ndarray:
         """(B, n) weighted sum of a term block (terms in ``REWARD_TERMS`` order), the
-        same numbers as :meth:`rewards` of its rows, compiled where numba is."""
-        if _kernels.HAVE_NUMBA:
-            return _step_kernels.combine(block, self._weights32)
-        return combine(dict(zip(REWARD_TERMS, block, strict=True)), self.weights)
+        same numbers as :meth:`rewards` of its rows, compiled."""
+        return _step_kernels.combine(block, self._weights32)
 
     def done_flags(self) -> tuple[np.ndarray, np.ndarray]:
         """(terminated, truncated), each (B, n) bool, for robots alive before this step."""
         assert self.robots is not None and self.task is not None
-        if _kernels.HAVE_NUMBA:
-            return _step_kernels.done_flags(
-                self.task.phase, DONE, self.robots.toppled, self.robots.out_of_bounds,
-                self.config.topple == "terminate", self.sim.boundary == "terminate", self.steps,
-                self.config.max_cycles)
-        term = np.broadcast_to((self.task.phase == DONE)[:, None], (self.batch, self.n))
-        if self.config.topple == "terminate":
-            term = term | self.robots.toppled
-        if self.sim.boundary == "terminate":
-            term = term | self.robots.out_of_bounds
-        term = np.array(term, copy=True)
-        trunc = (self.steps >= self.config.max_cycles)[:, None] & ~term
-        return term, trunc
+        return _step_kernels.done_flags(
+            self.task.phase, DONE, self.robots.toppled, self.robots.out_of_bounds,
+            self.config.topple == "terminate", self.sim.boundary == "terminate", self.steps,
+            self.config.max_cycles)
 
     # ------------------------------------------------------------------ observations
     def observations(self) -> np.ndarray:
         """(B, n, obs_size) float32, laid out as in the module docstring. A new array
         on every call."""
         assert self.robots is not None and self.task is not None
-        if _kernels.HAVE_NUMBA:  # the same numbers from compiled kernels (_step_kernels)
-            return _step_kernels.observations(self)
-        r, cfg, rc, p = self.robots, self.config, self.robot_cfg, self.pose
-        inv_s = 1.0 / cfg.obs_scale
-        out = np.empty((self.batch, self.n, cfg.obs_size), dtype=np.float32)
-        c, sn = np.cos(r.psi), np.sin(r.psi)
-        goals = self.goals()
-        dx = goals[..., 0] - r.pos[..., 0]
-        dy = goals[..., 1] - r.pos[..., 1]
-        fwd = dx * c + dy * sn
-        left = dy * c - dx * sn
-        dist = np.sqrt(fwd * fwd + left * left)
-        far = dist > 1e-6
-        safe = np.where(far, dist, 1.0)
-        out[..., _I["speed"]] = r.v * (1.0 / rc.v_max)
-        out[..., _I["yaw_rate"]] = r.omega * (1.0 / rc.omega_max)
-        out[..., _I["goal_direction"]] = np.where(far, fwd / safe, 1.0)
-        out[..., _I["goal_direction"] + 1] = np.where(far, left / safe, 0.0)  # sin of the angle, + to the left
-        out[..., _I["goal_distance"]] = np.tanh(dist * inv_s)
-        out[..., _I["pitch"]] = p.pitch
-        out[..., _I["roll"]] = p.roll
-        out[..., _I["theta"]] = p.theta
-        out[..., _I["margin"]] = p.margin
-        gx, gy = r.grad[..., 0], r.grad[..., 1]
-        out[..., _I["slope"]] = np.arctan(gx * c + gy * sn)
-        out[..., _I["slope"] + 1] = np.arctan(gx * sn - gy * c)
-        lx = r.pos[:, :1, 0] - r.pos[..., 0]
-        ly = r.pos[:, :1, 1] - r.pos[..., 1]
-        out[..., _I["leader_position"]] = np.tanh((lx * c + ly * sn) * inv_s)
-        out[..., _I["leader_position"] + 1] = np.tanh((lx * sn - ly * c) * inv_s)
-        dpsi = r.psi[:, :1] - r.psi
-        out[..., _I["leader_heading"]] = np.cos(dpsi)
-        out[..., _I["leader_heading"] + 1] = np.sin(dpsi)
-        out[..., _I["phase"]:_I["phase"] + 3] = _PHASE_ONE_HOT[self.task.phase][:, None, :]
-        k = cfg.n_neighbours
-        if k:
-            self._neighbours(out[..., obs_layout.FIXED:obs_layout.FIXED + 3 * k], c, sn, k)
-        if cfg.heightmap_patch:
-            out[..., obs_layout.FIXED + 3 * k:] = self._patch(c, sn)
-        return out
-
-    def _neighbours(self, out: np.ndarray, c: np.ndarray, sn: np.ndarray, k: int) -> None:
-        """Write the k nearest neighbours' features into ``out`` (B, n, 3k)."""
-        r = self.robots
-        assert r is not None
-        kk = min(k, self.n - 1)
-        if _kernels.HAVE_NUMBA:  # compiled search, ties by lower index
-            _, rx, ry, _ = self._nearest_parts()
-            rx, ry = rx[..., :kk], ry[..., :kk]
-        else:
-            dx, dy, pair = self._pairwise_parts()
-            if 4 * kk < self.n:  # select the kk nearest in O(n) per robot, then order them
-                part = np.argpartition(pair, kk - 1, axis=-1)[..., :kk]
-                near = np.take_along_axis(pair, part, axis=-1)
-                order = np.take_along_axis(part, np.argsort(near, axis=-1, kind="stable"), axis=-1)
-            else:
-                order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
-            # gather from the flat (B * n, n) rows: quicker than take_along_axis
-            flat = order.reshape(-1, kk) + (np.arange(self.batch * self.n) * self.n)[:, None]
-            rx = dx.reshape(-1)[flat].reshape(order.shape)
-            ry = dy.reshape(-1)[flat].reshape(order.shape)
-        c, sn = c[..., None], sn[..., None]
-        inv_s = 1.0 / self.config.obs_scale
-        out[..., 0:3 * kk:3] = np.tanh((rx * c + ry * sn) * inv_s)
-        out[..., 1:3 * kk:3] = np.tanh((rx * sn - ry * c) * inv_s)
-        out[..., 2:3 * kk:3] = 1.0
-        out[..., 3 * kk:] = 0.0
+        return _step_kernels.observations(self)
 
     def _patch(self, c: np.ndarray, sn: np.ndarray) -> np.ndarray:
         r = self.robots
@@ -613,8 +519,6 @@ class World:
 
 
 _PHASE_ONE_HOT = np.eye(3, dtype=np.float32)
-#: Start index of each fixed-width part of the observation (observations.FIELDS).
-_I = {f.name: obs_layout.index(f.name) for f in obs_layout.FIELDS if isinstance(f.width, int)}
 
 
 def _scatter(old: Any, new: Any, idx: np.ndarray) -> Any:

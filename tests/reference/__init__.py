@@ -1,0 +1,1 @@
+"""Readable numpy references for the compiled core (see :mod:`tests.reference.numpy_routes`)."""

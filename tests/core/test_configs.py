@@ -27,3 +27,52 @@ def _undocumented(cls: type) -> list[str]:
                          ids=lambda c: c.__name__)
 def test_every_field_has_its_docstring(cls):
     assert _undocumented(cls) == []
+
+
+def test_env_config_nests_the_sim_task_and_robot_configs_instead_of_copying_their_fields():
+    import dataclasses
+
+    own = {f.name for f in dataclasses.fields(EnvConfig)}
+    for cls in (SimConfig, TaskConfig, RobotConfig):
+        copied = own & {f.name for f in dataclasses.fields(cls)} - {"kind"}
+        assert copied == set(), f"EnvConfig re-declares {cls.__name__} fields {copied}"
+    cfg = EnvConfig()
+    assert isinstance(cfg.sim, SimConfig) and isinstance(cfg.task, TaskConfig) and isinstance(cfg.robot, RobotConfig)
+
+
+def test_shorthands_set_the_nested_fields_and_equal_the_nested_form():
+    from undulating_marl.core.world import SHORTHANDS
+
+    flat = EnvConfig.from_settings({"dt": 0.6, "substeps": 2, "task": "mission", "swap_neighbours": 3,
+                                    "waypoints": [[10.0, 0.0], [0.0, 10.0]], "topple": "penalty"})
+    nested = EnvConfig(sim={"dt": 0.6, "substeps": 2},
+                       task=TaskConfig(kind="mission", swap_neighbours=3, waypoints=[[10.0, 0.0], [0.0, 10.0]]),
+                       topple="penalty")
+    assert flat.sim == nested.sim == SimConfig(dt=0.6, substeps=2, freeze_toppled=False)
+    assert flat.task.kind == nested.task.kind == "mission" and flat.task.swap_neighbours == 3
+    assert (flat.task.waypoints == nested.task.waypoints).all()
+    # every shorthand names a real field of its nested config
+    for key, owner in SHORTHANDS.items():
+        assert key in {f.name for f in __import__("dataclasses").fields({"sim": SimConfig, "task": TaskConfig}[owner])}
+    # a shorthand on top of a nested config object replaces that field
+    assert EnvConfig.from_settings({"sim": SimConfig(dt=2.0), "substeps": 3}).sim == SimConfig(dt=2.0, substeps=3)
+
+
+def test_bad_nested_settings_are_named():
+    with pytest.raises(ValueError, match=r"\['dt'\] given both as shorthand and in sim"):
+        EnvConfig.from_settings({"dt": 0.6, "sim": {"dt": 1.0}})
+    with pytest.raises(ValueError, match="unknown EnvConfig setting.*'dtt'.*accepted.*'dt'"):
+        EnvConfig.from_settings({"dtt": 0.6})
+    with pytest.raises(ValueError, match="unknown SimConfig setting"):
+        EnvConfig(sim={"step": 1.0})
+    with pytest.raises(ValueError, match="TaskConfig.kind"):
+        EnvConfig(task="patrol")
+    with pytest.raises(ValueError, match="EnvConfig.task must be a TaskConfig"):
+        EnvConfig(task=3)
+    with pytest.raises(ValueError, match="SimConfig.dt"):
+        EnvConfig.from_settings({"dt": -1.0})
+
+
+def test_sim_freeze_toppled_follows_topple():
+    assert EnvConfig(topple="terminate", sim=SimConfig(freeze_toppled=False)).sim.freeze_toppled is True
+    assert EnvConfig(topple="penalty").sim.freeze_toppled is False

@@ -185,7 +185,7 @@ def test_scripted_policy_drives_the_env_to_the_formation_on_flat_ground():
             assert all(term.values()) and not any(trunc.values())
             break
     assert done_at is not None and done_at < 300
-    assert info["robot_1"]["P"] / 9 <= env.config.formation_tolerance
+    assert info["robot_1"]["P"] / 9 <= env.config.task.formation_tolerance
 
 
 # ---------------------------------------------------------------- v1: defaults, starts, frames, limits
@@ -195,7 +195,7 @@ def test_bare_entry_points_give_the_default_scenario():
     from undulating_marl.core.world import EnvConfig
     from undulating_marl.envs.scenarios import scenario_settings
 
-    want = EnvConfig(**scenario_settings("gathering"))
+    want = EnvConfig.from_settings(scenario_settings("gathering"))
     env = um.parallel_env()
     assert env.possible_agents == [f"robot_{i}" for i in range(1, 10)]
     assert env.config.max_cycles == 300 == want.max_cycles and env.config.controlled == want.controlled

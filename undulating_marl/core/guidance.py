@@ -63,7 +63,7 @@ def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) ->
     has = np.ones(task.distances.shape, dtype=bool)
     following = task.phase == PATH_FOLLOWING
     if task_cfg.kind == "mission" and following.any():
-        wp = task_cfg.waypoints[task.waypoint].astype(goals.dtype)
+        wp = task_cfg.route[task.waypoint].astype(goals.dtype)
         goals[following, 0] = wp[following]
     has[:, 0] = following
     return goals, has

@@ -80,7 +80,8 @@ class TaskConfig:
     waypoint_radius: float = 3.0
     """Distance (m) at which the leader has reached a waypoint."""
     waypoints: Any = None
-    """(W, 2) waypoints for the mission; default: 8 on a 40 m circle around (0, 0)."""
+    """(W, 2) waypoints for the mission, in metres; None (kept as None): 8 on a 40 m circle
+    around (0, 0), the centre of the map in the simulation's frame (see :attr:`route`)."""
     swap_neighbours: int = 0
     """Eq. (4) over every follower pair (0, the paper), or only over pairs among each
     other's k nearest robots (k > 0): O(n k) per step, for hundreds of robots."""
@@ -92,11 +93,20 @@ class TaskConfig:
         set_field(self, "formation_tolerance",
                   check_positive("TaskConfig", "formation_tolerance", self.formation_tolerance))
         set_field(self, "waypoint_radius", check_positive("TaskConfig", "waypoint_radius", self.waypoint_radius))
-        wp = circle_waypoints() if self.waypoints is None else self.waypoints
-        wp = check_array("TaskConfig", "waypoints", wp, ndim=2)
-        if wp.shape[1] != 2 or wp.shape[0] < 1:
-            raise ValueError(f"TaskConfig.waypoints must be (W, 2) with W >= 1, got {wp.shape}")
-        set_field(self, "waypoints", wp)
+        if self.waypoints is not None:
+            wp = check_array("TaskConfig", "waypoints", self.waypoints, ndim=2)
+            if wp.shape[1] != 2 or wp.shape[0] < 1:
+                raise ValueError(f"TaskConfig.waypoints must be (W, 2) with W >= 1, got {wp.shape}")
+            set_field(self, "waypoints", wp)
+
+    @property
+    def route(self) -> np.ndarray:
+        """(W, 2) float64: :attr:`waypoints`, or the default circle where they are None."""
+        return _DEFAULT_ROUTE if self.waypoints is None else self.waypoints  # type: ignore[no-any-return]
+
+
+_DEFAULT_ROUTE = circle_waypoints()
+_DEFAULT_ROUTE.setflags(write=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,13 +183,13 @@ def update_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Fo
     else:
         phase = np.where(gathering & small, PATH_FOLLOWING, phase)
         following = task.phase == PATH_FOLLOWING
-        wp = cfg.waypoints[np.minimum(waypoint, len(cfg.waypoints) - 1)]
+        wp = cfg.route[np.minimum(waypoint, len(cfg.route) - 1)]
         near = np.linalg.norm(pos[:, 0] - wp.astype(pos.dtype), axis=-1) <= cfg.waypoint_radius
         advance = following & near & small
         waypoint = waypoint + advance
         passed = passed + advance
-        phase = np.where(following & (waypoint >= len(cfg.waypoints)), DONE, phase)
-        waypoint = np.minimum(waypoint, len(cfg.waypoints) - 1)
+        phase = np.where(following & (waypoint >= len(cfg.route)), DONE, phase)
+        waypoint = np.minimum(waypoint, len(cfg.route) - 1)
     return TaskState(
         assignment=asg,
         targets=targets,

@@ -109,37 +109,28 @@ class EnvConfig:
     ``"hills"`` (``terrain_params`` are ``GaussianHillsTerrain.random``'s: ``n_hills``,
     ``bounds``, ``height_range``, ``width_range``) or ``"procedural"`` (its ``seed`` is
     drawn; the other parameters stay). Any other terrain is refused at construction."""
-    task: str = "gathering"
-    """``"gathering"`` (reach the formation around a waiting leader) or ``"mission"``
-    (gather, then follow the waypoints; Figure 2)."""
-    waypoints: Any = None
-    """(W, 2) mission waypoints in map coordinates; None: 8 on a 40 m circle around the
-    map's centre."""
-    allocation: str = "swap"
-    """Target allocation each step: ``"swap"`` (eq. (4)), ``"fixed"`` or ``"optimal"``."""
-    swap_neighbours: int = 0
-    """Eq. (4) over all follower pairs (0) or over k-nearest pairs (see TaskConfig)."""
-    formation_tolerance: float = 1.0
-    """Mean follower distance to its slot (m) at which the formation counts as reached."""
-    waypoint_radius: float = 3.0
-    """Distance (m) at which the leader has reached a waypoint."""
+    task: Any = None
+    """The task: a :class:`~undulating_marl.core.task.TaskConfig`, a mapping of its fields,
+    or its ``kind`` alone: ``"gathering"`` (None; reach the formation around a waiting
+    leader) or ``"mission"`` (gather, then follow the waypoints; Figure 2). Its waypoints
+    are in map coordinates; None: 8 on a 40 m circle around the map's centre. The
+    keyword shorthands ``allocation``, ``swap_neighbours``, ``formation_tolerance``,
+    ``waypoint_radius`` and ``waypoints`` set its fields (see :meth:`from_settings`)."""
+    sim: Any = None
+    """How motion is integrated: a :class:`~undulating_marl.core.robot.SimConfig` or a
+    mapping of its fields (``dt`` 1.2 s, the paper's sampling interval; ``substeps``;
+    ``boundary``; ``dtype``). Its ``freeze_toppled`` always follows :attr:`topple`. The
+    keyword shorthands ``dt``, ``substeps``, ``boundary`` and ``dtype`` set its fields."""
     controlled: str = "followers"
     """``"followers"`` (the default scenario: the leader runs the paper's leader law) or
     ``"all"`` robots, the leader included, are agents."""
     action_type: str = "continuous"
     """``"continuous"`` (Box(-1, 1, (2,))) or ``"discrete"`` (Discrete(9))."""
-    dt: float = 1.2
-    """Control step (s); the paper's sampling interval is 1.2 s (at most an hour)."""
-    substeps: int = 1
-    """Arc sub-steps per control step (see ``SimConfig.substeps``; 1 to 1,000)."""
     max_cycles: int = 300
     """Steps before truncation (the default scenario's 300 steps are 6 minutes at dt 1.2 s)."""
     topple: str = "terminate"
     """A toppled robot ends its agent's episode (``"terminate"``) or is only penalised
     and keeps driving (``"penalty"``)."""
-    boundary: str = "clip"
-    """At the terrain's border: ``"clip"`` holds the robot there, ``"terminate"`` also ends
-    its episode."""
     start_spread: float = 60.0
     """Side (m) of the square, centred on the field, where robots start."""
     start_margin: float = 0.3
@@ -164,15 +155,12 @@ class EnvConfig:
     """What the two action entries mean: a name of :data:`undulating_marl.core.robots.ROBOT_MODELS`
     (``"diff_drive"``: speed and yaw rate; ``"ackermann"``: speed and steering) or a
     :class:`~undulating_marl.core.robots.RobotModel`."""
-    dtype: str = "float32"
-    """Floating dtype of the state: ``"float32"`` (fast) or ``"float64"``."""
 
     def __post_init__(self) -> None:
         check_int("EnvConfig", "n_robots", self.n_robots, minimum=2, maximum=MAX_ROBOTS)
         set_field(self, "formation_spacing",
                   check_positive("EnvConfig", "formation_spacing", self.formation_spacing))
         check_bool("EnvConfig", "terrain_randomize", self.terrain_randomize)
-        check_choice("EnvConfig", "task", self.task, ("gathering", "mission"))
         check_choice("EnvConfig", "controlled", self.controlled, ("all", "followers"))
         check_choice("EnvConfig", "action_type", self.action_type, ("continuous", "discrete"))
         check_int("EnvConfig", "max_cycles", self.max_cycles, minimum=1, maximum=2**62)  # an int64 step count
@@ -186,22 +174,14 @@ class EnvConfig:
         set_field(self, "patch_spacing", check_positive("EnvConfig", "patch_spacing", self.patch_spacing))
         set_field(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
         set_field(self, "robot_model", make_robot_model(self.robot_model))
-        if self.robot is None:
-            set_field(self, "robot", RobotConfig())
-        elif isinstance(self.robot, Mapping):
-            set_field(self, "robot", from_mapping(RobotConfig, self.robot))
-        elif not isinstance(self.robot, RobotConfig):
-            raise ValueError(f"EnvConfig.robot must be a RobotConfig or a mapping, got {self.robot!r}")
+        set_field(self, "robot", _nested("robot", RobotConfig, self.robot))
+        task = TaskConfig(kind=self.task) if isinstance(self.task, str) else self.task
+        set_field(self, "task", _nested("task", TaskConfig, task))
+        sim = _nested("sim", SimConfig, self.sim)
+        freeze = self.topple == "terminate"
+        set_field(self, "sim", sim if sim.freeze_toppled == freeze else dataclasses.replace(sim, freeze_toppled=freeze))
         if self.terrain_params is not None and not isinstance(self.terrain_params, Mapping):
             raise ValueError(f"EnvConfig.terrain_params must be a mapping, got {self.terrain_params!r}")
-        # Built here so that every bad value fails at construction, naming its field.
-        set_field(self, "sim", SimConfig(dt=self.dt, substeps=self.substeps, boundary=self.boundary,
-                                         dtype=self.dtype, freeze_toppled=self.topple == "terminate"))
-        set_field(self, "task_config", TaskConfig(kind=self.task, allocation=self.allocation,
-                                                  swap_neighbours=self.swap_neighbours,
-                                                  formation_tolerance=self.formation_tolerance,
-                                                  waypoint_radius=self.waypoint_radius,
-                                                  waypoints=self.waypoints))
         set_field(self, "formation_obj", make_formation(self.formation, self.n_robots, self.formation_spacing))
         if self.terrain_randomize:
             if self.terrain is not None and not (isinstance(self.terrain, str) and self.terrain in _REDRAWN):
@@ -216,14 +196,7 @@ class EnvConfig:
             if self.terrain == "procedural" and "seed" in (self.terrain_params or {}):
                 raise ValueError("EnvConfig.terrain_params['seed'] cannot go with terrain_randomize: each reset "
                                  "draws the procedural seed from the episode's seed")
-        terrain = self.build_terrain(None)
-        set_field(self, "terrain_obj", terrain)
-        # The simulation runs in the map's local frame (centred on its bounds, see
-        # terrain.local_frame): waypoints given in map coordinates move with it.
-        origin = terrain.bounds.center
-        if self.waypoints is not None and origin != (0.0, 0.0):  # TaskConfig validated them as (W, 2)
-            local_wp = self.task_config.waypoints - np.asarray(origin)
-            set_field(self, "task_config", dataclasses.replace(self.task_config, waypoints=local_wp))
+        set_field(self, "terrain_obj", self.build_terrain(None))
 
     def build_terrain(self, seed: int | None) -> Terrain:
         """The terrain in map coordinates; with ``terrain_randomize``, the draw for
@@ -241,13 +214,31 @@ class EnvConfig:
         return make_terrain(self.terrain, params)
 
     @classmethod
+    def from_settings(cls, settings: Mapping[str, Any]) -> EnvConfig:
+        """An EnvConfig from flat keyword settings, as every env takes them: the fields
+        above, plus the shorthands of :data:`SHORTHANDS` for fields of the nested
+        ``sim`` and ``task`` configs (``dt=0.6`` is ``sim={"dt": 0.6}``). A shorthand
+        and the same field in the nested setting is refused, and so is a misspelled
+        name (``ValueError`` listing the accepted ones)."""
+        values = dict(settings)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known - set(SHORTHANDS))
+        if unknown:
+            raise ValueError(f"unknown EnvConfig setting(s) {unknown}; accepted: {sorted(known | set(SHORTHANDS))}")
+        for owner in ("sim", "task"):
+            extra = {k: values.pop(k) for k in list(values) if SHORTHANDS.get(k) == owner}
+            if extra:
+                values[owner] = _merge(owner, values.get(owner), extra)
+        return cls(**values)
+
+    @classmethod
     def resolve(cls, config: EnvConfig | None, settings: Mapping[str, Any]) -> EnvConfig:
-        """``config`` as given, or one built from keyword ``settings`` (a misspelled name
-        raises ``ValueError`` naming it); giving both is refused. Every entry point's
+        """``config`` as given, or one built from keyword ``settings`` by
+        :meth:`from_settings`; giving both is refused. Every entry point's
         ``__init__(config=None, **settings)`` calls this."""
         if config is not None and settings:
             raise ValueError("pass either config or keyword settings, not both")
-        return config if config is not None else from_mapping(cls, settings)
+        return config if config is not None else cls.from_settings(settings)
 
     @property
     def obs_size(self) -> int:
@@ -257,6 +248,44 @@ class EnvConfig:
     @property
     def state_size(self) -> int:
         return 10 * self.n_robots + 3 + 2
+
+
+#: Keyword shorthands of :meth:`EnvConfig.from_settings`: a field of the nested config named.
+SHORTHANDS: dict[str, str] = {
+    "dt": "sim", "substeps": "sim", "boundary": "sim", "dtype": "sim",
+    "allocation": "task", "swap_neighbours": "task", "formation_tolerance": "task",
+    "waypoint_radius": "task", "waypoints": "task",
+}
+
+
+def _nested(name: str, cls: type, value: Any) -> Any:
+    """EnvConfig's nested config ``name``: None (defaults), a ``cls`` or a mapping of its fields."""
+    if value is None:
+        return cls()
+    if isinstance(value, Mapping):
+        return from_mapping(cls, value)
+    if not isinstance(value, cls):
+        kind = " or a task kind" if name == "task" else ""
+        raise ValueError(f"EnvConfig.{name} must be a {cls.__name__}, a mapping of its fields{kind}, got {value!r}")
+    return value
+
+
+def _merge(owner: str, base: Any, extra: dict[str, Any]) -> Any:
+    """Nested setting ``base`` of ``owner`` with the shorthand fields ``extra`` added."""
+    if base is None:
+        return extra
+    if isinstance(base, str) and owner == "task":
+        return {"kind": base, **extra}
+    given = set(base) if isinstance(base, Mapping) else (
+        {f.name for f in dataclasses.fields(base)} if dataclasses.is_dataclass(base) else set())
+    if isinstance(base, Mapping):
+        both = sorted(given & set(extra))
+        if both:
+            raise ValueError(f"EnvConfig: {both} given both as shorthand and in {owner}=...; give each once")
+        return {**base, **extra}
+    if dataclasses.is_dataclass(base):
+        return dataclasses.replace(base, **extra)  # type: ignore[type-var]
+    return base  # not a config: EnvConfig.__post_init__ names the bad value
 
 
 class World:
@@ -271,8 +300,14 @@ class World:
         self.terrain: Terrain
         self.terrain, self.origin = local_frame(config.terrain_obj)  # type: ignore[attr-defined]
         self.formation: Formation = config.formation_obj  # type: ignore[attr-defined]
-        self.sim: SimConfig = config.sim  # type: ignore[attr-defined]
-        self.task_cfg: TaskConfig = config.task_config  # type: ignore[attr-defined]
+        self.sim: SimConfig = config.sim
+        #: The task with its waypoints in the simulation's frame (given ones moved by
+        #: ``-origin``; the default circle is already around the map's centre).
+        self.task_cfg: TaskConfig = config.task
+        if config.task.waypoints is not None and self.origin != (0.0, 0.0):
+            self.task_cfg = dataclasses.replace(config.task, waypoints=config.task.waypoints - np.asarray(self.origin))
+        elif config.task.waypoints is None:
+            self.task_cfg = dataclasses.replace(config.task, waypoints=config.task.route)
         self.robot_cfg: RobotConfig = config.robot
         self.weights = config.reward_weights.as_dict()
         # float32 weights for the compiled sum: numpy rounds a Python float so against a float32 term

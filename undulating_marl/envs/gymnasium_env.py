@@ -5,8 +5,8 @@ Registered on import of :mod:`undulating_marl` as ``"UndulatingFormation-v0"``::
     import gymnasium, undulating_marl
     env = gymnasium.make("UndulatingFormation-v0", n_robots=5, task="mission")
 
-Settings are the fields of :class:`~undulating_marl.core.world.EnvConfig` (unknown ones
-raise ``ValueError``).
+Settings are the fields of :class:`~undulating_marl.core.world.EnvConfig` and its
+shorthands (see ``EnvConfig.from_settings``; unknown ones raise ``ValueError``).
 
 * Observation: the controlled robots' egocentric observations (the PettingZoo env's,
   see :mod:`undulating_marl.core.observations`) concatenated in robot order, ``Box`` of

@@ -40,10 +40,9 @@ def scenario_settings(name: str = DEFAULT_SCENARIO, **overrides: Any) -> dict[st
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; known: {sorted(SCENARIOS)}")
     settings = {**SCENARIOS[name], **overrides}
-    from undulating_marl.core._validation import from_mapping
     from undulating_marl.core.world import EnvConfig
 
-    from_mapping(EnvConfig, settings)  # unknown keys and bad values fail here, named
+    EnvConfig.from_settings(settings)  # unknown keys and bad values fail here, named
     return settings
 
 

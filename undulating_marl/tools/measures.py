@@ -140,7 +140,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
         if not env.agents:
             break
     env.close()
-    dt = env.config.dt
+    dt = env.config.sim.dt
     stf = int(w.task.steps_to_formation[0])
     n_f = max(env.config.n_robots - 1, 1)
     out = {

@@ -20,13 +20,12 @@ import numpy as np
 
 from undulating_marl.core import formation as formation_mod
 from undulating_marl.core import robot as robot_mod
-from undulating_marl.core import world as world_mod
+from undulating_marl.core import step as step_mod
 from undulating_marl.core.formation import distance_matrix
 from undulating_marl.core.rewards import COMPILED_TERMS, REWARD_TERMS, combine, compute_terms
 from undulating_marl.core.robot import Pose, RobotState, _chord_factor, _pose, _stack2, limit_commands
 from undulating_marl.core.task import DONE
 from undulating_marl.core.terrain import GaussianHillsTerrain, _prepare
-from undulating_marl.core.world import World
 
 # ---------------------------------------------------------------------- robot step
 
@@ -199,63 +198,59 @@ def allocate_pairwise_swap(pos: np.ndarray, slots: np.ndarray, assignment: np.nd
     return asg
 
 
-# ---------------------------------------------------------------------- the world's stages
+# ---------------------------------------------------------------------- the step's stages
 
 
-def pairwise_parts(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(dx, dy, d2), each (B, n, n): x_j - x_i, y_j - y_i and the squared distance
-    (diagonal inf) of the world's current state."""
-    pos = world.robots.pos
+def nearest(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Reference of ``_kernels.nearest_from_positions``: all n^2 offsets, a stable sort of
+    each row (ties by lower index); ``order, rx, ry, d2``, each (B, n, k)."""
     dx = pos[:, None, :, 0] - pos[:, :, None, 0]
     dy = pos[:, None, :, 1] - pos[:, :, None, 1]
     d2 = dx * dx + dy * dy
-    idx = np.arange(world.n)
+    idx = np.arange(pos.shape[1])
     d2[:, idx, idx] = np.inf
-    return dx, dy, d2
+    order = np.argsort(d2, axis=-1, kind="stable")[..., :k]
+    return order, *(np.take_along_axis(a, order, axis=-1) for a in (dx, dy, d2))
 
 
-def collisions(world: World) -> np.ndarray:
-    thr = (2.0 * world.robot_cfg.body_radius) ** 2
-    return (pairwise_parts(world)[2] < thr).any(-1)
+def compiled_terms(inputs: Any, pose_after: Any, alive: np.ndarray, out: np.ndarray) -> None:
+    """The built-in terms from their functions in ``core.rewards``."""
+    alive_f = alive.astype(np.float32) if not alive.all() else np.float32(1.0)
+    compute_terms(inputs, alive_f, out, COMPILED_TERMS)
 
 
-def min_d2(world: World) -> np.ndarray:
-    return pairwise_parts(world)[2].min(axis=(-2, -1))
+def combine_block(block: np.ndarray, params: Any) -> np.ndarray:
+    return combine(dict(zip(REWARD_TERMS, block, strict=True)), params.config.reward_weights.as_dict())
 
 
-def compiled_terms(world: World, inputs: Any, out: np.ndarray) -> None:
-    alive = world.alive.astype(np.float32) if not world.alive.all() else np.float32(1.0)
-    compute_terms(inputs, alive, out, COMPILED_TERMS)
-
-
-def block_rewards(world: World, block: np.ndarray) -> np.ndarray:
-    return combine(dict(zip(REWARD_TERMS, block, strict=True)), world.weights)
-
-
-def done_flags(world: World) -> tuple[np.ndarray, np.ndarray]:
-    term = np.broadcast_to((world.task.phase == DONE)[:, None], (world.batch, world.n))
-    if world.config.topple == "terminate":
-        term = term | world.robots.toppled
-    if world.sim.boundary == "terminate":
-        term = term | world.robots.out_of_bounds
+def done_flags(robots: Any, task: Any, steps: np.ndarray, params: Any) -> tuple[np.ndarray, np.ndarray]:
+    cfg = params.config
+    batch, n = robots.psi.shape
+    term = np.broadcast_to((task.phase == DONE)[:, None], (batch, n))
+    if cfg.topple == "terminate":
+        term = term | robots.toppled
+    if params.sim.boundary == "terminate":
+        term = term | robots.out_of_bounds
     term = np.array(term, copy=True)
-    trunc = (world.steps >= world.config.max_cycles)[:, None] & ~term
+    trunc = (steps >= cfg.max_cycles)[:, None] & ~term
     return term, trunc
 
 
 _PHASE_ONE_HOT = np.eye(3, dtype=np.float32)
 
 
-def observations(world: World) -> np.ndarray:
-    """Reference of :meth:`World.observations` (the layout of ``core.observations``)."""
+def observe_parts(state: Any, params: Any) -> np.ndarray:
+    """Reference of the observation (the layout of ``core.observations``) but the patch."""
     from undulating_marl.core import observations as obs_layout
 
     ix = {f.name: obs_layout.index(f.name) for f in obs_layout.FIELDS if isinstance(f.width, int)}
-    r, cfg, rc, p = world.robots, world.config, world.robot_cfg, world.pose
+    r, cfg, p = state.robots, params.config, state.pose
+    rc = cfg.robot
+    batch, n = r.psi.shape
     inv_s = 1.0 / cfg.obs_scale
-    out = np.empty((world.batch, world.n, cfg.obs_size), dtype=np.float32)
+    out = np.empty((batch, n, cfg.obs_size), dtype=np.float32)
     c, sn = np.cos(r.psi), np.sin(r.psi)
-    goals = world.goals()
+    goals = state.goals
     dx = goals[..., 0] - r.pos[..., 0]
     dy = goals[..., 1] - r.pos[..., 1]
     fwd = dx * c + dy * sn
@@ -282,29 +277,18 @@ def observations(world: World) -> np.ndarray:
     dpsi = r.psi[:, :1] - r.psi
     out[..., ix["leader_heading"]] = np.cos(dpsi)
     out[..., ix["leader_heading"] + 1] = np.sin(dpsi)
-    out[..., ix["phase"]:ix["phase"] + 3] = _PHASE_ONE_HOT[world.task.phase][:, None, :]
+    out[..., ix["phase"]:ix["phase"] + 3] = _PHASE_ONE_HOT[state.task.phase][:, None, :]
     k = cfg.n_neighbours
     if k:
-        _neighbours(world, out[..., obs_layout.FIXED:obs_layout.FIXED + 3 * k], c, sn, k)
-    if cfg.heightmap_patch:
-        out[..., obs_layout.FIXED + 3 * k:] = world._patch(c, sn)
+        kk = min(k, n - 1)
+        _, rx, ry, _ = nearest(r.pos, kk)
+        blk = out[..., obs_layout.FIXED:obs_layout.FIXED + 3 * k]
+        c2, s2 = c[..., None], sn[..., None]
+        blk[..., 0:3 * kk:3] = np.tanh((rx * c2 + ry * s2) * inv_s)
+        blk[..., 1:3 * kk:3] = np.tanh((rx * s2 - ry * c2) * inv_s)
+        blk[..., 2:3 * kk:3] = 1.0
+        blk[..., 3 * kk:] = 0.0
     return out
-
-
-def _neighbours(world: World, out: np.ndarray, c: np.ndarray, sn: np.ndarray, k: int) -> None:
-    """The k nearest neighbours' features into ``out`` (B, n, 3k): all n^2 offsets and
-    a stable sort of each row (ties by lower index)."""
-    kk = min(k, world.n - 1)
-    dx, dy, pair = pairwise_parts(world)
-    order = np.argsort(pair, axis=-1, kind="stable")[..., :kk]  # (B, n, kk)
-    rx = np.take_along_axis(dx, order, axis=-1)
-    ry = np.take_along_axis(dy, order, axis=-1)
-    c, sn = c[..., None], sn[..., None]
-    inv_s = 1.0 / world.config.obs_scale
-    out[..., 0:3 * kk:3] = np.tanh((rx * c + ry * sn) * inv_s)
-    out[..., 1:3 * kk:3] = np.tanh((rx * sn - ry * c) * inv_s)
-    out[..., 2:3 * kk:3] = 1.0
-    out[..., 3 * kk:] = 0.0
 
 
 # ---------------------------------------------------------------------- swap them in
@@ -314,12 +298,11 @@ def install(monkeypatch: Any) -> None:
     """Run every compiled stage of the core through its numpy reference above, for
     the rest of the test (``monkeypatch`` undoes it)."""
     monkeypatch.setattr(robot_mod, "step_with_pose", step_with_pose)
-    monkeypatch.setattr(world_mod, "step_with_pose", step_with_pose)
+    monkeypatch.setattr(step_mod, "step_with_pose", step_with_pose)
     monkeypatch.setattr(GaussianHillsTerrain, "evaluate", hills_evaluate)
     monkeypatch.setattr(formation_mod, "allocate_pairwise_swap", allocate_pairwise_swap)
-    monkeypatch.setattr(World, "_collisions", collisions)
-    monkeypatch.setattr(World, "_min_d2", min_d2)
-    monkeypatch.setattr(World, "_compiled_terms", compiled_terms)
-    monkeypatch.setattr(World, "_block_rewards", block_rewards)
-    monkeypatch.setattr(World, "done_flags", done_flags)
-    monkeypatch.setattr(World, "observations", observations)
+    monkeypatch.setattr(step_mod, "_nearest", nearest)
+    monkeypatch.setattr(step_mod, "_compiled_terms", compiled_terms)
+    monkeypatch.setattr(step_mod, "_combine", combine_block)
+    monkeypatch.setattr(step_mod, "_done_flags", done_flags)
+    monkeypatch.setattr(step_mod, "_observe_parts", observe_parts)

@@ -490,11 +490,11 @@ _OBS_INDEX = np.array([obs_layout.index(f) for f in _OBS_PARTS] + [obs_layout.FI
 _OBS_CONSTS: dict[tuple[float, float, float, str], np.ndarray] = {}
 
 
-def observations(world: Any) -> np.ndarray:
-    """:meth:`undulating_marl.core.world.World.observations`: the parts of the layout
-    table (:mod:`undulating_marl.core.observations`) in two kernels around numpy's
-    arctan and tanh."""
-    r, cfg, rc, p = world.robots, world.config, world.robot_cfg, world.pose
+def observations(state: Any, cfg: Any) -> np.ndarray:
+    """The observations of a ``step.WorldState`` under EnvConfig ``cfg``, every part of
+    the layout table (:mod:`undulating_marl.core.observations`) but the height patch, in
+    two kernels around numpy's arctan and tanh. The patch's entries are left unset."""
+    r, rc, p = state.robots, cfg.robot, state.pose
     psi = r.psi
     dt = psi.dtype
     nb, n = psi.shape
@@ -513,18 +513,16 @@ def observations(world: Any) -> np.ndarray:
     k = cfg.n_neighbours
     kk = min(k, n - 1)
     if kk:
-        _, rx, ry, _ = world._nearest_parts()
+        _, rx, ry, _ = state.near
     else:
         rx = ry = np.zeros((nb, n, 1), dtype=dt)
     atan_in = np.empty((2, nb, n), dtype=dt)
     tanh_in = np.empty((3 + 2 * kk, nb, n), dtype=dt)
-    _k_obs(sinv, cosv, r.pos, world.goals(), r.v, r.omega, r.grad, p.pitch, p.roll, p.theta, p.margin,
-           world.task.phase, rx, ry, kk, k, oc, _OBS_INDEX, out, atan_in, tanh_in)
+    _k_obs(sinv, cosv, r.pos, state.goals, r.v, r.omega, r.grad, p.pitch, p.roll, p.theta, p.margin,
+           state.task.phase, rx, ry, kk, k, oc, _OBS_INDEX, out, atan_in, tanh_in)
     np.arctan(atan_in, out=atan_in)
     np.tanh(tanh_in, out=tanh_in)
     _k_obs_scatter(atan_in, tanh_in, kk, _OBS_INDEX, out)
-    if cfg.heightmap_patch:
-        out[..., obs_layout.FIXED + 3 * k:] = world._patch(cosv[0], sinv[0])
     return out
 
 

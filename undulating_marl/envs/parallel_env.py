@@ -216,6 +216,6 @@ class FormationEnv(RenderMixin, ParallelEnv):
                 for a, i in zip(self.agents, self._live_index(), strict=True)}
 
     def state(self) -> np.ndarray:
-        if self.world.robots is None:
+        if self.world.current is None:
             raise RuntimeError("call reset() before state()")
         return self.world.state()[0]

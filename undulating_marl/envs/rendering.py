@@ -148,7 +148,7 @@ class RenderMixin:
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        if self.world.robots is None:
+        if self.world.current is None:
             raise RuntimeError("call reset() before render()")
         if self._renderer is not None and self._renderer.terrain is not self.world.terrain:
             self._renderer.close()  # a new terrain was drawn at reset

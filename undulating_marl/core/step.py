@@ -1,0 +1,358 @@
+"""The pure core step: ``step(state, actions, params) -> (state, StepResult)``.
+
+Everything an environment does in one control step is here, as functions of an
+immutable :class:`WorldState` (the B environments' robots, task, pose, step counts,
+alive mask and the derived quantities every consumer needs: steering goals and each
+robot's nearest neighbours) and :class:`Params` (what stays fixed between resets: the
+config, the terrain in the simulation's frame, the task with its waypoints in that
+frame). Nothing here keeps state or draws random numbers except :func:`initial_state`,
+which takes the generator.
+
+One step, in order (:func:`step`):
+
+1. actions (already validated, see ``_actions``) are clipped and read by the robot
+   model into (v, omega); with ``controlled="followers"`` the leader's column is the
+   paper's leader law (``guidance.leader_law``);
+2. the robots move (``robot.step_with_pose``; robots that have left their episode do
+   not), the step counter advances, targets are reallocated and phases advance
+   (``task.update_task``);
+3. the reward terms of the registry (``rewards``) are computed for robots alive before
+   the step, and weighted into rewards;
+4. episode bookkeeping: terminated / truncated are True on the step a robot's episode
+   ends, only for robots alive before it; ``alive`` drops them, ``terminated`` remembers
+   termination; with ``controlled="followers"`` the scripted leader leaves with the
+   last agent;
+5. the new state's goals, neighbours and observations.
+
+:class:`undulating_marl.core.world.World` holds one state and calls these; every env
+(PettingZoo, vector, SB3, Gymnasium) goes through ``World.advance``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from undulating_marl.core import _kernels, _step_kernels
+from undulating_marl.core import observations as obs_layout
+from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
+from undulating_marl.core.formation import Formation
+from undulating_marl.core.guidance import leader_law, steering_goals
+from undulating_marl.core.rewards import COMPILED_TERMS, REWARD_TERMS, TermInputs, compute_terms
+from undulating_marl.core.robot import (
+    Pose,
+    RobotConfig,
+    RobotState,
+    SimConfig,
+    init_state,
+    pose,
+    step_with_pose,
+)
+from undulating_marl.core.starts import sample_starts
+from undulating_marl.core.task import DONE, TaskConfig, TaskState, init_task, update_task
+from undulating_marl.core.terrain import Terrain, local_frame
+
+__all__ = ["Params", "WorldState", "StepResult", "make_params", "initial_state", "merge", "step",
+           "observe", "global_state", "measures", "clip_actions"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """What a step needs besides the state; fixed between resets (a redrawn terrain
+    makes new Params, see :func:`make_params`)."""
+
+    config: EnvConfig
+    """The settings."""
+    terrain: Terrain
+    """The terrain in the simulation's frame: the map moved so that its bounds are
+    centred on (0, 0)."""
+    origin: tuple[float, float]
+    """The map point (float64) that is the simulation's (0, 0): map = local + origin."""
+    task: TaskConfig
+    """The task, its waypoints in the simulation's frame."""
+    weights32: np.ndarray
+    """The reward weights, float32, in ``REWARD_TERMS`` order."""
+
+    @property
+    def sim(self) -> SimConfig:
+        return self.config.sim  # type: ignore[no-any-return]
+
+    @property
+    def robot(self) -> RobotConfig:
+        return self.config.robot  # type: ignore[no-any-return]
+
+    @property
+    def formation(self) -> Formation:
+        return self.config.formation_obj  # type: ignore[attr-defined,no-any-return]
+
+    @property
+    def neighbours(self) -> int:
+        """K of each state's neighbour lists: ``n_neighbours`` (at least 1) capped at n - 1."""
+        return min(max(self.config.n_neighbours, 1), self.config.n_robots - 1)
+
+
+def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
+    """Params of ``config`` on ``terrain`` (map coordinates; default the config's own).
+    Waypoints given in map coordinates move into the simulation's frame with the map
+    (only the construction-time terrain's centre counts; the default circle is already
+    around the map's centre)."""
+    first: Terrain = config.terrain_obj  # type: ignore[attr-defined]
+    local, origin = local_frame(first if terrain is None else terrain)
+    task: TaskConfig = config.task
+    if task.waypoints is None:
+        task = dataclasses.replace(task, waypoints=task.route)
+    elif first.bounds.center != (0.0, 0.0):
+        task = dataclasses.replace(task, waypoints=task.waypoints - np.asarray(first.bounds.center))
+    w = config.reward_weights.as_dict()
+    # float32 weights for the compiled sum: numpy rounds a Python float so against a float32 term
+    weights32 = np.array([w[k] for k in REWARD_TERMS], dtype=np.float32)
+    return Params(config=config, terrain=local, origin=origin, task=task, weights32=weights32)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldState:
+    """The state of B environments of n robots. Immutable by convention: every function
+    here returns a new one and never writes into the arrays of its input."""
+
+    robots: RobotState
+    task: TaskState
+    pose: Pose
+    """The robots' pose (pitch, roll, theta, margin, toppled), computed with the step."""
+    steps: np.ndarray
+    """(B,) int64 steps since each environment's reset."""
+    alive: np.ndarray
+    """(B, n) bool: robots still in their episode."""
+    terminated: np.ndarray
+    """(B, n) bool: robots whose episode ended by termination (not the time limit)."""
+    terms: np.ndarray
+    """(terms, B, n) float32: the reward terms of the step that led here, in
+    ``REWARD_TERMS`` order (zeros after a reset)."""
+    goals: np.ndarray
+    """(B, n, 2): every robot's steering goal (``guidance.steering_goals``)."""
+    near: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    """(order, rx, ry, d2), each (B, n, K) with K = :attr:`Params.neighbours`: every
+    robot's K nearest others (nearest first, ties by lower index), their offsets
+    x_j - x_i, y_j - y_i and squared distances."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StepResult:
+    """What one :func:`step` returns beside the new state, each (B, n) but ``obs``."""
+
+    obs: np.ndarray
+    """(B, n, obs_size) float32 observations of the new state (a fresh array)."""
+    rewards: np.ndarray
+    """float32 weighted sum of the terms."""
+    terminated: np.ndarray
+    """True on the step a robot's episode ended by termination (robots alive before it only)."""
+    truncated: np.ndarray
+    """True on the step a robot's episode hit ``max_cycles``."""
+    was_alive: np.ndarray
+    """The alive mask before the step."""
+
+
+# ---------------------------------------------------------------------- derived parts
+# Module-level so that tests/reference/numpy_routes.py can swap each for its reference.
+
+
+def _nearest(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    return _kernels.nearest_from_positions(pos, k)
+
+
+def _derived(robots: RobotState, task: TaskState, params: Params) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    goals = steering_goals(robots, task, params.task)[0]
+    return goals, _nearest(robots.pos, params.neighbours)
+
+
+def _compiled_terms(inputs: TermInputs, pose_after: Pose, alive: np.ndarray, out: np.ndarray) -> None:
+    """The built-in terms (``rewards.COMPILED_TERMS``) in one kernel, into ``out``: the
+    numbers of their functions in :mod:`undulating_marl.core.rewards`."""
+    _step_kernels.reward_terms(
+        inputs.goals_before, inputs.pos_before, inputs.pos_after, inputs.slot_distance, pose_after,
+        inputs.toppled_before, inputs.topple_ends, inputs.phase_after, inputs.phase_before, DONE,
+        inputs.collision, inputs.effort, alive, out=out)
+
+
+def _combine(block: np.ndarray, params: Params) -> np.ndarray:
+    return _step_kernels.combine(block, params.weights32)
+
+
+def _done_flags(robots: RobotState, task: TaskState, steps: np.ndarray,
+                params: Params) -> tuple[np.ndarray, np.ndarray]:
+    cfg = params.config
+    return _step_kernels.done_flags(task.phase, DONE, robots.toppled, robots.out_of_bounds,
+                                    cfg.topple == "terminate", params.sim.boundary == "terminate", steps,
+                                    cfg.max_cycles)
+
+
+def _observe_parts(state: WorldState, params: Params) -> np.ndarray:
+    """Every part of the observation but the height patch (compiled)."""
+    return _step_kernels.observations(state, params.config)
+
+
+# ---------------------------------------------------------------------- reset
+
+
+def initial_state(rng: np.random.Generator, params: Params, count: int) -> WorldState:
+    """``count`` fresh environments: start poses drawn from ``rng`` (``starts``), the
+    task's first allocation, step 0, everyone alive, zero terms."""
+    cfg = params.config
+    pos, psi = sample_starts(rng, count, cfg.n_robots, params.terrain, params.robot, params.sim,
+                             cfg.start_spread, cfg.start_margin)
+    robots = init_state(pos, psi, params.terrain, params.sim)
+    task = init_task(robots.pos, robots.psi, params.formation, params.task)
+    goals, near = _derived(robots, task, params)
+    shape = (count, cfg.n_robots)
+    return WorldState(robots=robots, task=task, pose=pose(robots, params.robot),
+                      steps=np.zeros(count, dtype=np.int64), alive=np.ones(shape, dtype=bool),
+                      terminated=np.zeros(shape, dtype=bool),
+                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32), goals=goals, near=near)
+
+
+def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
+    """``old`` with the environments ``envs`` (indices) replaced by ``fresh``'s rows."""
+
+    def put(a: np.ndarray, b: np.ndarray, axis: int = 0) -> np.ndarray:
+        out = a.copy()
+        if axis == 0:
+            out[envs] = b
+        else:
+            out[:, envs] = b
+        return out
+
+    def rows(a: Any, b: Any) -> Any:
+        return type(a)(**{f.name: put(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)})
+
+    return WorldState(robots=rows(old.robots, fresh.robots), task=rows(old.task, fresh.task),
+                      pose=rows(old.pose, fresh.pose), steps=put(old.steps, fresh.steps),
+                      alive=put(old.alive, fresh.alive), terminated=put(old.terminated, fresh.terminated),
+                      terms=put(old.terms, fresh.terms, axis=1), goals=put(old.goals, fresh.goals),
+                      near=tuple(put(a, b) for a, b in zip(old.near, fresh.near, strict=True)))  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------- step
+
+
+def clip_actions(actions: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """Actions as (B, n, 2) fractions of (v_max, omega_max) in [-1, 1]: continuous ones
+    clipped, discrete ones looked up in ``DISCRETE_ACTIONS``."""
+    if config.action_type == "discrete":
+        return DISCRETE_ACTIONS[actions]
+    return np.minimum(np.maximum(actions, -1.0), 1.0)
+
+
+def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldState, StepResult]:
+    """One control step of every environment (see the module docstring for the order).
+
+    ``actions`` are validated policy actions: (B, n, 2) fractions of (v_max, omega_max)
+    (clipped to [-1, 1] here) or (B, n) discrete indices. The control term is half the
+    squared norm of the clipped action. A robot that has left its episode is frozen and
+    earns 0 until its environment is reset (:func:`merge` of an :func:`initial_state`).
+    """
+    cfg = params.config
+    a = clip_actions(actions, cfg)
+    effort = 0.5 * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
+    v, omega = cfg.robot_model.commands(a, params.robot)
+    robots, task, was_alive = state.robots, state.task, state.alive
+    if cfg.controlled == "followers":
+        lv, lw = leader_law(robots, task, params.task, params.robot, params.sim)
+        v = np.array(v, dtype=lv.dtype, copy=True)
+        omega = np.array(omega, dtype=lw.dtype, copy=True)
+        v[:, 0], omega[:, 0] = lv, lw
+    new, p = step_with_pose(robots, v, omega, params.terrain, params.robot, params.sim, active=was_alive)
+    steps = state.steps + 1
+    new_task = update_task(task, new.pos, new.psi, params.formation, params.task, steps)
+    goals, near = _derived(new, new_task, params)
+    thr = (2.0 * params.robot.body_radius) ** 2
+    inputs = TermInputs(goals_before=state.goals, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
+                        z_after=new.z, slot_distance=new_task.distances, theta=p.theta, margin=p.margin,
+                        toppled_before=robots.toppled, topple_ends=cfg.topple == "terminate",
+                        phase_before=task.phase, phase_after=new_task.phase, done_phase=DONE,
+                        collision=near[3][..., 0] < thr,  # nearest other within the radius <=> any other
+                        effort=effort)
+    # One fresh float32 block (terms, B, n) per step; each term is a row of it,
+    # computed in the state's dtype and rounded once to float32 on the way in.
+    block = np.empty((len(REWARD_TERMS),) + was_alive.shape, dtype=np.float32)
+    k = len(COMPILED_TERMS)
+    _compiled_terms(inputs, p, was_alive, block[:k])
+    if len(REWARD_TERMS) > k:  # terms added to the registry: their Python functions
+        alive_f = was_alive.astype(np.float32) if not was_alive.all() else np.float32(1.0)
+        compute_terms(inputs, alive_f, block[k:], REWARD_TERMS[k:])
+    rewards = _combine(block, params)
+    term, trunc = _done_flags(new, new_task, steps, params)
+    term &= was_alive
+    trunc &= was_alive
+    alive = was_alive & ~(term | trunc)
+    if cfg.controlled == "followers":
+        alive[:, 0] &= alive[:, 1:].any(axis=1)
+    out = WorldState(robots=new, task=new_task, pose=p, steps=steps, alive=alive,
+                     terminated=state.terminated | term, terms=block, goals=goals, near=near)
+    return out, StepResult(obs=observe(out, params), rewards=rewards, terminated=term, truncated=trunc,
+                           was_alive=was_alive)
+
+
+# ---------------------------------------------------------------------- reading a state
+
+
+def observe(state: WorldState, params: Params) -> np.ndarray:
+    """(B, n, obs_size) float32 observations, laid out by :mod:`undulating_marl.core.observations`.
+    A new array on every call."""
+    out = _observe_parts(state, params)
+    cfg = params.config
+    if cfg.heightmap_patch:
+        psi = state.robots.psi
+        out[..., obs_layout.FIXED + 3 * cfg.n_neighbours:] = height_patch(state, params, np.cos(psi), np.sin(psi))
+    return out
+
+
+def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarray) -> np.ndarray:
+    """(B, n, m * m) float32: the egocentric height patch, tanh(dz / 2 m), rows ahead first."""
+    r, cfg = state.robots, params.config
+    m = cfg.heightmap_patch
+    g = (np.arange(m) - 0.5 * (m - 1)) * cfg.patch_spacing
+    fw, rt = np.meshgrid(g[::-1], g, indexing="ij")  # rows: ahead first
+    fw, rt = fw.ravel(), rt.ravel()
+    x = r.pos[..., 0:1] + fw * c[..., None] + rt * sn[..., None]
+    y = r.pos[..., 1:2] + fw * sn[..., None] - rt * c[..., None]
+    x, y = params.terrain.bounds.clip(x, y)
+    z = params.terrain.height(x.astype(r.pos.dtype), y.astype(r.pos.dtype))
+    return np.tanh((z - r.z[..., None]) / 2.0).astype(np.float32)  # type: ignore[no-any-return]
+
+
+_PHASE_ONE_HOT = np.eye(3, dtype=np.float32)
+
+
+def global_state(state: WorldState, params: Params) -> np.ndarray:
+    """(B, state_size) float32 global state for centralised critics.
+
+    Per robot: x, y scaled to [-1, 1] over the bounds, cos psi, sin psi, v / v_max,
+    omega / omega_max, theta, margin, target offset tanh(dx / s), tanh(dy / s);
+    then the phase one-hot and the current waypoint scaled to [-1, 1].
+    """
+    r, b, s, p = state.robots, params.terrain.bounds, params.config.obs_scale, state.pose
+    batch = r.psi.shape[0]
+    sx = 2.0 / (b.xmax - b.xmin)
+    sy = 2.0 / (b.ymax - b.ymin)
+    d = state.task.targets - r.pos
+    per = np.stack([
+        (r.pos[..., 0] - b.xmin) * sx - 1.0, (r.pos[..., 1] - b.ymin) * sy - 1.0,
+        np.cos(r.psi), np.sin(r.psi), r.v / params.robot.v_max, r.omega / params.robot.omega_max,
+        p.theta, p.margin, np.tanh(d[..., 0] / s), np.tanh(d[..., 1] / s),
+    ], axis=-1).reshape(batch, -1)
+    wp = params.task.route[state.task.waypoint]
+    wps = np.clip(np.stack([(wp[:, 0] - b.xmin) * sx - 1.0, (wp[:, 1] - b.ymin) * sy - 1.0], -1), -1, 1)
+    phase = _PHASE_ONE_HOT[state.task.phase]
+    return np.concatenate([np.clip(per, -1.0, 1.0), phase, wps], axis=-1).astype(np.float32)
+
+
+def measures(state: WorldState) -> dict[str, np.ndarray]:
+    """Team measures per environment (B,), float64: P(k) (sum of slot distances, m),
+    Q(k) (smallest distance between two robots, m), phase and waypoint."""
+    return {
+        "P": state.task.distances.sum(-1).astype(np.float64),
+        "Q": np.sqrt(state.near[3][..., 0].min(axis=-1)).astype(np.float64),
+        "phase": state.task.phase.astype(np.float64),
+        "waypoint": state.task.waypoint.astype(np.float64),
+    }

@@ -9,7 +9,7 @@ Each figure is the median of several timed repeats after a warm-up (see
 
 Sections
     single      one environment, 10 robots/agents, random actions: our ParallelEnv,
-                mpe2 ``simple_spread_v3`` and ``simple_formation_v1`` (PettingZoo API),
+                mpe2 ``simple_spread_v3`` and ``simple_formation_v2`` (PettingZoo API),
                 VMAS (one environment: our 10-robot diff-drive scenario and
                 ``navigation``)
     batched     our FormationVecEnv against VMAS (CPU) at B = 1, 64, 1024, 8192
@@ -112,7 +112,7 @@ def section_single(repeats: int) -> dict[str, Any]:
     print("single environment, 10 robots, random actions", flush=True)
     out["ours"] = _pz_rate(um.parallel_env(max_cycles=10**9, controlled="all"), repeats)  # 10 agents, as mpe2 N=10
     print(f"  ours ParallelEnv: {out['ours']['median']:,.0f} env-steps/s", flush=True)
-    for name in ("simple_spread_v3", "simple_formation_v1"):
+    for name in ("simple_spread_v3", "simple_formation_v2"):
         try:
             out[f"mpe2_{name}"] = _pz_rate(mpe2_parallel(name, 10), repeats)
             print(f"  mpe2 {name}: {out[f'mpe2_{name}']['median']:,.0f} env-steps/s", flush=True)
@@ -314,7 +314,7 @@ def report(res: dict[str, Any]) -> str:
         lines += ["## Single environment, 10 robots, random actions", "",
                   "| env | env-steps/s | agent-steps/s | ours / it |", "|---|---:|---:|---:|"]
         for key, label in (("ours", "undulating_marl ParallelEnv"), ("mpe2_simple_spread_v3", "mpe2 simple_spread_v3"),
-                           ("mpe2_simple_formation_v1", "mpe2 simple_formation_v1"),
+                           ("mpe2_simple_formation_v2", "mpe2 simple_formation_v2"),
                            ("vmas_diff_drive", "VMAS diff-drive (ours, 1 env)"), ("vmas_navigation", "VMAS navigation (1 env)")):
             r = s.get(key, {})
             if "median" not in r:
@@ -433,7 +433,7 @@ _IN_THE_WAY = [
     "dict 24 us, the action check 20 us, the rest (goals, collisions, the reward and flag dicts, "
     "dataclass construction) about 190 us. Not done: compiling the transcendental functions too, because "
     "numba's float32 sin/cos/exp/tanh (the C library's) differ from numpy's SIMD ones in the last bit for "
-    "15-40% of inputs, so every result of formation_v1 would change (a version bump) for a gain we have not "
+    "15-40% of inputs, so every result of formation_v2 would change (a version bump) for a gain we have not "
     "measured.",
     "- Batched (B = 1024, the 2 M absolute target; the 1.5x VMAS one is met): numpy runs each operation "
     "on one core, VMAS's torch uses both. The compiled eq. (4) pass and neighbour search removed the "

@@ -14,7 +14,7 @@ from typing import Any
 
 
 def mpe2_parallel(name: str, n: int) -> Any:
-    """``simple_spread_v3`` or ``simple_formation_v1`` with ``n`` agents, continuous actions,
+    """``simple_spread_v3`` or ``simple_formation_v2`` with ``n`` agents, continuous actions,
     as a PettingZoo ParallelEnv that never truncates during a benchmark."""
     import importlib
 

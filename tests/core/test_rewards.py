@@ -56,3 +56,53 @@ def test_climb_is_the_height_gained(direction, climbs):
     assert env.reward_weights["climb"] == 0.0  # reported, weighs nothing by default
     env = um.parallel_env(reward_weights={"climb": -1.0}, max_cycles=3)
     assert env.reward_weights["climb"] == -1.0
+
+
+def _team_return(spin_leader: bool, seed: int) -> tuple[float, float, bool]:
+    """gathering_all with the paper controller driving every robot; with ``spin_leader``
+    the leader turns in place at full rate instead. Returns (team return, the progress
+    part of it, success)."""
+    from undulating_marl.baselines.policies import ScriptedPolicy
+    from undulating_marl.envs.scenarios import scenario_settings
+
+    env = um.parallel_env(**scenario_settings("gathering_all"))
+    obs, _ = env.reset(seed=seed)
+    policy = ScriptedPolicy(env, "paper")
+    total = progress = 0.0
+    success = False
+    while env.agents:
+        acts = policy(obs)
+        if spin_leader and "robot_0" in acts:
+            acts["robot_0"] = np.array([0.0, 1.0], np.float32)
+        obs, rew, term, _, infos = env.step(acts)
+        total += sum(rew.values())
+        progress += sum(i["reward_terms"]["progress"] for i in infos.values())
+        success |= any(i["reward_terms"]["success"] > 0 for i in infos.values())
+    return total, progress, success
+
+
+@pytest.mark.parametrize("seed", [900000, 900001])  # held-out seeds (tools.seeds 'heldout'): nothing tuned on them
+def test_a_spinning_leader_cannot_be_farmed(seed):
+    spin, spin_progress, spin_success = _team_return(True, seed)
+    paper, paper_progress, paper_success = _team_return(False, seed)
+    assert paper_success and not spin_success
+    assert spin < paper, (spin, paper)
+    # progress telescopes: at most the team's distance to go at the start, whatever the leader does
+    assert spin_progress < paper_progress + 1e-3
+
+
+def test_progress_telescopes_to_the_distance_gained():
+    env = um.parallel_env(max_cycles=60, controlled="all", task="mission")
+    obs, _ = env.reset(seed=3)
+    from undulating_marl.core.guidance import progress_potential
+
+    w = env.world
+    start = progress_potential(w.robots, w.task, w.task_cfg).astype(np.float64)
+    summed = np.zeros(env.config.n_robots)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        obs, _, _, _, infos = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+        for a, info in infos.items():
+            summed[int(a.split("_")[1])] += info["reward_terms"]["progress"]
+    end = progress_potential(w.robots, w.task, w.task_cfg).astype(np.float64)
+    np.testing.assert_allclose(summed, (start - end)[0], atol=2e-3)

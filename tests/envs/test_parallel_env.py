@@ -10,7 +10,7 @@ import undulating_marl as um
 from undulating_marl.baselines.policies import RandomPolicy, ScriptedPolicy
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.terrain import GaussianHillsTerrain, HeightmapTerrain
-from undulating_marl.envs import formation_v1
+from undulating_marl.envs import formation_v2
 from undulating_marl.envs.wrappers import CostChannel, ReweightTerms, TeamReward
 from undulating_marl.tools.checks import run_checks
 
@@ -51,7 +51,7 @@ STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.
 
 
 def test_max_cycles_on_the_module():
-    max_cycles_test(formation_v1)
+    max_cycles_test(formation_v2)
 
 
 def _rollout(env, policy, steps, seed):
@@ -200,7 +200,7 @@ def test_bare_entry_points_give_the_default_scenario():
     assert env.possible_agents == [f"robot_{i}" for i in range(1, 10)]
     assert env.config.max_cycles == 300 == want.max_cycles and env.config.controlled == want.controlled
     assert um.FormationVecEnv(2).agent_mask.sum() == 9
-    g = gymnasium.make("UndulatingFormation-v0")
+    g = gymnasium.make("UndulatingFormation-v2")
     assert g.action_space.shape == (18,)
     pytest.importorskip("stable_baselines3")
     from undulating_marl.envs.sb3 import SB3VecEnv
@@ -209,9 +209,11 @@ def test_bare_entry_points_give_the_default_scenario():
 
 
 def test_formation_v0_is_retired_with_a_pointer():
-    with pytest.raises(ImportError, match="formation_v1"):
+    with pytest.raises(ImportError, match="formation_v2"):
         import undulating_marl.envs.formation_v0  # noqa: F401
-    assert um.parallel_env().metadata["name"] == "formation_v1"
+    with pytest.raises(ImportError, match="formation_v2"):
+        import undulating_marl.envs.formation_v1  # noqa: F401
+    assert um.parallel_env().metadata["name"] == "formation_v2"
 
 
 def test_starts_are_stable_whatever_the_heading():

@@ -294,7 +294,7 @@ def _k_obs_scatter(atan_v: Any, tanh_v: Any, kk: int, ix: Any, out: Any) -> None
 
 
 @_jit
-def _k_terms(goals: Any, pos0: Any, pos1: Any, formation: Any, theta: Any, margin: Any,
+def _k_terms(pot0: Any, pot1: Any, formation: Any, theta: Any, margin: Any,
              top_before: Any, topple_ends: bool, phase1: Any, phase0: Any, done: int,
              collision: Any, effort: Any, alive: Any, one: Any, block: Any) -> None:  # pragma: no cover
     """The reward-term block (terms in rewards.COMPILED_TERMS order, B, n), float32."""
@@ -303,17 +303,11 @@ def _k_terms(goals: Any, pos0: Any, pos1: Any, formation: Any, theta: Any, margi
         done_now = phase1[b] == done and phase0[b] != done
         for i in range(n):
             al = one[0] if alive[b, i] else one[1]
-            d0 = goals[b, i, 0] - pos0[b, i, 0]
-            d1 = goals[b, i, 1] - pos0[b, i, 1]
-            before = np.sqrt(d0 * d0 + d1 * d1)
-            d0 = goals[b, i, 0] - pos1[b, i, 0]
-            d1 = goals[b, i, 1] - pos1[b, i, 1]
-            after = np.sqrt(d0 * d0 + d1 * d1)
             toppled = margin[b, i] < 0
             if topple_ends and top_before[b, i]:
                 toppled = False
             block[0, b, i] = formation[b, i] * al
-            block[1, b, i] = (before - after) * al
+            block[1, b, i] = (pot0[b, i] - pot1[b, i]) * al
             block[2, b, i] = theta[b, i] * al
             block[3, b, i] = (one[0] if collision[b, i] else one[1]) * al
             block[4, b, i] = (one[0] if toppled else one[1]) * al
@@ -529,14 +523,15 @@ def observations(state: Any, cfg: Any) -> np.ndarray:
 _ONE = np.array([1.0, 0.0], dtype=np.float32)
 
 
-def reward_terms(goals: np.ndarray, pos0: np.ndarray, pos1: np.ndarray, formation: np.ndarray, pose: Any,
+def reward_terms(pot0: np.ndarray, pot1: np.ndarray, formation: np.ndarray, pose: Any,
                  top_before: np.ndarray, topple_ends: bool, phase1: np.ndarray, phase0: np.ndarray,
                  done: int, collision: np.ndarray, effort: np.ndarray, alive: np.ndarray,
                  out: np.ndarray | None = None) -> np.ndarray:
-    """The compiled route of the terms ``rewards.COMPILED_TERMS`` of
-    :meth:`undulating_marl.core.world.World.step`, into ``out`` (7, B, n) float32 if given."""
+    """The terms ``rewards.COMPILED_TERMS`` of one step, into ``out`` (7, B, n) float32
+    if given: ``formation`` is the given (``rewards.formation_term``), ``progress`` is
+    ``pot0 - pot1``."""
     block = np.empty((7,) + alive.shape, dtype=np.float32) if out is None else out
-    _k_terms(goals, pos0, pos1, formation, pose.theta, pose.margin, top_before, topple_ends, phase1, phase0,
+    _k_terms(pot0, pot1, formation, pose.theta, pose.margin, top_before, topple_ends, phase1, phase0,
              done, collision, effort if effort.shape == alive.shape else np.broadcast_to(effort, alive.shape),
              alive, _ONE, block)
     return block

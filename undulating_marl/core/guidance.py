@@ -16,7 +16,7 @@ import numpy as np
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.core.task import PATH_FOLLOWING, TaskConfig, TaskState
 
-__all__ = ["chase_rate", "consensus_speeds", "steering_goals", "leader_law", "LEADER_SIGMA", "LEADER_D0"]
+__all__ = ["chase_rate", "consensus_speeds", "steering_goals", "progress_potential", "leader_law", "LEADER_SIGMA", "LEADER_D0"]
 
 #: Eq. (1) gain (rad/s) and eq. (5) slow-down distance (m) of the env's scripted leader:
 #: the scripted controller's defaults (``ControllerConfig.sigma``, ``.d0``).
@@ -67,6 +67,27 @@ def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) ->
         goals[following, 0] = wp[following]
     has[:, 0] = following
     return goals, has
+
+
+def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> np.ndarray:
+    """(B, n) each robot's distance still to go (m), the potential whose change is the
+    ``progress`` reward term: a follower's distance to its allocated slot; the leader's,
+    in the mission task, the distance to its current waypoint plus the length of the
+    route from there to the last waypoint (0 in the gathering task, where the leader
+    has no goal of its own). Slot motion and reallocation are part of the change, so
+    the term's sum over an episode telescopes to (start - end potential): a goal that
+    moves cannot be farmed (a spinning leader's followers gain nothing by chasing)."""
+    pot = task.distances.copy()
+    if task_cfg.kind == "mission":
+        route = task_cfg.route
+        seg = np.sqrt(((route[1:] - route[:-1]) ** 2).sum(axis=-1))
+        rest = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # route length from waypoint w on
+        wp = route[task.waypoint]
+        d = wp - robots.pos[:, 0].astype(np.float64)
+        pot[:, 0] = np.sqrt((d * d).sum(axis=-1)) + rest[task.waypoint]
+    else:
+        pot[:, 0] = 0.0
+    return pot
 
 
 def leader_law(robots: RobotState, task: TaskState, task_cfg: TaskConfig, robot: RobotConfig, sim: SimConfig,

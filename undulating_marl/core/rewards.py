@@ -7,8 +7,10 @@ evaluation tables and in the plots.
 ==============  ======================================================  ==============
 term            meaning (per robot, per step)                           default weight
 ==============  ======================================================  ==============
-``formation``   distance to its target slot (m); the leader's is 0      -0.02
-``progress``    how much closer to its steering goal it got (m)         1.0
+``formation``   distance to its target slot (m); the leader's is the    -0.02
+                mean of the followers' (the team's formation error)
+``progress``    decrease of its distance still to go (m): the change    1.0
+                of :func:`~undulating_marl.core.guidance.progress_potential`
 ``tilt``        the paper's theta in [0, 1]                             -0.5
 ``collision``   1 if closer than 2 body radii to another robot          -1.0
 ``toppled``     1 when its stability margin falls below 0 (see below)   -10.0
@@ -21,10 +23,28 @@ term            meaning (per robot, per step)                           default 
 ``toppled`` is paid once, on the step of toppling, with ``topple="terminate"``; with
 ``topple="penalty"`` it is paid on every step the robot is past its tipping point.
 
-The defaults are dense enough for PPO to learn the gathering task: ``progress`` pays
-for moving toward the slot, ``formation`` keeps a gradient once there. ``climb`` is
-reported but weighs nothing by default (reweight it with ``reward_weights`` or
-:class:`~undulating_marl.envs.wrappers.ReweightTerms`).
+**Why these weights.** ``progress`` (1.0) is the dense signal: it is potential-based
+(Ng et al. 1999), the change of the distance still to go, with slot motion and
+reallocation included, so an episode's sum is the start distance minus the end distance
+(about 20-60 m on the default field) whatever the policy does: it shapes without
+changing which policies are best, and a goal that moves (a spinning leader) cannot be
+farmed. The leader's distance to go is its route to the last waypoint in the mission
+and 0 when gathering; its ``formation`` term, the team's mean slot distance, is its
+objective when it is an agent (it gains by keeping still while the team forms, like
+the paper's leader). ``success`` (10) is the sparse goal, worth a few progress-metres
+per robot so that finishing matters more than the last metre. ``formation`` (-0.02 per
+metre per step) keeps a gradient once a robot is near its slot and makes slow
+gathering cost: 300 steps 5 m off cost 30, about a missed success. ``tilt`` (-0.5 per
+step at theta 1) and ``toppled`` (-10, a lost robot is as bad as a missed success) make
+terrain matter; a robot on the default field at theta 0.1 pays 0.05 a step.
+``collision`` (-1 a step) outweighs a step's progress at full speed (1.2 m), so
+barging through a neighbour does not pay. ``control`` (-0.01) is a tie-breaker against
+jitter. ``climb`` is reported but weighs nothing by default (reweight it with
+``reward_weights`` or :class:`~undulating_marl.envs.wrappers.ReweightTerms`).
+
+``formation_v2`` measured ``progress`` against the goal at the start of each step, so a
+goal that moved paid: in ``gathering_all`` a learned leader that spun in place let its
+followers farm it (episode sum 220 against about 21 for a policy that solves the task).
 
 Adding a term is one function and one weight: decorate a function of
 :class:`TermInputs` with ``@reward_term("name")`` below and add a field ``name`` to
@@ -46,7 +66,7 @@ import numpy as np
 from undulating_marl.core._validation import check_real, from_mapping, set_field
 
 __all__ = ["REWARD_TERMS", "COMPILED_TERMS", "TERM_FUNCTIONS", "TermInputs", "RewardWeights", "reward_term",
-           "compute_terms", "combine"]
+           "compute_terms", "combine", "formation_term"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +86,10 @@ class TermInputs:
     """Heights at the end of the step (m)."""
     slot_distance: np.ndarray
     """Distance to the allocated slot after the step (m); 0 for the leader."""
+    potential_before: np.ndarray
+    """Distance still to go at the start of the step (m, see ``guidance.progress_potential``)."""
+    potential_after: np.ndarray
+    """Distance still to go at the end of the step (m), against the goals of the new state."""
     theta: np.ndarray
     """The paper's tilt after the step."""
     margin: np.ndarray
@@ -101,19 +125,22 @@ def reward_term(name: str) -> Callable[[Callable[[TermInputs], Any]], Callable[[
     return register
 
 
-def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = a - b
-    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # type: ignore[no-any-return]
+def formation_term(slot_distance: np.ndarray) -> np.ndarray:
+    """The ``formation`` term from slot distances (B, n): the followers' own; the
+    leader's (column 0, slot distance 0) the mean of the followers'."""
+    out = slot_distance.copy()
+    out[:, 0] = slot_distance[:, 1:].mean(axis=1)
+    return out
 
 
 @reward_term("formation")
 def _formation(x: TermInputs) -> Any:
-    return x.slot_distance
+    return formation_term(x.slot_distance)
 
 
 @reward_term("progress")
 def _progress(x: TermInputs) -> Any:
-    return _distance(x.goals_before, x.pos_before) - _distance(x.goals_before, x.pos_after)
+    return x.potential_before - x.potential_after
 
 
 @reward_term("tilt")

@@ -39,8 +39,14 @@ from undulating_marl.core import _kernels, _step_kernels
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.formation import Formation
-from undulating_marl.core.guidance import leader_law, steering_goals
-from undulating_marl.core.rewards import COMPILED_TERMS, REWARD_TERMS, TermInputs, compute_terms
+from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals
+from undulating_marl.core.rewards import (
+    COMPILED_TERMS,
+    REWARD_TERMS,
+    TermInputs,
+    compute_terms,
+    formation_term,
+)
 from undulating_marl.core.robot import (
     Pose,
     RobotConfig,
@@ -131,6 +137,8 @@ class WorldState:
     ``REWARD_TERMS`` order (zeros after a reset)."""
     goals: np.ndarray
     """(B, n, 2): every robot's steering goal (``guidance.steering_goals``)."""
+    potential: np.ndarray
+    """(B, n): every robot's distance still to go (``guidance.progress_potential``)."""
     near: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     """(order, rx, ry, d2), each (B, n, K) with K = :attr:`Params.neighbours`: every
     robot's K nearest others (nearest first, ties by lower index), their offsets
@@ -161,16 +169,18 @@ def _nearest(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return _kernels.nearest_from_positions(pos, k)
 
 
-def _derived(robots: RobotState, task: TaskState, params: Params) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-    goals = steering_goals(robots, task, params.task)[0]
-    return goals, _nearest(robots.pos, params.neighbours)
+def _derived(robots: RobotState, task: TaskState, params: Params) -> dict[str, Any]:
+    """The state's derived fields: steering goals, distances to go, neighbour lists."""
+    return {"goals": steering_goals(robots, task, params.task)[0],
+            "potential": progress_potential(robots, task, params.task),
+            "near": _nearest(robots.pos, params.neighbours)}
 
 
 def _compiled_terms(inputs: TermInputs, pose_after: Pose, alive: np.ndarray, out: np.ndarray) -> None:
     """The built-in terms (``rewards.COMPILED_TERMS``) in one kernel, into ``out``: the
     numbers of their functions in :mod:`undulating_marl.core.rewards`."""
     _step_kernels.reward_terms(
-        inputs.goals_before, inputs.pos_before, inputs.pos_after, inputs.slot_distance, pose_after,
+        inputs.potential_before, inputs.potential_after, formation_term(inputs.slot_distance), pose_after,
         inputs.toppled_before, inputs.topple_ends, inputs.phase_after, inputs.phase_before, DONE,
         inputs.collision, inputs.effort, alive, out=out)
 
@@ -203,12 +213,12 @@ def initial_state(rng: np.random.Generator, params: Params, count: int) -> World
                              cfg.start_spread, cfg.start_margin)
     robots = init_state(pos, psi, params.terrain, params.sim)
     task = init_task(robots.pos, robots.psi, params.formation, params.task)
-    goals, near = _derived(robots, task, params)
     shape = (count, cfg.n_robots)
     return WorldState(robots=robots, task=task, pose=pose(robots, params.robot),
                       steps=np.zeros(count, dtype=np.int64), alive=np.ones(shape, dtype=bool),
                       terminated=np.zeros(shape, dtype=bool),
-                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32), goals=goals, near=near)
+                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32),
+                      **_derived(robots, task, params))
 
 
 def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
@@ -229,6 +239,7 @@ def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
                       pose=rows(old.pose, fresh.pose), steps=put(old.steps, fresh.steps),
                       alive=put(old.alive, fresh.alive), terminated=put(old.terminated, fresh.terminated),
                       terms=put(old.terms, fresh.terms, axis=1), goals=put(old.goals, fresh.goals),
+                      potential=put(old.potential, fresh.potential),
                       near=tuple(put(a, b) for a, b in zip(old.near, fresh.near, strict=True)))  # type: ignore[arg-type]
 
 
@@ -264,10 +275,12 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     new, p = step_with_pose(robots, v, omega, params.terrain, params.robot, params.sim, active=was_alive)
     steps = state.steps + 1
     new_task = update_task(task, new.pos, new.psi, params.formation, params.task, steps)
-    goals, near = _derived(new, new_task, params)
+    derived = _derived(new, new_task, params)
+    near = derived["near"]
     thr = (2.0 * params.robot.body_radius) ** 2
     inputs = TermInputs(goals_before=state.goals, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
-                        z_after=new.z, slot_distance=new_task.distances, theta=p.theta, margin=p.margin,
+                        z_after=new.z, slot_distance=new_task.distances, potential_before=state.potential,
+                        potential_after=derived["potential"], theta=p.theta, margin=p.margin,
                         toppled_before=robots.toppled, topple_ends=cfg.topple == "terminate",
                         phase_before=task.phase, phase_after=new_task.phase, done_phase=DONE,
                         collision=near[3][..., 0] < thr,  # nearest other within the radius <=> any other
@@ -288,7 +301,7 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     if cfg.controlled == "followers":
         alive[:, 0] &= alive[:, 1:].any(axis=1)
     out = WorldState(robots=new, task=new_task, pose=p, steps=steps, alive=alive,
-                     terminated=state.terminated | term, terms=block, goals=goals, near=near)
+                     terminated=state.terminated | term, terms=block, **derived)
     return out, StepResult(obs=observe(out, params), rewards=rewards, terminated=term, truncated=trunc,
                            was_alive=was_alive)
 

@@ -90,10 +90,9 @@ class World:
     def robots(self, robots: RobotState) -> None:
         """Replace the robots (tests and tools): pose, goals and neighbours follow."""
         s = self._state()
-        goals, near = core._derived(robots, s.task, self.params)
         self.current = core.WorldState(robots=robots, task=s.task, pose=pose(robots, self.robot_cfg),
                                        steps=s.steps, alive=s.alive, terminated=s.terminated, terms=s.terms,
-                                       goals=goals, near=near)
+                                       **core._derived(robots, s.task, self.params))
         self._obs = None
 
     @property

@@ -1,31 +1,13 @@
-"""PettingZoo-style module for the formation environment, version 1 (version history:
-:mod:`undulating_marl.envs.parallel_env`).
+"""Retired: ``formation_v1`` became ``formation_v2`` in undulating_marl 0.4.0.
 
-    from undulating_marl.envs import formation_v1
-    env = formation_v1.parallel_env(n_robots=10, task="mission")   # ParallelEnv
-    aec = formation_v1.env()                                       # AEC, by conversion
-
-``raw_env`` is the ParallelEnv class itself (the env is parallel-native).
+The same seed and actions give other rewards in v2: ``progress`` is potential-based
+(the change of each robot's distance still to go, against the goals of the new state, so
+a moving goal cannot be farmed) and the leader's ``formation`` term is the team's mean
+slot distance; see ``CHANGELOG.md`` and the version history in
+:mod:`undulating_marl.envs.parallel_env`. Importing this module raises, as PettingZoo does
+for a retired environment version, so that no result is silently compared across versions.
 """
 
-from __future__ import annotations
-
-from typing import Any
-
-from pettingzoo.utils import parallel_to_aec, wrappers
-
-from undulating_marl.envs.parallel_env import FormationEnv
-
-__all__ = ["env", "parallel_env", "raw_env"]
-
-raw_env = FormationEnv
-
-
-def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
-    """The ParallelEnv; ``settings`` are fields of ``undulating_marl.core.world.EnvConfig`` or its shorthands."""
-    return FormationEnv(render_mode=render_mode, **settings)
-
-
-def env(render_mode: str | None = None, **settings: Any):
-    """The AEC version (``parallel_to_aec``, with PettingZoo's order enforcing)."""
-    return wrappers.OrderEnforcingWrapper(parallel_to_aec(parallel_env(render_mode, **settings)))
+raise ImportError("undulating_marl.envs.formation_v1 was replaced by formation_v2 (undulating_marl 0.4.0); "
+                  "the rewards differ between the versions, see CHANGELOG.md. Use "
+                  "`from undulating_marl.envs import formation_v2`.")

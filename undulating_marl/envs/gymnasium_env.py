@@ -1,9 +1,9 @@
 """A single-agent Gymnasium env: one centralised controller drives every robot.
 
-Registered on import of :mod:`undulating_marl` as ``"UndulatingFormation-v0"``::
+Registered on import of :mod:`undulating_marl` as ``"UndulatingFormation-v2"``::
 
     import gymnasium, undulating_marl
-    env = gymnasium.make("UndulatingFormation-v0", n_robots=5, task="mission")
+    env = gymnasium.make("UndulatingFormation-v2", n_robots=5, task="mission")
 
 Settings are the fields of :class:`~undulating_marl.core.world.EnvConfig` and its
 shorthands (see ``EnvConfig.from_settings``; unknown ones raise ``ValueError``).
@@ -37,7 +37,7 @@ from undulating_marl.envs.rendering import RenderMixin
 
 __all__ = ["CentralisedFormationEnv", "ENV_ID"]
 
-ENV_ID = "UndulatingFormation-v0"
+ENV_ID = "UndulatingFormation-v2"
 
 
 class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
@@ -116,6 +116,6 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
 
 
 def register() -> None:
-    """Register ``UndulatingFormation-v0`` with Gymnasium (idempotent)."""
+    """Register ``UndulatingFormation-v2`` with Gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="undulating_marl.envs.gymnasium_env:CentralisedFormationEnv")

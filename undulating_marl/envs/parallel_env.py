@@ -2,7 +2,7 @@
 
 Agents ``robot_1`` to ``robot_{n-1}``, the followers; the leader ``robot_0`` runs the
 paper's leader law. With ``controlled="all"`` the leader is an agent too. Build it with
-``undulating_marl.parallel_env(**settings)`` or ``formation_v1.parallel_env(...)``;
+``undulating_marl.parallel_env(**settings)`` or ``formation_v2.parallel_env(...)``;
 every setting is a field of :class:`undulating_marl.core.world.EnvConfig` or one of its
 shorthands (``dt=0.6`` for ``sim={"dt": 0.6}``, see ``EnvConfig.from_settings``) and
 unknown ones raise ``ValueError``. With no settings it is the default scenario, ``gathering`` (10
@@ -43,6 +43,13 @@ Rendering
     both need the ``render`` extra (matplotlib).
 
 Version history
+    v2 (0.4.0): rewards that cannot be farmed: ``progress`` is the change of each robot's
+    distance still to go (``guidance.progress_potential``: to its slot, or for the
+    leader in the mission its route to the last waypoint), measured against the goals of
+    the new state, so slot motion counts and an episode's sum telescopes; in v1 it was
+    measured against the goal at the start of the step, and a spinning learned leader
+    let its followers farm it. The leader's ``formation`` term is the followers' mean
+    slot distance (0 in v1). Observations, dynamics and flags are unchanged.
     v1 (0.2.0): the bare env is the default scenario (``controlled="followers"``,
     ``max_cycles=300``; v0 had every robot an agent and 500 steps); the default
     procedural field is drivable (99th-percentile slope 10 degrees, ``steepness``);
@@ -73,7 +80,7 @@ __all__ = ["FormationEnv"]
 class FormationEnv(RenderMixin, ParallelEnv):
     """See the module docstring."""
 
-    metadata = {"name": "formation_v1", "render_modes": ["human", "rgb_array"],
+    metadata = {"name": "formation_v2", "render_modes": ["human", "rgb_array"],
                 "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **settings: Any):

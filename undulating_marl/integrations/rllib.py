@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from undulating_marl.baselines.policies import Policy
-from undulating_marl.envs.formation_v1 import parallel_env
+from undulating_marl.envs.formation_v2 import parallel_env
 
 try:
     import ray

@@ -28,6 +28,7 @@ from undulating_marl.core.formation import make_formation
 from undulating_marl.core.rewards import RewardWeights
 from undulating_marl.core.robot import RobotConfig, SimConfig
 from undulating_marl.core.robots import make_robot_model
+from undulating_marl.core.splits import SPLITS, split_bank
 from undulating_marl.core.task import TaskConfig
 from undulating_marl.core.terrain import (
     DEFAULT_BOUNDS,
@@ -35,6 +36,7 @@ from undulating_marl.core.terrain import (
     Terrain,
     make_terrain,
 )
+from undulating_marl.core.terrain_bank import TerrainBank
 
 __all__ = ["EnvConfig", "DISCRETE_ACTIONS", "SHORTHANDS", "MAX_ROBOTS", "MAX_NEIGHBOURS", "MAX_PATCH"]
 
@@ -77,10 +79,16 @@ class EnvConfig:
     formation_spacing: float = 10.0
     """Metres per unit of a named formation's offsets (the paper's formation: 10 m)."""
     terrain: Any = None
-    """None: 14 seeded Gaussian hills over [-100, 100]^2 m (heights -6..10 m)."""
+    """None: 14 seeded Gaussian hills over [-100, 100]^2 m (heights -6..10 m). A kind
+    name (``terrain.TERRAIN_KINDS``), a Terrain, a 2-D heightmap array, a ``.npy``/``.npz``
+    path, a split name ``"train"``, ``"test"`` or ``"real"`` (a bank of fields, each
+    environment drawing its own at its reset: :mod:`undulating_marl.core.splits`) or a
+    :class:`~undulating_marl.core.terrain_bank.TerrainBank`."""
     terrain_params: Mapping[str, Any] | None = None
     """The fields of the terrain kind named by ``terrain`` (or ``cell_size``/``origin`` of a
-    heightmap array or file)."""
+    heightmap array or file). For a split or bank: ``size`` and ``seed`` of the split
+    (``splits.split_bank``) and ``difficulty``, the curriculum knob in [0, 1]: resets
+    draw among the fields of difficulty at most this (default 1: all)."""
     terrain_randomize: bool = False
     """Redraw the terrain from the episode's seed at every reset: the default hills,
     ``"hills"`` (``terrain_params`` are ``GaussianHillsTerrain.random``'s: ``n_hills``,
@@ -164,7 +172,8 @@ class EnvConfig:
             if self.terrain is not None and not (isinstance(self.terrain, str) and self.terrain in _REDRAWN):
                 raise ValueError(f"EnvConfig.terrain_randomize redraws the default terrain, 'hills' or "
                                  f"'procedural' at each reset; terrain={_describe(self.terrain)} cannot be "
-                                 "redrawn (set terrain_randomize=False, or give a bank of terrains per reset)")
+                                 "redrawn (set terrain_randomize=False; a split such as terrain='train', or a "
+                                 "TerrainBank, draws a field per environment at each reset)")
             if self.terrain == "hills":
                 unknown = sorted(set(self.terrain_params or {}) - _HILLS_RANDOM)
                 if unknown:
@@ -173,9 +182,25 @@ class EnvConfig:
             if self.terrain == "procedural" and "seed" in (self.terrain_params or {}):
                 raise ValueError("EnvConfig.terrain_params['seed'] cannot go with terrain_randomize: each reset "
                                  "draws the procedural seed from the episode's seed")
+        if self.is_bank:
+            unknown = sorted(set(self.terrain_params or {}) - {"size", "seed", "difficulty"})
+            if unknown or (isinstance(self.terrain, TerrainBank) and set(self.terrain_params or {}) - {"difficulty"}):
+                raise ValueError(f"EnvConfig.terrain_params {sorted(self.terrain_params or {})}: a split takes "
+                                 "'size', 'seed' and 'difficulty', a TerrainBank only 'difficulty'")
+            check_range("EnvConfig", "terrain_params['difficulty']", self.difficulty, 0.0, 1.0)
         set_field(self, "terrain_obj", self.build_terrain(None))
 
-    def build_terrain(self, seed: int | None) -> Terrain:
+    @property
+    def is_bank(self) -> bool:
+        """Whether the terrain is a bank of fields (a split or a TerrainBank)."""
+        return isinstance(self.terrain, TerrainBank) or (isinstance(self.terrain, str) and self.terrain in SPLITS)
+
+    @property
+    def difficulty(self) -> float:
+        """The initial curriculum level of a bank (``terrain_params['difficulty']``, default 1)."""
+        return float((self.terrain_params or {}).get("difficulty", 1.0))
+
+    def build_terrain(self, seed: int | None) -> Terrain | TerrainBank:
         """The terrain in map coordinates; with ``terrain_randomize``, the draw for
         ``seed`` (None: the first draw, seed 0)."""
         if self.terrain is None:
@@ -183,6 +208,10 @@ class EnvConfig:
                 return GaussianHillsTerrain.random(seed=seed or 0, n_hills=14, bounds=DEFAULT_BOUNDS)
             return _default_terrain()
         params = dict(self.terrain_params or {})
+        if self.is_bank:
+            if isinstance(self.terrain, TerrainBank):
+                return self.terrain
+            return split_bank(self.terrain, size=params.get("size"), seed=params.get("seed", 0))
         if self.terrain_randomize:
             if self.terrain == "procedural":
                 params["seed"] = seed or 0

@@ -39,7 +39,9 @@ def sample_starts(rng: np.random.Generator, count: int, n: int, terrain: Terrain
     pos = np.empty((count, n, 2))
     psi = np.empty((count, n))
     unstable = 0
+    whole = terrain
     for b in range(count):
+        terrain = whole.for_env(b)  # a bank's view: this environment's field
         pts: list[np.ndarray] = []
         for _ in range(1000 * n):  # capped rejection sampling
             p = rng.uniform(-half, half, 2) + (cx, cy)

@@ -59,8 +59,9 @@ from undulating_marl.core.robot import (
 from undulating_marl.core.starts import sample_starts
 from undulating_marl.core.task import DONE, TaskConfig, TaskState, init_task, update_task
 from undulating_marl.core.terrain import Terrain, local_frame
+from undulating_marl.core.terrain_bank import TerrainBank
 
-__all__ = ["Params", "WorldState", "StepResult", "make_params", "initial_state", "merge", "step",
+__all__ = ["Params", "WorldState", "StepResult", "make_params", "terrain_of", "initial_state", "merge", "step",
            "observe", "global_state", "measures", "clip_actions"]
 
 
@@ -71,15 +72,18 @@ class Params:
 
     config: EnvConfig
     """The settings."""
-    terrain: Terrain
+    terrain: Terrain | TerrainBank
     """The terrain in the simulation's frame: the map moved so that its bounds are
-    centred on (0, 0)."""
+    centred on (0, 0); or a bank of fields, one per environment (see :func:`terrain_of`)."""
     origin: tuple[float, float]
     """The map point (float64) that is the simulation's (0, 0): map = local + origin."""
     task: TaskConfig
     """The task, its waypoints in the simulation's frame."""
     weights32: np.ndarray
     """The reward weights, float32, in ``REWARD_TERMS`` order."""
+    difficulty: float = 1.0
+    """With a bank: resets draw among the fields of difficulty at most this (the
+    curriculum knob, ``World.set_difficulty``)."""
 
     @property
     def sim(self) -> SimConfig:
@@ -104,7 +108,7 @@ def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
     Waypoints given in map coordinates move into the simulation's frame with the map
     (only the construction-time terrain's centre counts; the default circle is already
     around the map's centre)."""
-    first: Terrain = config.terrain_obj  # type: ignore[attr-defined]
+    first: Terrain | TerrainBank = config.terrain_obj  # type: ignore[attr-defined]
     local, origin = local_frame(first if terrain is None else terrain)
     task: TaskConfig = config.task
     if task.waypoints is None:
@@ -114,7 +118,15 @@ def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
     w = config.reward_weights.as_dict()
     # float32 weights for the compiled sum: numpy rounds a Python float so against a float32 term
     weights32 = np.array([w[k] for k in REWARD_TERMS], dtype=np.float32)
-    return Params(config=config, terrain=local, origin=origin, task=task, weights32=weights32)
+    return Params(config=config, terrain=local, origin=origin, task=task, weights32=weights32,
+                  difficulty=config.difficulty)
+
+
+def terrain_of(params: Params, field: np.ndarray) -> Terrain:
+    """The terrain of environments with bank fields ``field`` (B,): the bank's view, or
+    the one terrain where there is no bank."""
+    t = params.terrain
+    return t.select(field) if isinstance(t, TerrainBank) else t
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,6 +155,8 @@ class WorldState:
     """(order, rx, ry, d2), each (B, n, K) with K = :attr:`Params.neighbours`: every
     robot's K nearest others (nearest first, ties by lower index), their offsets
     x_j - x_i, y_j - y_i and squared distances."""
+    field: np.ndarray
+    """(B,) int64: each environment's field of the terrain bank (0 without a bank)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,19 +219,32 @@ def _observe_parts(state: WorldState, params: Params) -> np.ndarray:
 # ---------------------------------------------------------------------- reset
 
 
-def initial_state(rng: np.random.Generator, params: Params, count: int) -> WorldState:
-    """``count`` fresh environments: start poses drawn from ``rng`` (``starts``), the
-    task's first allocation, step 0, everyone alive, zero terms."""
+def initial_state(rng: np.random.Generator, params: Params, count: int,
+                  fields: np.ndarray | None = None) -> WorldState:
+    """``count`` fresh environments: with a bank, each one's field (``fields``, or drawn
+    from ``rng`` among those of difficulty at most ``params.difficulty``), then start
+    poses drawn from ``rng`` (``starts``), the task's first allocation, step 0, everyone
+    alive, zero terms."""
     cfg = params.config
-    pos, psi = sample_starts(rng, count, cfg.n_robots, params.terrain, params.robot, params.sim,
+    bank = params.terrain if isinstance(params.terrain, TerrainBank) else None
+    if fields is not None:
+        if bank is None:
+            raise ValueError("fields can only be chosen with a terrain bank or split")
+        field = np.asarray(fields, dtype=np.int64).reshape(-1)
+        if field.shape != (count,) or field.min() < 0 or field.max() >= len(bank):
+            raise ValueError(f"fields must be {count} indices in [0, {len(bank)}), got {np.asarray(fields).tolist()}")
+    else:
+        field = bank.choose(rng, count, params.difficulty) if bank is not None else np.zeros(count, np.int64)
+    terrain = terrain_of(params, field)
+    pos, psi = sample_starts(rng, count, cfg.n_robots, terrain, params.robot, params.sim,
                              cfg.start_spread, cfg.start_margin)
-    robots = init_state(pos, psi, params.terrain, params.sim)
+    robots = init_state(pos, psi, terrain, params.sim)
     task = init_task(robots.pos, robots.psi, params.formation, params.task)
     shape = (count, cfg.n_robots)
     return WorldState(robots=robots, task=task, pose=pose(robots, params.robot),
                       steps=np.zeros(count, dtype=np.int64), alive=np.ones(shape, dtype=bool),
                       terminated=np.zeros(shape, dtype=bool),
-                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32),
+                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32), field=field,
                       **_derived(robots, task, params))
 
 
@@ -239,7 +266,7 @@ def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
                       pose=rows(old.pose, fresh.pose), steps=put(old.steps, fresh.steps),
                       alive=put(old.alive, fresh.alive), terminated=put(old.terminated, fresh.terminated),
                       terms=put(old.terms, fresh.terms, axis=1), goals=put(old.goals, fresh.goals),
-                      potential=put(old.potential, fresh.potential),
+                      potential=put(old.potential, fresh.potential), field=put(old.field, fresh.field),
                       near=tuple(put(a, b) for a, b in zip(old.near, fresh.near, strict=True)))  # type: ignore[arg-type]
 
 
@@ -272,7 +299,8 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
         v = np.array(v, dtype=lv.dtype, copy=True)
         omega = np.array(omega, dtype=lw.dtype, copy=True)
         v[:, 0], omega[:, 0] = lv, lw
-    new, p = step_with_pose(robots, v, omega, params.terrain, params.robot, params.sim, active=was_alive)
+    new, p = step_with_pose(robots, v, omega, terrain_of(params, state.field), params.robot, params.sim,
+                            active=was_alive)
     steps = state.steps + 1
     new_task = update_task(task, new.pos, new.psi, params.formation, params.task, steps)
     derived = _derived(new, new_task, params)
@@ -301,7 +329,7 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     if cfg.controlled == "followers":
         alive[:, 0] &= alive[:, 1:].any(axis=1)
     out = WorldState(robots=new, task=new_task, pose=p, steps=steps, alive=alive,
-                     terminated=state.terminated | term, terms=block, **derived)
+                     terminated=state.terminated | term, terms=block, field=state.field, **derived)
     return out, StepResult(obs=observe(out, params), rewards=rewards, terminated=term, truncated=trunc,
                            was_alive=was_alive)
 
@@ -329,8 +357,9 @@ def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarra
     fw, rt = fw.ravel(), rt.ravel()
     x = r.pos[..., 0:1] + fw * c[..., None] + rt * sn[..., None]
     y = r.pos[..., 1:2] + fw * sn[..., None] - rt * c[..., None]
-    x, y = params.terrain.bounds.clip(x, y)
-    z = params.terrain.height(x.astype(r.pos.dtype), y.astype(r.pos.dtype))
+    terrain = terrain_of(params, state.field)
+    x, y = terrain.bounds.clip(x, y)
+    z = terrain.height(x.astype(r.pos.dtype), y.astype(r.pos.dtype))
     return np.tanh((z - r.z[..., None]) / 2.0).astype(np.float32)  # type: ignore[no-any-return]
 
 
@@ -360,12 +389,16 @@ def global_state(state: WorldState, params: Params) -> np.ndarray:
     return np.concatenate([np.clip(per, -1.0, 1.0), phase, wps], axis=-1).astype(np.float32)
 
 
-def measures(state: WorldState) -> dict[str, np.ndarray]:
+def measures(state: WorldState, params: Params | None = None) -> dict[str, np.ndarray]:
     """Team measures per environment (B,), float64: P(k) (sum of slot distances, m),
-    Q(k) (smallest distance between two robots, m), phase and waypoint."""
-    return {
+    Q(k) (smallest distance between two robots, m), phase and waypoint; with a terrain
+    bank also ``field``, the environment's field index."""
+    out = {
         "P": state.task.distances.sum(-1).astype(np.float64),
         "Q": np.sqrt(state.near[3][..., 0].min(axis=-1)).astype(np.float64),
         "phase": state.task.phase.astype(np.float64),
         "waypoint": state.task.waypoint.astype(np.float64),
     }
+    if params is not None and isinstance(params.terrain, TerrainBank):
+        out["field"] = state.field.astype(np.float64)
+    return out

@@ -69,6 +69,7 @@ __all__ = [
     "TerracesTerrain",
     "ShiftedTerrain",
     "local_frame",
+    "bicubic",
     "TERRAIN_KINDS",
     "make_terrain",
 ]
@@ -159,6 +160,11 @@ class Terrain(abc.ABC):
         _, hx, hy = self.evaluate(x, y)
         inv = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
         return np.stack([-hx * inv, -hy * inv, inv], axis=-1)
+
+    def for_env(self, b: int) -> Terrain:
+        """The terrain of environment ``b`` of a batch: this one (a bank's view answers
+        the field of that environment, see :mod:`undulating_marl.core.terrain_bank`)."""
+        return self
 
     def shifted(self, dx: float, dy: float) -> Terrain:
         """The same ground in a frame moved by (dx, dy): ``t.shifted(dx, dy)`` at (x, y)
@@ -398,6 +404,41 @@ def _catmull_rom(t: np.ndarray) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarra
     return w, dw
 
 
+def bicubic(flat: np.ndarray, offsets: np.ndarray, shape: tuple[int, int], origin: Any, cell_size: Any,
+            x: np.ndarray, y: np.ndarray, base: np.ndarray | int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Catmull-Rom height and gradient at (x, y) (one shape, one float dtype) from a
+    padded grid ``flat`` (raveled, one cell of linear extrapolation on every side, see
+    :func:`_pad_linear`) of ``shape`` (ny, nx) samples, with ``offsets`` the 16 flat
+    offsets of a cell's samples. ``base`` is added to every flat index: a grid's start
+    in a bank of grids, per point (``x.shape``) or one for all."""
+    shape_q = x.shape
+    dt = x.dtype
+    ny, nx = shape
+    # Grid coordinates in cells; stay in the query dtype (no float64 upcast).
+    u = (x.ravel() - dt.type(origin[0])) * dt.type(1.0 / cell_size[0])
+    w = (y.ravel() - dt.type(origin[1])) * dt.type(1.0 / cell_size[1])
+    u = np.clip(u, dt.type(0.0), dt.type(nx - 1))
+    w = np.clip(w, dt.type(0.0), dt.type(ny - 1))
+    iu = np.minimum(u.astype(np.intp), nx - 2)
+    iw = np.minimum(w.astype(np.intp), ny - 2)
+    tu = u - iu.astype(dt)
+    tw = w - iw.astype(dt)
+    # p[4 * row + col]: the 4x4 samples around each point, row along y (padded grid
+    # index iw + row, iu + col is sample iw - 1 + row, iu - 1 + col).
+    start = iw * (nx + 2) + iu
+    if not isinstance(base, int) or base:
+        start = start + (np.ravel(base) if np.ndim(base) else base)
+    p = flat.take(offsets + start[None, :])
+    (a0, a1, a2, a3), (b0, b1, b2, b3) = _catmull_rom(tu)
+    (c0, c1, c2, c3), (d0, d1, d2, d3) = _catmull_rom(tw)
+    rows = [a0 * p[4 * j] + a1 * p[4 * j + 1] + a2 * p[4 * j + 2] + a3 * p[4 * j + 3] for j in range(4)]
+    drows = [b0 * p[4 * j] + b1 * p[4 * j + 1] + b2 * p[4 * j + 2] + b3 * p[4 * j + 3] for j in range(4)]
+    h = c0 * rows[0] + c1 * rows[1] + c2 * rows[2] + c3 * rows[3]
+    hx = (c0 * drows[0] + c1 * drows[1] + c2 * drows[2] + c3 * drows[3]) * dt.type(1.0 / cell_size[0])
+    hy = (d0 * rows[0] + d1 * rows[1] + d2 * rows[2] + d3 * rows[3]) * dt.type(1.0 / cell_size[1])
+    return h.reshape(shape_q), hx.reshape(shape_q), hy.reshape(shape_q)
+
+
 def _pad_linear(z: np.ndarray) -> np.ndarray:
     """Pad one cell on every side by linear extrapolation (keeps border slopes)."""
     p = np.pad(z, 1, mode="edge")
@@ -486,34 +527,8 @@ class HeightmapTerrain(Terrain):
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
-        shape = x.shape
-        dt = x.dtype
-        ny, nx = self.shape
-        flat, offsets = self._padded(dt)
-        # Grid coordinates in cells; stay in the query dtype (no float64 upcast).
-        u = (x.ravel() - dt.type(self.origin[0])) * dt.type(1.0 / self.cell_size[0])
-        w = (y.ravel() - dt.type(self.origin[1])) * dt.type(1.0 / self.cell_size[1])
-        u = np.clip(u, dt.type(0.0), dt.type(nx - 1))
-        w = np.clip(w, dt.type(0.0), dt.type(ny - 1))
-        iu = np.minimum(u.astype(np.intp), nx - 2)
-        iw = np.minimum(w.astype(np.intp), ny - 2)
-        tu = u - iu.astype(dt)
-        tw = w - iw.astype(dt)
-        # p[4 * row + col]: the 4x4 samples around each point, row along y (padded grid
-        # index iw + row, iu + col is sample iw - 1 + row, iu - 1 + col).
-        p = flat.take(offsets + (iw * (nx + 2) + iu)[None, :])
-        (a0, a1, a2, a3), (b0, b1, b2, b3) = _catmull_rom(tu)
-        (c0, c1, c2, c3), (d0, d1, d2, d3) = _catmull_rom(tw)
-        rows = [a0 * p[4 * j] + a1 * p[4 * j + 1] + a2 * p[4 * j + 2] + a3 * p[4 * j + 3] for j in range(4)]
-        drows = [b0 * p[4 * j] + b1 * p[4 * j + 1] + b2 * p[4 * j + 2] + b3 * p[4 * j + 3] for j in range(4)]
-        h = c0 * rows[0] + c1 * rows[1] + c2 * rows[2] + c3 * rows[3]
-        hx = (c0 * drows[0] + c1 * drows[1] + c2 * drows[2] + c3 * drows[3]) * dt.type(
-            1.0 / self.cell_size[0]
-        )
-        hy = (d0 * rows[0] + d1 * rows[1] + d2 * rows[2] + d3 * rows[3]) * dt.type(
-            1.0 / self.cell_size[1]
-        )
-        return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
+        flat, offsets = self._padded(x.dtype)
+        return bicubic(flat, offsets, self.shape, self.origin, self.cell_size, x, y)
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)

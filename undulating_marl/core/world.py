@@ -13,12 +13,13 @@ bounds, meaning) is the one table in :mod:`undulating_marl.core.observations`, p
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
 
 from undulating_marl.core import step as core
-from undulating_marl.core._validation import check_int
+from undulating_marl.core._validation import check_int, check_range
 from undulating_marl.core.config import DISCRETE_ACTIONS, SHORTHANDS, EnvConfig
 from undulating_marl.core.formation import Formation
 from undulating_marl.core.rewards import REWARD_TERMS, combine
@@ -44,12 +45,35 @@ class World:
         self.rng = np.random.default_rng()
         self.current: core.WorldState | None = None
         self._obs: np.ndarray | None = None  # the last step's observations, until read
+        self._no_field = np.zeros(self.batch, np.int64)
+        self._view: tuple | None = None
 
     # ------------------------------------------------------------------ views
     @property
     def terrain(self) -> Terrain:
-        """The terrain in the simulation's frame (see :attr:`origin`)."""
-        return self.params.terrain
+        """The terrain in the simulation's frame (see :attr:`origin`); with a bank, the
+        view of each environment's field (field 0 for all before the first reset)."""
+        field = self._no_field if self.current is None else self.current.field
+        view = self._view
+        if view is None or view[0] is not self.params.terrain or view[1] is not field:
+            # one object while the fields stay (renderers compare terrains by identity)
+            view = self._view = (self.params.terrain, field, core.terrain_of(self.params, field))
+        return view[2]
+
+    def set_difficulty(self, difficulty: float) -> None:
+        """The curriculum knob of a terrain bank: from the next reset of each environment
+        on, its field is drawn among those of difficulty at most ``difficulty`` (in [0, 1]).
+        Running episodes keep their fields."""
+        if not self.config.is_bank:
+            raise ValueError("set_difficulty needs a terrain bank or split (terrain='train', 'test', 'real' "
+                             "or a TerrainBank)")
+        d = check_range("World.set_difficulty", "difficulty", difficulty, 0.0, 1.0)
+        self.params = dataclasses.replace(self.params, difficulty=d)
+
+    @property
+    def difficulty(self) -> float:
+        """The current curriculum level (see :meth:`set_difficulty`)."""
+        return self.params.difficulty
 
     @property
     def origin(self) -> tuple[float, float]:
@@ -92,6 +116,7 @@ class World:
         s = self._state()
         self.current = core.WorldState(robots=robots, task=s.task, pose=pose(robots, self.robot_cfg),
                                        steps=s.steps, alive=s.alive, terminated=s.terminated, terms=s.terms,
+                                       field=s.field,
                                        **core._derived(robots, s.task, self.params))
         self._obs = None
 
@@ -132,14 +157,16 @@ class World:
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def reset(self, seed: int | None = None, envs: np.ndarray | None = None) -> None:
-        """Reset all environments, or only those in the boolean mask ``envs``."""
+    def reset(self, seed: int | None = None, envs: np.ndarray | None = None,
+              fields: np.ndarray | None = None) -> None:
+        """Reset all environments, or only those in the boolean mask ``envs``; with a
+        terrain bank, ``fields`` pins the reset environments' fields (else drawn)."""
         if seed is not None:
             self.seed(seed)
         if self.config.terrain_randomize:
             self.params = core.make_params(self.config, self.config.build_terrain(int(self.rng.integers(2**31))))
         idx = np.arange(self.batch) if envs is None else np.flatnonzero(envs)
-        fresh = core.initial_state(self.rng, self.params, len(idx))
+        fresh = core.initial_state(self.rng, self.params, len(idx), fields)
         self.current = fresh if self.current is None or envs is None else core.merge(self.current, fresh, idx)
         self._obs = None
 
@@ -182,4 +209,4 @@ class World:
 
     def measures(self) -> dict[str, np.ndarray]:
         """Team measures per environment (B,): P(k), Q(k), phase and waypoint."""
-        return core.measures(self._state())
+        return core.measures(self._state(), self.params)

@@ -116,7 +116,13 @@ class FormationEnv(RenderMixin, ParallelEnv):
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None):
-        self.world.reset(seed=seed)
+        """Start an episode. ``options={"field": k}`` pins field k of a terrain bank or
+        split (else the episode's field is drawn; ``infos[agent]["field"]`` says which).
+        Other option keys are ignored, as PettingZoo's API test expects of an env."""
+        fields = None
+        if options and "field" in options:
+            fields = np.array([options["field"]])
+        self.world.reset(seed=seed, fields=fields)
         self.agents = list(self.possible_agents)
         self._needs_reset = False
         obs = self._observations()
@@ -221,6 +227,10 @@ class FormationEnv(RenderMixin, ParallelEnv):
         cols = w.terms_block[:, 0].T.astype(np.float64).tolist()  # (n, terms)
         return {a: {"reward_terms": dict(zip(names, cols[i], strict=True)), **m}
                 for a, i in zip(self.agents, self._live_index(), strict=True)}
+
+    def set_difficulty(self, difficulty: float) -> None:
+        """Curriculum knob of a terrain bank: see :meth:`undulating_marl.core.world.World.set_difficulty`."""
+        self.world.set_difficulty(difficulty)
 
     def state(self) -> np.ndarray:
         if self.world.current is None:

@@ -72,9 +72,17 @@ class FormationVecEnv:
         return self.world.alive
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every environment; returns observations (B, n, obs) and infos."""
-        self.world.reset(seed=seed)
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every environment; returns observations (B, n, obs) and infos.
+        ``options={"fields": (B,) indices}`` pins each environment's field of a terrain
+        bank or split (else each draws its own; later resets always draw)."""
+        fields = None
+        if options:
+            unknown = sorted(set(options) - {"fields"})
+            if unknown:
+                raise ValueError(f"unknown reset option(s) {unknown}; accepted: ['fields']")
+            fields = options["fields"]
+        self.world.reset(seed=seed, fields=fields)
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0
         self._obs = self.world.observations()
@@ -129,6 +137,13 @@ class FormationVecEnv:
             self.episode_lengths[ended] = 0
         self._obs = obs
         return obs.copy(), rewards, term, trunc, infos
+
+    def set_difficulty(self, difficulty: float) -> None:
+        """Curriculum knob of a terrain bank: each environment's next reset draws its
+        field among those of difficulty at most ``difficulty`` (see
+        :meth:`undulating_marl.core.world.World.set_difficulty`). From SB3:
+        ``vec_env.env_method("set_difficulty", d)``."""
+        self.world.set_difficulty(difficulty)
 
     def state(self) -> np.ndarray:
         """(B, state_size) global state."""

@@ -1,7 +1,7 @@
 """The benchmark suite: our environment side by side with peers, and how cost grows.
 
     make bench                      # installs the benchmarks extra, runs everything
-    python benchmarks/bench_suite.py [--quick] [--only single,batched,training,controller,growth]
+    python benchmarks/bench_suite.py [--quick] [--only single,batched,training,controller,growth,bank]
 
 Each figure is the median of several timed repeats after a warm-up (see
 ``_common.median_rate``); ratios ours/peer are measured in the same run. Writes
@@ -287,6 +287,30 @@ def section_growth(repeats: int, quick: bool) -> dict[str, Any]:
     return out
 
 
+# ---------------------------------------------------------------------- per-environment terrain
+def section_bank(repeats: int) -> dict[str, Any]:
+    """B = 1024 with every environment on its own field of the train split against all of
+    them on one field of it (the same grid, so the same interpolation work): the cost of
+    per-environment terrain. Interleaved repeats, so that machine drift hits both alike."""
+    from undulating_marl.core.splits import split_bank
+    from undulating_marl.core.terrain import HeightmapTerrain
+
+    print("per-environment terrain, B=1024, 10 robots (robot-steps/s)", flush=True)
+    bank = split_bank("train", size=64)
+    one = HeightmapTerrain(heights=bank.heights[bank.choose(np.random.default_rng(0), 1, 0.5)[0]],
+                           cell_size=bank.cell_size, origin=bank.origin)
+    out: dict[str, Any] = {"bank": [], "shared": []}
+    for _ in range(2):  # interleave
+        out["bank"].append(_ours_batched(1024, 10, repeats, terrain=bank, terrain_params={"difficulty": 0.5})["median"])
+        out["shared"].append(_ours_batched(1024, 10, repeats, terrain=one)["median"])
+    out["bank_median"] = float(np.median(out["bank"]))
+    out["shared_median"] = float(np.median(out["shared"]))
+    out["cost"] = out["shared_median"] / out["bank_median"]
+    print(f"  own field per environment: {out['bank_median']:,.0f}; one shared field: {out['shared_median']:,.0f}; "
+          f"cost {out['cost']:.2f}x", flush=True)
+    return out
+
+
 # ---------------------------------------------------------------------- report
 def _m(x: Any) -> float:
     return float(x["median"]) if isinstance(x, dict) and "median" in x else float("nan")
@@ -389,6 +413,17 @@ def report(res: dict[str, Any]) -> str:
         for b, r in g["memory"].items():
             lines.append(f"| {b} | {r['peak_kb_per_env']:.1f} | {r['held_kb_per_env']:.1f} |")
         lines.append("")
+    if "bank" in res:
+        bk = res["bank"]
+        lines += ["## Per-environment terrain (B=1024, 10 robots, robot-steps/s)", "",
+                  "Every environment on its own field of the `train` split (64 fields on one 129 x 129 grid, "
+                  "difficulty <= 0.5), against all of them on one field of it:", "",
+                  "| terrain | robot-steps/s |", "|---|---:|",
+                  f"| own field per environment (TerrainBank) | {bk['bank_median']:,.0f} |",
+                  f"| one shared field (HeightmapTerrain) | {bk['shared_median']:,.0f} |", "",
+                  f"Cost of per-environment terrain: **{bk['cost']:.2f}x** (target: at most 1.3x).", ""]
+        targets.append(("per-environment terrain at B=1024 costs at most 1.3x one shared terrain (issue 14)",
+                        "met" if bk["cost"] <= 1.3 else f"MISSED ({bk['cost']:.2f}x)"))
     lines += ["## Targets", "", "| target | result |", "|---|---|"] + [f"| {a} | {b} |" for a, b in targets]
     spread = _m(res.get("single", {}).get("mpe2_simple_spread_v3"))
     if spread == spread:  # not NaN
@@ -464,10 +499,10 @@ def kept_history(path: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, smaller sizes")
-    ap.add_argument("--only", default="single,batched,training,controller,growth")
+    ap.add_argument("--only", default="single,batched,training,controller,growth,bank")
     args = ap.parse_args(argv)
     sections = args.only.split(",")
-    unknown = set(sections) - {"single", "batched", "training", "controller", "growth"}
+    unknown = set(sections) - {"single", "batched", "training", "controller", "growth", "bank"}
     if unknown:
         print(f"unknown sections {sorted(unknown)}", file=sys.stderr)
         return 2
@@ -484,6 +519,8 @@ def main(argv: list[str] | None = None) -> int:
         res["controller"] = section_controller(rep)
     if "growth" in sections:
         res["growth"] = section_growth(rep, args.quick)
+    if "bank" in sections:
+        res["bank"] = section_bank(rep)
     res["seconds"] = time.perf_counter() - t0
     md = report(res)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)

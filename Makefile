@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-slow lint bench reproduce train clean
+.PHONY: demo test test-slow lint bench benchmark reproduce train clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +45,10 @@ bench: $(VENV)/.installed
 	$(PY) -m pip install -q -e ".[benchmarks]"
 	$(PY) benchmarks/bench_core.py
 	$(PY) benchmarks/bench_suite.py
+
+## The task suite's baseline table (baselines/benchmark.py) into benchmarks/BASELINES.md.
+benchmark: $(VENV)/.installed
+	$(PY) baselines/benchmark.py --fields 40
 
 ## The paper's Section 4 experiment (baselines/reproduce_paper.py) into out/paper.
 reproduce: $(VENV)/.installed

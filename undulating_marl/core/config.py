@@ -88,7 +88,8 @@ class EnvConfig:
     """The fields of the terrain kind named by ``terrain`` (or ``cell_size``/``origin`` of a
     heightmap array or file). For a split or bank: ``size`` and ``seed`` of the split
     (``splits.split_bank``) and ``difficulty``, the curriculum knob in [0, 1]: resets
-    draw among the fields of difficulty at most this (default 1: all)."""
+    draw among the fields of difficulty at most this (default 1: all), and at least
+    ``min_difficulty`` (default 0)."""
     terrain_randomize: bool = False
     """Redraw the terrain from the episode's seed at every reset: the default hills,
     ``"hills"`` (``terrain_params`` are ``GaussianHillsTerrain.random``'s: ``n_hills``,
@@ -125,6 +126,13 @@ class EnvConfig:
     little such ground."""
     n_neighbours: int = 4
     """Nearest other robots in each observation (3 entries each; 0 to 256)."""
+    sensing_range: float | None = None
+    """Limited sensing: neighbours farther than this (m) are not seen (their entries are
+    0, "present" 0); None: unlimited."""
+    sensing_dropout: float = 0.0
+    """Limited communication: each neighbour entry is lost with this probability in
+    [0, 1) at every step, independently (a counter-based hash of the episode's key, the
+    step and the pair: the step stays a pure function of the state)."""
     obs_scale: float = 20.0
     """Length scale s (m) of the observation's tanh(d / s) distances."""
     heightmap_patch: int = 0
@@ -154,6 +162,12 @@ class EnvConfig:
         set_field(self, "start_margin", check_range("EnvConfig", "start_margin", self.start_margin, 0.0, 1.0,
                                                     inclusive=False))
         check_int("EnvConfig", "n_neighbours", self.n_neighbours, minimum=0, maximum=MAX_NEIGHBOURS)
+        if self.sensing_range is not None:
+            set_field(self, "sensing_range", check_positive("EnvConfig", "sensing_range", self.sensing_range))
+        set_field(self, "sensing_dropout", check_range("EnvConfig", "sensing_dropout", self.sensing_dropout,
+                                                       0.0, 1.0))
+        if self.sensing_dropout >= 1.0:
+            raise ValueError("EnvConfig.sensing_dropout must be below 1 (1 would hide every neighbour)")
         set_field(self, "obs_scale", check_positive("EnvConfig", "obs_scale", self.obs_scale))
         check_int("EnvConfig", "heightmap_patch", self.heightmap_patch, minimum=0, maximum=MAX_PATCH)
         set_field(self, "patch_spacing", check_positive("EnvConfig", "patch_spacing", self.patch_spacing))
@@ -183,11 +197,17 @@ class EnvConfig:
                 raise ValueError("EnvConfig.terrain_params['seed'] cannot go with terrain_randomize: each reset "
                                  "draws the procedural seed from the episode's seed")
         if self.is_bank:
-            unknown = sorted(set(self.terrain_params or {}) - {"size", "seed", "difficulty"})
-            if unknown or (isinstance(self.terrain, TerrainBank) and set(self.terrain_params or {}) - {"difficulty"}):
+            knobs = {"difficulty", "min_difficulty"}
+            unknown = sorted(set(self.terrain_params or {}) - {"size", "seed"} - knobs)
+            if unknown or (isinstance(self.terrain, TerrainBank) and set(self.terrain_params or {}) - knobs):
                 raise ValueError(f"EnvConfig.terrain_params {sorted(self.terrain_params or {})}: a split takes "
-                                 "'size', 'seed' and 'difficulty', a TerrainBank only 'difficulty'")
+                                 "'size', 'seed', 'difficulty' and 'min_difficulty', a TerrainBank only the last two")
             check_range("EnvConfig", "terrain_params['difficulty']", self.difficulty, 0.0, 1.0)
+            low = check_range("EnvConfig", "terrain_params['min_difficulty']",
+                              (self.terrain_params or {}).get("min_difficulty", 0.0), 0.0, 1.0)
+            if low > self.difficulty:
+                raise ValueError(f"EnvConfig.terrain_params: min_difficulty {low} is above difficulty "
+                                 f"{self.difficulty}")
         set_field(self, "terrain_obj", self.build_terrain(None))
 
     @property

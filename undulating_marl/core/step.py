@@ -84,6 +84,8 @@ class Params:
     difficulty: float = 1.0
     """With a bank: resets draw among the fields of difficulty at most this (the
     curriculum knob, ``World.set_difficulty``)."""
+    min_difficulty: float = 0.0
+    """With a bank: ... and at least this (``terrain_params['min_difficulty']``)."""
 
     @property
     def sim(self) -> SimConfig:
@@ -119,7 +121,8 @@ def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
     # float32 weights for the compiled sum: numpy rounds a Python float so against a float32 term
     weights32 = np.array([w[k] for k in REWARD_TERMS], dtype=np.float32)
     return Params(config=config, terrain=local, origin=origin, task=task, weights32=weights32,
-                  difficulty=config.difficulty)
+                  difficulty=config.difficulty,
+                  min_difficulty=float((config.terrain_params or {}).get("min_difficulty", 0.0)))
 
 
 def terrain_of(params: Params, field: np.ndarray) -> Terrain:
@@ -157,6 +160,8 @@ class WorldState:
     x_j - x_i, y_j - y_i and squared distances."""
     field: np.ndarray
     """(B,) int64: each environment's field of the terrain bank (0 without a bank)."""
+    key: np.ndarray
+    """(B,) uint64: each episode's key for the sensing dropout (0 without dropout)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -234,7 +239,11 @@ def initial_state(rng: np.random.Generator, params: Params, count: int,
         if field.shape != (count,) or field.min() < 0 or field.max() >= len(bank):
             raise ValueError(f"fields must be {count} indices in [0, {len(bank)}), got {np.asarray(fields).tolist()}")
     else:
-        field = bank.choose(rng, count, params.difficulty) if bank is not None else np.zeros(count, np.int64)
+        field = (bank.choose(rng, count, params.difficulty, params.min_difficulty) if bank is not None
+                 else np.zeros(count, np.int64))
+    # drawn only where used, so that other configs keep their random streams
+    key = (rng.integers(0, 2**63, size=count, dtype=np.int64).astype(np.uint64) if cfg.sensing_dropout > 0
+           else np.zeros(count, np.uint64))
     terrain = terrain_of(params, field)
     pos, psi = sample_starts(rng, count, cfg.n_robots, terrain, params.robot, params.sim,
                              cfg.start_spread, cfg.start_margin)
@@ -244,7 +253,7 @@ def initial_state(rng: np.random.Generator, params: Params, count: int,
     return WorldState(robots=robots, task=task, pose=pose(robots, params.robot),
                       steps=np.zeros(count, dtype=np.int64), alive=np.ones(shape, dtype=bool),
                       terminated=np.zeros(shape, dtype=bool),
-                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32), field=field,
+                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32), field=field, key=key,
                       **_derived(robots, task, params))
 
 
@@ -267,6 +276,7 @@ def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
                       alive=put(old.alive, fresh.alive), terminated=put(old.terminated, fresh.terminated),
                       terms=put(old.terms, fresh.terms, axis=1), goals=put(old.goals, fresh.goals),
                       potential=put(old.potential, fresh.potential), field=put(old.field, fresh.field),
+                      key=put(old.key, fresh.key),
                       near=tuple(put(a, b) for a, b in zip(old.near, fresh.near, strict=True)))  # type: ignore[arg-type]
 
 
@@ -329,7 +339,8 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     if cfg.controlled == "followers":
         alive[:, 0] &= alive[:, 1:].any(axis=1)
     out = WorldState(robots=new, task=new_task, pose=p, steps=steps, alive=alive,
-                     terminated=state.terminated | term, terms=block, field=state.field, **derived)
+                     terminated=state.terminated | term, terms=block, field=state.field,
+                     key=state.key, **derived)
     return out, StepResult(obs=observe(out, params), rewards=rewards, terminated=term, truncated=trunc,
                            was_alive=was_alive)
 
@@ -342,10 +353,44 @@ def observe(state: WorldState, params: Params) -> np.ndarray:
     A new array on every call."""
     out = _observe_parts(state, params)
     cfg = params.config
+    if cfg.n_neighbours and (cfg.sensing_range is not None or cfg.sensing_dropout > 0):
+        _limit_sensing(out, state, params)
     if cfg.heightmap_patch:
         psi = state.robots.psi
         out[..., obs_layout.FIXED + 3 * cfg.n_neighbours:] = height_patch(state, params, np.cos(psi), np.sin(psi))
     return out
+
+
+_MIX = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB))
+
+
+def _splitmix(z: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser, elementwise on uint64 (wrapping arithmetic)."""
+    z = z + _MIX[0]
+    z = (z ^ (z >> np.uint64(30))) * _MIX[1]
+    z = (z ^ (z >> np.uint64(27))) * _MIX[2]
+    return z ^ (z >> np.uint64(31))  # type: ignore[no-any-return]
+
+
+def _limit_sensing(out: np.ndarray, state: WorldState, params: Params) -> None:
+    """Blank the neighbour entries beyond ``sensing_range`` or lost to ``sensing_dropout``
+    (all three entries 0: not present)."""
+    cfg = params.config
+    k = cfg.n_neighbours
+    kk = min(k, cfg.n_robots - 1)
+    hidden = np.zeros(state.near[3].shape[:2] + (kk,), dtype=bool)
+    if cfg.sensing_range is not None:
+        hidden |= state.near[3][..., :kk] > cfg.sensing_range ** 2
+    if cfg.sensing_dropout > 0:
+        b, n = hidden.shape[:2]
+        with np.errstate(over="ignore"):
+            code = (state.key[:, None, None] ^ (state.steps.astype(np.uint64)[:, None, None] << np.uint64(40))
+                    ^ (np.arange(n, dtype=np.uint64)[None, :, None] << np.uint64(20))
+                    ^ state.near[0][..., :kk].astype(np.uint64))
+            u = (_splitmix(code) >> np.uint64(11)).astype(np.float64) * (1.0 / 2**53)
+        hidden |= u < cfg.sensing_dropout
+    for c in range(3):  # forward, right, present of each neighbour
+        out[..., obs_layout.FIXED + c:obs_layout.FIXED + 3 * kk:3][hidden] = 0.0
 
 
 def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarray) -> np.ndarray:

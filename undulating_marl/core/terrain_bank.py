@@ -122,12 +122,19 @@ class TerrainBank:
         out.__dict__["_cache"] = self.__dict__["_cache"]  # the same padded fields
         return out
 
-    def choose(self, rng: np.random.Generator, count: int, difficulty: float = 1.0) -> np.ndarray:
-        """``count`` field indices drawn uniformly among the fields of difficulty at most
-        ``difficulty`` (the easiest field if none is that easy)."""
-        pool = np.flatnonzero(self.difficulty <= difficulty + 1e-12)
+    def pool(self, difficulty: float = 1.0, min_difficulty: float = 0.0) -> np.ndarray:
+        """Indices of the fields of difficulty in [min_difficulty, difficulty] (the field
+        nearest that range if none is in it)."""
+        d = self.difficulty
+        pool = np.flatnonzero((d <= difficulty + 1e-12) & (d >= min_difficulty - 1e-12))
         if pool.size == 0:
-            pool = np.array([int(np.argmin(self.difficulty))])
+            pool = np.array([int(np.argmin(np.maximum(min_difficulty - d, d - difficulty)))])
+        return pool  # type: ignore[no-any-return]
+
+    def choose(self, rng: np.random.Generator, count: int, difficulty: float = 1.0,
+               min_difficulty: float = 0.0) -> np.ndarray:
+        """``count`` field indices drawn uniformly from :meth:`pool`."""
+        pool = self.pool(difficulty, min_difficulty)
         return pool[rng.integers(pool.size, size=count)]  # type: ignore[no-any-return]
 
 

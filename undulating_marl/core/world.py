@@ -116,7 +116,7 @@ class World:
         s = self._state()
         self.current = core.WorldState(robots=robots, task=s.task, pose=pose(robots, self.robot_cfg),
                                        steps=s.steps, alive=s.alive, terminated=s.terminated, terms=s.terms,
-                                       field=s.field,
+                                       field=s.field, key=s.key,
                                        **core._derived(robots, s.task, self.params))
         self._obs = None
 

@@ -1,0 +1,152 @@
+"""The benchmark's task suite: named tasks of graded difficulty, each with a card.
+
+A task is a scenario on the terrain splits (:mod:`undulating_marl.core.splits`): train on
+``split="train"``, evaluate on ``"test"`` (frozen fields never used in training) and
+``"real"`` (crops of a real DEM). :func:`task_settings` gives the env settings of a task
+on a split; :func:`make_task` builds its PettingZoo env, and every other entry point
+takes the same settings (``FormationVecEnv(B, **task_settings(...))``, ``SB3VecEnv``,
+``gymnasium.make``). :func:`card` prints a task's card; ``README.md`` and
+``benchmarks/BASELINES.md`` carry them with the baselines' results
+(``baselines/benchmark.py``, ``make benchmark``).
+
+========================  =======  ==========================================================
+task                      level    what makes it hard
+========================  =======  ==========================================================
+``gather``                easy     nothing in particular: followers reach their slots
+                                   around a waiting scripted leader on gentle fields
+``gather_sparse``         medium   neighbours seen only within 15 m, each lost 20% of steps
+``gather_lead``           medium   the leader is an agent too: it must keep still while
+                                   the team forms (its objective is the team's error)
+``gather_steep``          hard     fields of 16-24 degrees at the 99th percentile (difficulty
+                                   0.6-1): tilt and toppling matter, a 5 x 5 height patch
+``mission_lead``          hard     gather, then follow 8 waypoints, the leader learned:
+                                   1,500 steps of coordination
+``mission_steep``         hard     the mission on steep fields, with the height patch
+========================  =======  ==========================================================
+
+Every task starts robots on stable ground (``start_margin`` 0.3 for every heading), so
+no episode is lost at reset; success is the ``success`` term (the task's last phase
+reached), the same for every policy. Tasks named in the issue and not built yet:
+allocation by the agents themselves (every slot observed, no env-side allocation) and
+variable team size (n drawn per episode, padded agents masked).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ["Task", "TASKS", "task_settings", "make_task", "card"]
+
+#: The train split's curriculum level of the gentle tasks: fields up to about 10 degrees.
+GENTLE = 0.35
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One task of the suite: its settings on the train split and its card."""
+
+    name: str
+    """The task's name."""
+    level: str
+    """``"easy"``, ``"medium"`` or ``"hard"``."""
+    summary: str
+    """One line: what the agents must do."""
+    settings: Mapping[str, Any]
+    """EnvConfig settings, the terrain being the train split at ``difficulty``."""
+    difficulty: float
+    """The hardest terrain of the task, in [0, 1] (``splits.difficulty_params``): train
+    and test fields are drawn among those at most this hard ..."""
+    min_difficulty: float
+    """... and at least this hard."""
+    success: str
+    """When an episode counts as solved."""
+    scripted: str
+    """The scripted baseline (a controller variant) that the card reports."""
+
+
+TASKS: dict[str, Task] = {t.name: t for t in (
+    Task("gather", "easy", "the nine followers reach their slots around the scripted leader, who waits",
+         {"task": "gathering", "controlled": "followers", "max_cycles": 300}, GENTLE, 0.0,
+         "mean follower distance to its slot below 1 m within 300 steps", "paper_no_tilt"),
+    Task("gather_sparse", "medium", "gather with limited sensing: neighbours only within 15 m, each lost "
+         "20% of steps", {"task": "gathering", "controlled": "followers", "max_cycles": 300,
+                          "sensing_range": 15.0, "sensing_dropout": 0.2}, GENTLE, 0.0,
+         "as gather", "paper_no_tilt"),
+    Task("gather_lead", "medium", "all ten robots are agents; the leader must hold still while the team forms",
+         {"task": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
+         "as gather", "paper_no_tilt"),
+    Task("gather_steep", "hard", "gather on steep fields (99th-percentile slope 16-24 degrees) with a 5 x 5 "
+         "height patch observed; a toppled robot is out", {"task": "gathering", "controlled": "followers",
+                                                          "max_cycles": 300, "heightmap_patch": 5}, 1.0, 0.6,
+         "as gather (a toppled robot ends the team's chance: its slot stays empty)", "paper"),
+    Task("mission_lead", "hard", "all ten robots are agents: gather, then follow 8 waypoints on a 40 m circle",
+         {"task": "mission", "controlled": "all", "max_cycles": 1500}, GENTLE, 0.0,
+         "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps",
+         "paper_no_tilt"),
+    Task("mission_steep", "hard", "the mission with every robot an agent on steep fields, height patch observed",
+         {"task": "mission", "controlled": "all", "max_cycles": 1500, "heightmap_patch": 5}, 1.0, 0.6,
+         "as mission_lead", "paper"),
+)}
+
+
+def task_settings(name: str, split: str = "train", **overrides: Any) -> dict[str, Any]:
+    """The env settings of task ``name`` on terrain ``split`` (``"train"``, ``"test"`` or
+    ``"real"``), with ``overrides`` on top. On ``train`` and ``test`` resets draw among
+    the fields at most as hard as the task; ``real`` has one difficulty for all."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known: {sorted(TASKS)}")
+    if split not in ("train", "test", "real"):
+        raise ValueError(f"split must be 'train', 'test' or 'real', got {split!r}")
+    t = TASKS[name]
+    terrain_params: dict[str, Any] = ({"difficulty": t.difficulty, "min_difficulty": t.min_difficulty}
+                                      if split != "real" else {})
+    settings = {**t.settings, "terrain": split, "terrain_params": terrain_params, **overrides}
+    from undulating_marl.core.config import EnvConfig
+
+    EnvConfig.from_settings(settings)  # a bad override fails here, named
+    return settings
+
+
+def make_task(name: str, split: str = "train", render_mode: str | None = None, **overrides: Any) -> Any:
+    """The PettingZoo env of task ``name`` on ``split``."""
+    from undulating_marl.envs.parallel_env import FormationEnv
+
+    return FormationEnv(render_mode=render_mode, **task_settings(name, split, **overrides))
+
+
+def card(name: str) -> str:
+    """The task's card as a Markdown table: agents, observations, actions, reward terms
+    and weights, success, episode length, difficulty."""
+    from undulating_marl.core import observations as obs_layout
+    from undulating_marl.core.config import EnvConfig
+    from undulating_marl.core.splits import difficulty_params
+
+    t = TASKS[name]
+    cfg = EnvConfig.from_settings(task_settings(name, "train"))
+    agents = "robots 1-9 (the leader is scripted)" if cfg.controlled == "followers" else "robots 0-9"
+    sensing = ""
+    if cfg.sensing_range is not None:
+        sensing = f"; neighbours within {cfg.sensing_range:g} m, each lost with p = {cfg.sensing_dropout:g}"
+    parts = ", ".join(f"{f.name}" for f in obs_layout.FIELDS if f.width != "patch" or cfg.heightmap_patch)
+    w = cfg.reward_weights.as_dict()
+    dp, lo = difficulty_params(t.difficulty), difficulty_params(t.min_difficulty)
+    rows = [
+        ("task", f"`{t.name}` ({t.level}): {t.summary}"),
+        ("agents", agents),
+        ("observation", f"Box({cfg.obs_size},) float32 per agent: {parts} "
+                        f"({cfg.n_neighbours} neighbours{sensing}"
+                        + (f", {cfg.heightmap_patch} x {cfg.heightmap_patch} height patch" if cfg.heightmap_patch
+                           else "") + "); global `state()` of size " + str(cfg.state_size)),
+        ("action", "Box(-1, 1, (2,)): forward speed and yaw rate as fractions of their limits"),
+        ("reward", ", ".join(f"{k} {v:g}" for k, v in w.items())),
+        ("success", t.success),
+        ("episode", f"{cfg.max_cycles} steps of {cfg.sim.dt:g} s; an agent ends when it topples "
+                    f"(topple='{cfg.topple}') or the task is done"),
+        ("terrain", f"train: procedural fields of difficulty {t.min_difficulty:g}-{t.difficulty:g} "
+                    f"(99th-percentile slope {lo['steepness']:.0f}-{dp['steepness']:.0f} degrees); evaluated on the "
+                    "frozen test fields of that range and on the real DEM crops"),
+        ("scripted baseline", f"`{t.scripted}`"),
+    ]
+    return "\n".join(["| | |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])

@@ -14,8 +14,9 @@ terrain kind, both dtypes, several sub-steps, and whole rollouts):
 * The kernels do only what IEEE 754 rounds exactly one way: ``+ - * /``, ``sqrt``,
   comparisons, ``abs``, min/max and ``fmod``, in the reference's order, one rounding
   per operation in the state's dtype (numba compiles without fast-math: no
-  reassociation, no fused multiply-add). Every constant is handed in as an array of the
-  state's dtype, rounded exactly as numpy rounds a Python float against a float32 array.
+  reassociation, no fused multiply-add). Every constant is handed in by name, in a record
+  (:class:`StepConsts`, :class:`Box`, :class:`ObsConsts`) of scalars of the state's
+  dtype, rounded exactly as numpy rounds a Python float against a float32 array.
 * Every transcendental function (sin, cos, exp, arcsin) is numpy's own ufunc, called
   between kernels on a buffer that holds all its arguments of that stage. numba's
   ``math.sin`` and friends would call the C library, whose float32 results differ from
@@ -27,7 +28,7 @@ to the state's dtype at the lookup.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -39,12 +40,11 @@ __all__ = ["step_arrays", "hills_evaluate", "observations", "reward_terms", "com
 _jit = _kernels._jit
 
 @_jit
-def _k_commands(v: Any, om: Any, psi: Any, stop: Any, kc: Any, nsub: int, ang: Any,
+def _k_commands(v: Any, om: Any, psi: Any, stop: Any, sc: Any, nsub: int, ang: Any,
                 vw: Any) -> bool:  # pragma: no cover
     """Limits, freezing, and every angle of the step (rows of ``ang``: half turn,
     psi_0, then mid_s and psi_{s+1} for each sub-step); the limited (v, omega) go
     to ``vw``. False on a non-finite command (nothing written then)."""
-    # kc: -vmax, vmax, -wmax, wmax, track/2, 1/r2, 1, wheel_max, 1e-12, h, 0.5, 0
     nb, n = psi.shape
     for b in range(nb):
         for i in range(n):
@@ -53,23 +53,23 @@ def _k_commands(v: Any, om: Any, psi: Any, stop: Any, kc: Any, nsub: int, ang: A
     for b in range(nb):
         for i in range(n):
             a = v[b, i]
-            a = a if a > kc[0] else kc[0]
-            a = a if a < kc[1] else kc[1]
+            a = a if a > sc[0].v_lo else sc[0].v_lo
+            a = a if a < sc[0].v_hi else sc[0].v_hi
             w = om[b, i]
-            w = w if w > kc[2] else kc[2]
-            w = w if w < kc[3] else kc[3]
-            wheel = (abs(a) + abs(w) * kc[4]) * kc[5]
-            q = kc[7] / (wheel if wheel > kc[8] else kc[8])
-            scale = q if q < kc[6] else kc[6]
+            w = w if w > sc[0].w_lo else sc[0].w_lo
+            w = w if w < sc[0].w_hi else sc[0].w_hi
+            wheel = (abs(a) + abs(w) * sc[0].half_track) * sc[0].inv_r2
+            q = sc[0].wheel_max / (wheel if wheel > sc[0].tiny else sc[0].tiny)
+            scale = q if q < sc[0].one else sc[0].one
             a = a * scale
             w = w * scale
             if stop[b, i]:
-                a = a * kc[11]
-                w = w * kc[11]
+                a = a * sc[0].zero
+                w = w * sc[0].zero
             vw[0, b, i] = a
             vw[1, b, i] = w
-            dpsi = w * kc[9]
-            half = kc[10] * dpsi
+            dpsi = w * sc[0].h
+            half = sc[0].half * dpsi
             ang[0, b, i] = half
             p = psi[b, i]
             ang[1, b, i] = p
@@ -80,34 +80,34 @@ def _k_commands(v: Any, om: Any, psi: Any, stop: Any, kc: Any, nsub: int, ang: A
     return True
 
 @_jit
-def _k_predict(s: int, xy: Any, g: Any, vw: Any, ang: Any, sinv: Any, cosv: Any, kc: Any,
-               bnd: Any, pred: Any, scr: Any) -> None:  # pragma: no cover
+def _k_predict(s: int, xy: Any, g: Any, vw: Any, ang: Any, sinv: Any, cosv: Any, sc: Any,
+               box: Any, pred: Any, scr: Any) -> None:  # pragma: no cover
     """Sub-step ``s``, first half: the predicted end point pred = (xp, yp), clipped.
     ``xy`` and ``g`` are (2, B, n): position and gradient at the sub-step's start."""
     nb, n = vw.shape[1], vw.shape[2]
     for b in range(nb):
         for i in range(n):
             half = ang[0, b, i]
-            z = kc[6] if half == 0 else kc[11]
-            chord = (vw[0, b, i] * kc[9]) * (sinv[0, b, i] / (half + z) + z)
+            z = sc[0].one if half == 0 else sc[0].zero
+            chord = (vw[0, b, i] * sc[0].h) * (sinv[0, b, i] / (half + z) + z)
             c = cosv[2 * s, b, i]
             sn = sinv[1 + 2 * s, b, i]
             cm = cosv[1 + 2 * s, b, i] * chord
             sm = sinv[2 + 2 * s, b, i] * chord
             sf = g[0, b, i] * c + g[1, b, i] * sn
-            c0 = kc[6] / np.sqrt(kc[6] + sf * sf)
+            c0 = sc[0].one / np.sqrt(sc[0].one + sf * sf)
             a = xy[0, b, i] + cm * c0
-            a = a if a > bnd[0] else bnd[0]
-            pred[0, b, i] = a if a < bnd[1] else bnd[1]
+            a = a if a > box[0].xmin else box[0].xmin
+            pred[0, b, i] = a if a < box[0].xmax else box[0].xmax
             a = xy[1, b, i] + sm * c0
-            a = a if a > bnd[2] else bnd[2]
-            pred[1, b, i] = a if a < bnd[3] else bnd[3]
+            a = a if a > box[0].ymin else box[0].ymin
+            pred[1, b, i] = a if a < box[0].ymax else box[0].ymax
             scr[0, b, i] = c0
             scr[1, b, i] = cm
             scr[2, b, i] = sm
 
 @_jit
-def _k_correct(s: int, xy: Any, gxp: Any, gyp: Any, sinv: Any, cosv: Any, kc: Any, bnd: Any,
+def _k_correct(s: int, xy: Any, gxp: Any, gyp: Any, sinv: Any, cosv: Any, sc: Any, box: Any,
                scr: Any, oob: Any) -> None:  # pragma: no cover
     """Sub-step ``s``, second half: Heun's slope factor, the end point into ``xy``
     (clipped), border flags."""
@@ -117,13 +117,13 @@ def _k_correct(s: int, xy: Any, gxp: Any, gyp: Any, sinv: Any, cosv: Any, kc: An
             c = cosv[2 + 2 * s, b, i]
             sn = sinv[3 + 2 * s, b, i]
             sf = gxp[b, i] * c + gyp[b, i] * sn
-            k = kc[10] * (scr[0, b, i] + kc[6] / np.sqrt(kc[6] + sf * sf))
+            k = sc[0].half * (scr[0, b, i] + sc[0].one / np.sqrt(sc[0].one + sf * sf))
             xn = xy[0, b, i] + scr[1, b, i] * k
             yn = xy[1, b, i] + scr[2, b, i] * k
-            a = xn if xn > bnd[0] else bnd[0]
-            a = a if a < bnd[1] else bnd[1]
-            c2 = yn if yn > bnd[2] else bnd[2]
-            c2 = c2 if c2 < bnd[3] else bnd[3]
+            a = xn if xn > box[0].xmin else box[0].xmin
+            a = a if a < box[0].xmax else box[0].xmax
+            c2 = yn if yn > box[0].ymin else box[0].ymin
+            c2 = c2 if c2 < box[0].ymax else box[0].ymax
             if a != xn or c2 != yn:
                 oob[b, i] = True
             xy[0, b, i] = a
@@ -131,49 +131,47 @@ def _k_correct(s: int, xy: Any, gxp: Any, gyp: Any, sinv: Any, cosv: Any, kc: An
 
 @_jit
 def _k_pose(nsub: int, ang: Any, sinv: Any, cosv: Any, xy: Any, gx: Any, gy: Any, vw: Any,
-            dist: Any, toppled: Any, kc: Any, pc: Any, blk: Any, pos: Any, grad: Any,
+            dist: Any, toppled: Any, sc: Any, blk: Any, pos: Any, grad: Any,
             topl_out: Any) -> None:  # pragma: no cover
     """Wrapped heading and pose; ``blk`` rows: psi, theta, margin, distance, and the
     arcsin arguments of pitch and roll."""
-    # pc: pi, 2 pi, cog_h, cog_off, half_l, 1/(half_l - cog_off), 1/(half_l + cog_off),
-    #     1/half_w, -1, 1, sim dt
     last = 1 + 2 * nsub
     nb, n = toppled.shape
     for b in range(nb):
         for i in range(n):
-            m = np.fmod(ang[last, b, i] + pc[0], pc[1])
+            m = np.fmod(ang[last, b, i] + sc[0].pi, sc[0].two_pi)
             if m != 0:
-                if (pc[1] < 0) != (m < 0):
-                    m = m + pc[1]
+                if (sc[0].two_pi < 0) != (m < 0):
+                    m = m + sc[0].two_pi
             else:
-                m = kc[11]  # +0, as numpy's copysign(0, 2 pi)
-            blk[0, b, i] = m - pc[0]
+                m = sc[0].zero  # +0, as numpy's copysign(0, 2 pi)
+            blk[0, b, i] = m - sc[0].pi
             c = cosv[last - 1, b, i]
             s = sinv[last, b, i]
             g0 = gx[b, i]
             g1 = gy[b, i]
             sf = g0 * c + g1 * s
             sr = g0 * s - g1 * c
-            inv_f = kc[6] / np.sqrt(kc[6] + sf * sf)
-            nz = kc[6] / np.sqrt(kc[6] + g0 * g0 + g1 * g1)
+            inv_f = sc[0].one / np.sqrt(sc[0].one + sf * sf)
+            nz = sc[0].one / np.sqrt(sc[0].one + g0 * g0 + g1 * g1)
             fz = sf * inv_f
             lz = sr * inv_f * nz
-            k = pc[2] / nz
-            f = pc[3] - k * fz
-            front = (pc[4] - f) * pc[5]
-            rear = (pc[4] + f) * pc[6]
-            side = kc[6] - abs(k * lz) * pc[7]
+            k = sc[0].cog_h / nz
+            f = sc[0].cog_off - k * fz
+            front = (sc[0].half_l - f) * sc[0].inv_front
+            rear = (sc[0].half_l + f) * sc[0].inv_rear
+            side = sc[0].one - abs(k * lz) * sc[0].inv_half_w
             mg = front if front < rear else rear
             mg = mg if mg < side else side
-            mg = mg if mg > pc[8] else pc[8]
-            mg = mg if mg < pc[9] else pc[9]
+            mg = mg if mg > sc[0].minus_one else sc[0].minus_one
+            mg = mg if mg < sc[0].plus_one else sc[0].plus_one
             blk[1, b, i] = abs(fz)
             blk[2, b, i] = mg
-            blk[3, b, i] = dist[b, i] + abs(vw[0, b, i]) * pc[10]
-            a = fz if fz > pc[8] else pc[8]
-            blk[4, b, i] = a if a < pc[9] else pc[9]
-            a = lz if lz > pc[8] else pc[8]
-            blk[5, b, i] = a if a < pc[9] else pc[9]
+            blk[3, b, i] = dist[b, i] + abs(vw[0, b, i]) * sc[0].dt
+            a = fz if fz > sc[0].minus_one else sc[0].minus_one
+            blk[4, b, i] = a if a < sc[0].plus_one else sc[0].plus_one
+            a = lz if lz > sc[0].minus_one else sc[0].minus_one
+            blk[5, b, i] = a if a < sc[0].plus_one else sc[0].plus_one
             topl_out[b, i] = toppled[b, i] or mg < 0
             pos[b, i, 0] = xy[0, b, i]
             pos[b, i, 1] = xy[1, b, i]
@@ -230,7 +228,6 @@ def _k_obs(sinv: Any, cosv: Any, pos: Any, goals: Any, v: Any, om: Any, grad: An
     """Everything of the observation but its arctan and tanh, whose arguments go to
     ``atan_in`` (2, B, n) and ``tanh_in`` (3 + 2 kk, B, n). ``ix`` holds the start of
     each part, from the layout table (``_OBS_INDEX``)."""
-    # oc: 1/v_max, 1/omega_max, 1e-6, 1/obs_scale, 1, 0
     nb, n = v.shape
     for b in range(nb):
         ph = phase[b]
@@ -242,15 +239,15 @@ def _k_obs(sinv: Any, cosv: Any, pos: Any, goals: Any, v: Any, om: Any, grad: An
             fwd = dx * c + dy * sn
             left = dy * c - dx * sn
             dist = np.sqrt(fwd * fwd + left * left)
-            out[b, i, ix[0]] = v[b, i] * oc[0]
-            out[b, i, ix[1]] = om[b, i] * oc[1]
-            if dist > oc[2]:
+            out[b, i, ix[0]] = v[b, i] * oc[0].inv_vmax
+            out[b, i, ix[1]] = om[b, i] * oc[0].inv_wmax
+            if dist > oc[0].eps:
                 out[b, i, ix[2]] = fwd / dist
                 out[b, i, ix[2] + 1] = left / dist
             else:
-                out[b, i, ix[2]] = oc[4]
-                out[b, i, ix[2] + 1] = oc[5]
-            tanh_in[0, b, i] = dist * oc[3]
+                out[b, i, ix[2]] = oc[0].one
+                out[b, i, ix[2] + 1] = oc[0].zero
+            tanh_in[0, b, i] = dist * oc[0].inv_s
             out[b, i, ix[4]] = pitch[b, i]
             out[b, i, ix[5]] = roll[b, i]
             out[b, i, ix[6]] = theta[b, i]
@@ -261,22 +258,22 @@ def _k_obs(sinv: Any, cosv: Any, pos: Any, goals: Any, v: Any, om: Any, grad: An
             atan_in[1, b, i] = gx * sn - gy * c
             lx = pos[b, 0, 0] - pos[b, i, 0]
             ly = pos[b, 0, 1] - pos[b, i, 1]
-            tanh_in[1, b, i] = (lx * c + ly * sn) * oc[3]
-            tanh_in[2, b, i] = (lx * sn - ly * c) * oc[3]
+            tanh_in[1, b, i] = (lx * c + ly * sn) * oc[0].inv_s
+            tanh_in[2, b, i] = (lx * sn - ly * c) * oc[0].inv_s
             out[b, i, ix[10]] = cosv[1, b, i]
             out[b, i, ix[10] + 1] = sinv[1, b, i]
             for q in range(3):
-                out[b, i, ix[11] + q] = oc[4] if q == ph else oc[5]
+                out[b, i, ix[11] + q] = oc[0].one if q == ph else oc[0].zero
             for j in range(kk):
                 a = rx[b, i, j]
                 e = ry[b, i, j]
-                tanh_in[3 + 2 * j, b, i] = (a * c + e * sn) * oc[3]
-                tanh_in[4 + 2 * j, b, i] = (a * sn - e * c) * oc[3]
-                out[b, i, ix[12] + 2 + 3 * j] = oc[4]
+                tanh_in[3 + 2 * j, b, i] = (a * c + e * sn) * oc[0].inv_s
+                tanh_in[4 + 2 * j, b, i] = (a * sn - e * c) * oc[0].inv_s
+                out[b, i, ix[12] + 2 + 3 * j] = oc[0].one
             for j in range(kk, k):
-                out[b, i, ix[12] + 3 * j] = oc[5]
-                out[b, i, ix[12] + 1 + 3 * j] = oc[5]
-                out[b, i, ix[12] + 2 + 3 * j] = oc[5]
+                out[b, i, ix[12] + 3 * j] = oc[0].zero
+                out[b, i, ix[12] + 1 + 3 * j] = oc[0].zero
+                out[b, i, ix[12] + 2 + 3 * j] = oc[0].zero
 
 @_jit
 def _k_obs_scatter(atan_v: Any, tanh_v: Any, kk: int, ix: Any, out: Any) -> None:  # pragma: no cover
@@ -341,30 +338,93 @@ def _k_done(phase: Any, done: int, toppled: Any, oob: Any, topple_ends: bool, bo
             trunc[b, i] = over and not t
 
 
+class StepConsts(NamedTuple):
+    """The names of the step kernels' constants of one (robot, sim, dtype); each is a
+    scalar of the state's dtype, rounded as numpy rounds a Python float against an array
+    of it. The kernels get them as a structured scalar (:func:`_record`)."""
+
+    v_lo: Any  # -v_max
+    v_hi: Any  # v_max
+    w_lo: Any  # -omega_max
+    w_hi: Any  # omega_max
+    half_track: Any  # track_width / 2
+    inv_r2: Any  # 1 / r2 (wheel speed per unit of |v| + |omega| track / 2)
+    one: Any
+    wheel_max: Any  # wheel_speed_max
+    tiny: Any  # 1e-12: below it the wheel speed counts as 0
+    h: Any  # sub-step length dt / substeps (s)
+    half: Any  # 0.5
+    zero: Any
+    pi: Any
+    two_pi: Any
+    cog_h: Any  # cog_height
+    cog_off: Any  # cog_offset
+    half_l: Any  # wheelbase / 2
+    inv_front: Any  # 1 / (half_l - cog_off)
+    inv_rear: Any  # 1 / (half_l + cog_off)
+    inv_half_w: Any  # 1 / (track_width / 2)
+    minus_one: Any
+    plus_one: Any
+    dt: Any  # the control step (s)
+
+
+class Box(NamedTuple):
+    """The terrain's bounds in the state's dtype."""
+
+    xmin: Any
+    xmax: Any
+    ymin: Any
+    ymax: Any
+
+
+class ObsConsts(NamedTuple):
+    """The observation kernels' constants in the state's dtype."""
+
+    inv_vmax: Any
+    inv_wmax: Any
+    eps: Any  # 1e-6: nearer than this, the goal direction is (1, 0)
+    inv_s: Any  # 1 / obs_scale
+    one: Any
+    zero: Any
+
+
+def _record(values: Any, dt: np.dtype) -> Any:
+    """``values`` (a NamedTuple) as a one-element numpy structured array with the same
+    field names, each of dtype ``dt``: what the kernels receive (they read
+    ``sc[0].name``). A
+    structured dtype, not the NamedTuple itself, so that numba's on-disk cache index
+    holds only built-in types (a cached signature naming a class of this module breaks
+    any other version of the module that meets the cache)."""
+    rec = np.dtype([(name, dt) for name in type(values)._fields])
+    return np.array([tuple(values)], dtype=rec)  # one element: an array unboxes faster than a scalar
+
+
 _CONST_CACHE: dict[int, tuple[Any, ...]] = {}
 
 
-def _consts(robot: Any, sim: Any, bounds: Any, dt: np.dtype) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _consts(robot: Any, sim: Any, bounds: Any, dt: np.dtype) -> tuple[Any, Any]:
     """Constants of one (robot, sim, bounds, dtype), cached by identity (the configs are
     frozen)."""
     key = hash((id(robot), id(sim), id(bounds), dt.char))
     got = _CONST_CACHE.get(key)
     if got is None or got[0] is not robot or got[1] is not sim or got[2] is not bounds or got[3] != dt:
         t = dt.type
-        h = t(sim.dt / sim.substeps)
-        kc = np.array([t(-robot.v_max), t(robot.v_max), t(-robot.omega_max), t(robot.omega_max),
-                       t(0.5 * robot.track_width), t(1.0 / robot.r2), t(1.0), t(robot.wheel_speed_max),
-                       t(1e-12), h, t(0.5), t(0.0)], dtype=dt)
         half_l = 0.5 * robot.wheelbase
         half_w = 0.5 * robot.track_width
-        pc = np.array([t(np.pi), t(2 * np.pi), t(robot.cog_height), t(robot.cog_offset), t(half_l),
-                       t(1.0 / (half_l - robot.cog_offset)), t(1.0 / (half_l + robot.cog_offset)),
-                       t(1.0 / half_w), t(-1.0), t(1.0), t(sim.dt)], dtype=dt)
-        bnd = np.array([bounds.xmin, bounds.xmax, bounds.ymin, bounds.ymax], dtype=dt)
+        sc = StepConsts(
+            v_lo=t(-robot.v_max), v_hi=t(robot.v_max), w_lo=t(-robot.omega_max), w_hi=t(robot.omega_max),
+            half_track=t(0.5 * robot.track_width), inv_r2=t(1.0 / robot.r2), one=t(1.0),
+            wheel_max=t(robot.wheel_speed_max), tiny=t(1e-12), h=t(sim.dt / sim.substeps), half=t(0.5),
+            zero=t(0.0), pi=t(np.pi), two_pi=t(2 * np.pi), cog_h=t(robot.cog_height), cog_off=t(robot.cog_offset),
+            half_l=t(half_l), inv_front=t(1.0 / (half_l - robot.cog_offset)),
+            inv_rear=t(1.0 / (half_l + robot.cog_offset)), inv_half_w=t(1.0 / half_w), minus_one=t(-1.0),
+            plus_one=t(1.0), dt=t(sim.dt))
+        box = Box(t(bounds.xmin), t(bounds.xmax), t(bounds.ymin), t(bounds.ymax))
+        sc, box = _record(sc, dt), _record(box, dt)
         if len(_CONST_CACHE) > 64:
             _CONST_CACHE.clear()
-        got = _CONST_CACHE[key] = (robot, sim, bounds, dt, kc, pc, bnd)
-    return got[4], got[5], got[6]
+        got = _CONST_CACHE[key] = (robot, sim, bounds, dt, sc, box)
+    return got[4], got[5]
 
 
 def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarray,
@@ -388,12 +448,12 @@ def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: n
         if moving.shape != shape:
             moving = np.broadcast_to(moving, shape)
         stop = (~moving | toppled0) if sim.freeze_toppled else ~moving
-    kc, pc, bnd = _consts(robot, sim, terrain.bounds, dt)
+    sc, box = _consts(robot, sim, terrain.bounds, dt)
     nsub = sim.substeps
     nb, n = shape
     ang = np.empty((2 + 2 * nsub, nb, n), dtype=dt)
     vw = np.empty((2, nb, n), dtype=dt)
-    if not _k_commands(v, omega, psi0, stop, kc, nsub, ang, vw):
+    if not _k_commands(v, omega, psi0, stop, sc, nsub, ang, vw):
         raise ValueError("commands v and omega must be finite (got NaN or inf)")
     sinv = np.sin(ang)
     cosv = np.cos(ang[1:])
@@ -407,9 +467,9 @@ def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: n
     scr = np.empty((3, nb, n), dtype=dt)
     oob = np.zeros(shape, dtype=bool)
     for s in range(nsub):
-        _k_predict(s, xy, g, vw, ang, sinv, cosv, kc, bnd, pred, scr)
+        _k_predict(s, xy, g, vw, ang, sinv, cosv, sc, box, pred, scr)
         _, gxp, gyp = _lookup(terrain, pred[0], pred[1], dt, shape)
-        _k_correct(s, xy, gxp, gyp, sinv, cosv, kc, bnd, scr, oob)
+        _k_correct(s, xy, gxp, gyp, sinv, cosv, sc, box, scr, oob)
         z, gx, gy = _lookup(terrain, xy[0], xy[1], dt, shape)
         if s + 1 < nsub:
             g[0] = gx
@@ -418,7 +478,7 @@ def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: n
     new_pos = np.empty((nb, n, 2), dtype=dt)
     new_grad = np.empty((nb, n, 2), dtype=dt)
     toppled = np.empty(shape, dtype=bool)
-    _k_pose(nsub, ang, sinv, cosv, xy, gx, gy, vw, distance, toppled0, kc, pc, blk, new_pos,
+    _k_pose(nsub, ang, sinv, cosv, xy, gx, gy, vw, distance, toppled0, sc, blk, new_pos,
             new_grad, toppled)
     asin = blk[4:]
     np.arcsin(asin, out=asin)
@@ -481,7 +541,7 @@ _OBS_PARTS = ("speed", "yaw_rate", "goal_direction", "goal_distance", "pitch", "
               "slope", "leader_position", "leader_heading", "phase")
 _OBS_INDEX = np.array([obs_layout.index(f) for f in _OBS_PARTS] + [obs_layout.FIXED], dtype=np.int64)
 
-_OBS_CONSTS: dict[tuple[float, float, float, str], np.ndarray] = {}
+_OBS_CONSTS: dict[tuple[float, float, float, str], Any] = {}
 
 
 def observations(state: Any, cfg: Any) -> np.ndarray:
@@ -497,8 +557,9 @@ def observations(state: Any, cfg: Any) -> np.ndarray:
     if oc is None:  # python floats against the state's arrays: rounded as numpy does
         if len(_OBS_CONSTS) > 64:
             _OBS_CONSTS.clear()
-        oc = _OBS_CONSTS[key] = np.array([1.0 / rc.v_max, 1.0 / rc.omega_max, 1e-6, 1.0 / cfg.obs_scale,
-                                          1.0, 0.0], dtype=dt)
+        t = dt.type
+        oc = _OBS_CONSTS[key] = _record(ObsConsts(t(1.0 / rc.v_max), t(1.0 / rc.omega_max), t(1e-6),
+                                                  t(1.0 / cfg.obs_scale), t(1.0), t(0.0)), dt)
     out = np.empty((nb, n, cfg.obs_size), dtype=np.float32)
     ang = np.empty((2, nb, n), dtype=dt)
     _k_obs_angles(psi, ang)

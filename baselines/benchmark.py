@@ -11,8 +11,13 @@ a 95% Wilson interval, mean time to success (s) over the successful episodes, to
 robots per episode, and collision steps per robot per episode. The test and real fields
 are held out: nothing in the repository is tuned on them.
 
-Learned baselines (IPPO on the batched SB3 env, MAPPO on TorchRL) over training seeds are
-not in this table yet (see the issue notes).
+With ``--learned TASKS`` (``make benchmark`` passes ``all``) it also trains IPPO (SB3 PPO
+with parameter sharing on the batched ``SB3VecEnv``, on the task's train split) for
+``--seeds`` runs of ``--timesteps`` each (a wall-clock cap ``--budget``), evaluates each
+final model on train, test and real fields, and reports success over runs (mean with a
+95% bootstrap interval over runs, and rliable's IQM), with the per-run numbers in
+``benchmarks/results/baselines_runs.json`` and marl-eval's raw layout in
+``benchmarks/results/marl_eval_baselines.json``. MAPPO (TorchRL) is not in the table yet.
 """
 
 from __future__ import annotations
@@ -35,12 +40,12 @@ POLICIES = ("paper", "paper_no_tilt", "lookahead", "safe_lookahead")
 
 
 def _fields(split: str, task: Any, count: int) -> np.ndarray:
-    """The test fields of the task's difficulty range, ``count`` of them evenly spread
-    over it (all of them if fewer); every real crop."""
+    """The train or test fields of the task's difficulty range, ``count`` of them evenly
+    spread over it (all of them if fewer); every real crop."""
     from undulating_marl.core.splits import split_bank
 
     bank = split_bank(split)
-    if split != "test":
+    if split == "real":
         return np.arange(len(bank))
     pool = bank.pool(task.difficulty, task.min_difficulty)
     if len(pool) <= count:
@@ -48,26 +53,60 @@ def _fields(split: str, task: Any, count: int) -> np.ndarray:
     return pool[np.round(np.linspace(0, len(pool) - 1, count)).astype(int)]
 
 
-def run_cell(task: str, split: str, variant: str, fields: np.ndarray, seed: int = 0) -> dict[str, Any]:
-    """One episode per field of ``fields`` for the scripted ``variant`` on ``task``."""
+def scripted(variant: str) -> Any:
+    """An ``act(vec, obs)`` for the scripted controller ``variant``."""
     from undulating_marl.baselines.policies import ScriptedPolicy
+
+    cache: dict[int, Any] = {}
+
+    def act(vec: Any, obs: np.ndarray) -> np.ndarray:
+        if id(vec) not in cache:
+            cache.clear()
+            cache[id(vec)] = ScriptedPolicy(vec, variant)
+        return cache[id(vec)].act_batch(vec.world)  # type: ignore[no-any-return]
+
+    return act
+
+
+def learned(model_path: str) -> Any:
+    """An ``act(vec, obs)`` for an SB3 model trained with parameter sharing (deterministic)."""
+    from stable_baselines3 import PPO
+
+    model = PPO.load(model_path, device="cpu")
+
+    def act(vec: Any, obs: np.ndarray) -> np.ndarray:
+        cols = np.flatnonzero(vec.agent_mask)
+        a, _ = model.predict(obs[:, cols].reshape(-1, obs.shape[-1]), deterministic=True)
+        full = np.zeros((vec.num_envs, vec.n, 2), np.float32)
+        full[:, cols] = np.asarray(a, np.float32).reshape(vec.num_envs, len(cols), 2)
+        return full
+
+    return act
+
+
+def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0) -> dict[str, Any]:
+    """One episode per field of ``fields`` with the policy ``act(vec, obs) -> actions`` on
+    ``task`` (a scripted variant's name is accepted for ``act``)."""
     from undulating_marl.core.task import DONE
     from undulating_marl.envs.tasks import task_settings
     from undulating_marl.envs.vector import FormationVecEnv
 
+    if isinstance(act, str):
+        act = scripted(act)
     b = len(fields)
     vec = FormationVecEnv(b, **task_settings(task, split))
-    vec.reset(seed=seed, options={"fields": fields})
-    policy = ScriptedPolicy(vec, variant)
+    obs, _ = vec.reset(seed=seed, options={"fields": fields})
     done = np.zeros(b, bool)
+    returns = np.zeros(b)
     success = np.zeros(b, bool)
     length = np.zeros(b)
     topples = np.zeros(b)
     collisions = np.zeros(b)
     n = vec.n
     while not done.all():
-        _, _, term, trunc, info = vec.step(policy.act_batch(vec.world))
+        obs, rew, term, trunc, info = vec.step(act(vec, obs))
         live = ~done
+        returns[live] += rew[live][:, vec.agent_mask].mean(axis=1)
         collisions[live] += info["terms"]["collision"][live].sum(axis=1)
         topples[live] += info["terms"]["toppled"][live].sum(axis=1)
         ended = info["_final"] & live
@@ -78,7 +117,7 @@ def run_cell(task: str, split: str, variant: str, fields: np.ndarray, seed: int 
             done |= ended
     dt = vec.config.sim.dt
     return {"episodes": b, "success": success, "time": length * dt, "topples": topples,
-            "collision_steps": collisions / n}
+            "collision_steps": collisions / n, "return": returns}
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -101,6 +140,67 @@ def _fmt(r: dict[str, Any]) -> str:
             f"{r['collision_steps'].mean():.1f}")
 
 
+def bootstrap(values: np.ndarray, stat: Any = np.mean, reps: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile-bootstrap interval of ``stat`` over independent runs (``values``
+    (runs,) or (tasks, runs): runs resampled within each task, i.e. stratified, as
+    rliable does)."""
+    v = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, v.shape[1], size=(reps, v.shape[0], v.shape[1]))
+    res = np.array([stat(np.take_along_axis(v, i, axis=1).ravel()) for i in idx])
+    return float(np.percentile(res, 2.5)), float(np.percentile(res, 97.5))
+
+
+def iqm(x: np.ndarray) -> float:
+    """Interquartile mean (rliable's IQM): the mean of the middle 50% of the values."""
+    from scipy.stats import trim_mean
+
+    return float(trim_mean(np.ravel(x), 0.25))
+
+
+def train_ippo(task: str, seed: int, timesteps: int, budget: float, runs: str, reuse: bool) -> str:
+    """One IPPO run (SB3 PPO with parameter sharing on the batched SB3VecEnv, the task's
+    train split, ``baselines/train_ppo.py``'s defaults) of ``timesteps``, stopped earlier
+    after ``budget`` seconds; returns the final model's path."""
+    import train_ppo
+
+    out = os.path.join(runs, task, f"ippo_seed{seed}")
+    final = os.path.join(out, "final_model.zip")
+    if reuse and os.path.exists(final):
+        return final
+    argv = ["--task", task, "--seed", str(seed), "--time-budget", str(budget), "--total-timesteps",
+            str(timesteps), "--out", out, "--no-progress-bar", "--checkpoint-every", str(10**9)]
+    if os.path.exists(out):
+        argv.append("--overwrite")
+    return str(train_ppo.train(train_ppo.parse_args(argv)))
+
+
+def learned_rows(task: Any, models: list[str], count: int) -> tuple[list[str], dict[str, Any]]:
+    """Evaluate each run's final model on the train, test and real fields; the table rows
+    (aggregated over runs) and the per-run numbers."""
+    per: dict[str, Any] = {}
+    for split in ("train", "test", "real"):
+        fields = _fields(split, task, count)
+        per[split] = [run_cell(task.name, split, learned(m), fields) for m in models]
+    rows = []
+    for split, runs in per.items():
+        succ = np.array([r["success"].mean() for r in runs])
+        ret = np.array([r["return"].mean() for r in runs])
+        lo, hi = bootstrap(succ)
+        t = np.concatenate([r["time"][r["success"]] for r in runs])
+        rows.append(f"| IPPO ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
+                    f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | "
+                    f"{t.mean():.0f} | " if t.size else
+                    f"| IPPO ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
+                    f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | - | ")
+        rows[-1] += f"{np.mean([r['topples'].mean() for r in runs]):.2f} | " + \
+            " ".join(f"{x:.2f}" for x in succ) + " |"
+    out = {split: [{"success_rate": float(r["success"].mean()), "mean_return": float(r["return"].mean()),
+                    "success": r["success"].astype(int).tolist(), "return": r["return"].tolist()}
+                   for r in runs] for split, runs in per.items()}
+    return rows, out
+
+
 def main(argv: list[str] | None = None) -> int:
     from undulating_marl.envs.tasks import TASKS, card
 
@@ -110,6 +210,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policies", default=",".join(POLICIES))
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "BASELINES.md"))
     ap.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    ap.add_argument("--learned", default="", help="tasks (comma-separated, or 'all') to train and evaluate IPPO on")
+    ap.add_argument("--seeds", type=int, default=3, help="IPPO training runs (seeds 0..N-1) per task")
+    ap.add_argument("--timesteps", type=int, default=3_000_000, help="timesteps (robot-steps) per IPPO run")
+    ap.add_argument("--budget", type=float, default=600.0,
+                    help="wall-clock cap (s) per IPPO training run: it stops at --timesteps or at this")
+    ap.add_argument("--runs", default=os.path.join(ROOT, "runs", "benchmark"), help="where the IPPO runs go")
+    ap.add_argument("--reuse", action="store_true", help="evaluate existing IPPO runs instead of training again")
     args = ap.parse_args(argv)
     tasks = args.tasks.split(",")
     unknown = [t for t in tasks if t not in TASKS]
@@ -123,12 +230,23 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     lines = ["# Baselines of the task suite", "",
              f"Generated by `python baselines/benchmark.py --fields {args.fields}` (`make benchmark`) on "
-             f"{datetime.date.today()}, {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+             f"{datetime.date.today()}{' with `--learned ' + args.learned + '`' if args.learned else ''}, "
+             f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
              f"Python {platform.python_version()}, numpy {np.__version__}.", "",
-             f"Scripted baselines only; one episode per field. **test**: {args.fields} frozen test fields spread "
+             f"One episode per field. **test**: {args.fields} frozen test fields spread "
              "evenly over the task's difficulty range; **real**: the 56 real DEM crops. "
              "Held out: nothing is tuned on them. Cells: success rate [95% Wilson interval] | mean time to "
              "success (s) | toppled robots per episode | collision steps per robot per episode.", ""]
+    learn = list(TASKS) if args.learned == "all" else [x for x in args.learned.split(",") if x]
+    bad = [x for x in learn if x not in TASKS]
+    if bad:
+        ap.error(f"unknown --learned task(s) {bad}")
+    if args.seeds < 1 or args.budget <= 0:
+        ap.error("--seeds must be >= 1 and --budget > 0")
+    sys.path.insert(0, HERE)
+    per_run: dict[str, Any] = {}
+    best_test: dict[str, float] = {}
+    summary: list[str] = []
     for name in tasks:
         t = TASKS[name]
         lines += [f"## `{name}` ({t.level})", "", card(name), "",
@@ -138,9 +256,44 @@ def main(argv: list[str] | None = None) -> int:
             fields = _fields(split, t, args.fields)
             for variant in args.policies.split(","):
                 r = run_cell(name, split, variant, fields)
+                if split == "test":
+                    best_test[name] = max(best_test.get(name, 0.0), float(r["success"].mean()))
                 lines.append(f"| `{variant}` | {split} ({len(fields)}) | {_fmt(r)} |")
                 print(f"{name} {split} {variant}: {_fmt(r)}", flush=True)
         lines.append("")
+        if name in learn:
+            models = [train_ippo(name, seed, args.timesteps, args.budget, args.runs, args.reuse)
+                      for seed in range(args.seeds)]
+            rows, per_run[name] = learned_rows(t, models, args.fields)
+            lines += [f"IPPO: SB3 PPO with parameter sharing on `SB3VecEnv` (32 envs), trained on the train split "
+                      f"for {args.timesteps:,} timesteps per run (capped at {args.budget:g} s; {args.seeds} seeds), "
+                      "deterministic actions. "
+                      "Success: mean over runs [95% bootstrap interval over runs] and IQM over runs; train: "
+                      f"{args.fields} train fields of the task's range.", "",
+                      "| policy | split | success [95% CI] | IQM | mean return | time (s) | topples | per run |",
+                      "|---|---|---|---:|---:|---:|---:|---|", *rows, ""]
+            test = np.mean([r["success_rate"] for r in per_run[name]["test"]])
+            real = np.mean([r["success_rate"] for r in per_run[name]["real"]])
+            train = np.mean([r["success_rate"] for r in per_run[name]["train"]])
+            summary.append(f"| `{name}` | {train:.2f} | {test:.2f} | {real:.2f} | {best_test[name]:.2f} |")
+    if summary:
+        lines[6:6] = ["## IPPO at a glance", "", f"Mean success over {args.seeds} training runs of "
+                      f"{args.timesteps:,} timesteps each (train: fields of the training split; test and real held "
+                      "out), against the best scripted baseline on test:", "",
+                      "| task | IPPO train | IPPO test | IPPO real | best scripted, test |", "|---|---:|---:|---:|---:|",
+                      *summary, ""]
+        import json
+
+        os.makedirs(os.path.join(ROOT, "benchmarks", "results"), exist_ok=True)
+        with open(os.path.join(ROOT, "benchmarks", "results", "baselines_runs.json"), "w") as f:
+            json.dump({"timesteps": args.timesteps, "budget_s": args.budget, "seeds": args.seeds, "runs": per_run},
+                  f, indent=1)
+        # marl-eval's raw layout: env -> task -> algorithm -> run -> absolute metrics
+        raw = {"undulating_marl": {task: {"ippo": {f"seed_{k}": {"absolute_metrics": {
+            "success_rate": [r["test"][k]["success_rate"]], "return": [r["test"][k]["mean_return"]]}}
+            for k in range(args.seeds)}} for task, r in per_run.items()}}
+        with open(os.path.join(ROOT, "benchmarks", "results", "marl_eval_baselines.json"), "w") as f:
+            json.dump(raw, f, indent=1)
     lines.append(f"Total {time.perf_counter() - t0:.0f} s.")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:

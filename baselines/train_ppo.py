@@ -66,6 +66,9 @@ class Args:
     seed: int = dataclasses.field(default=0, metadata={"help": "seeds PPO, torch and the env batch"})
     scenario: str = dataclasses.field(default="gathering", metadata={
         "help": "named scenario (undulating_marl.envs.scenarios): gathering, gathering_all or mission"})
+    task: str = dataclasses.field(default="", metadata={
+        "help": "a task of the benchmark suite (undulating_marl.envs.tasks) on its train split, instead of "
+                "--scenario: gather, gather_sparse, gather_lead, gather_steep, mission_lead, mission_steep"})
     env: str = dataclasses.field(default="{}", metadata={
         "help": 'EnvConfig settings over the scenario\'s, as JSON, e.g. \'{"n_robots": 5}\''})
     out: str = dataclasses.field(default="runs/ppo", metadata={
@@ -141,6 +144,10 @@ def env_settings(args: Args) -> dict[str, Any]:
         raise ValueError(f"--env must be a JSON object, got {args.env!r}") from exc
     if not isinstance(extra, dict):
         raise ValueError(f"--env must be a JSON object, got {args.env!r}")
+    if args.task:
+        from undulating_marl.envs.tasks import task_settings
+
+        return task_settings(args.task, "train", **extra)
     from undulating_marl.envs.scenarios import scenario_settings
 
     return scenario_settings(args.scenario, **extra)

@@ -605,6 +605,55 @@ class HeightmapTerrain(Terrain):
             origin=org if origin is None else origin,
         )
 
+    @classmethod
+    def from_geotiff(cls, path: str | os.PathLike, band: int = 1, scale: float = 1.0,
+                     vertical_scale: float | None = None) -> HeightmapTerrain:
+        """Load a DEM from a GeoTIFF (optional extra ``geo``: ``pip install
+        "undulating_marl[geo]"``, i.e. rasterio). The raster must be north-up (no
+        rotation) in a projected CRS in metres (e.g. UTM); geographic degrees are refused,
+        since a degree is not a length: reproject first (``gdalwarp -t_srs EPSG:326xx``).
+        Rows run from the top (north) in the file; they are flipped so that ours run along
+        +y. Nodata cells are refused, with their count: fill them first.
+
+        ``scale`` shrinks every axis alike (x, y and z: slopes are kept), for fitting a
+        landscape to the robot; ``vertical_scale`` (default ``scale``) scales heights
+        alone instead, flattening (below ``scale``) or exaggerating the relief."""
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ValueError(f"GeoTIFF not found: {path!r}")
+        try:
+            import rasterio
+        except ImportError as exc:
+            raise ImportError("reading GeoTIFFs needs rasterio: pip install 'undulating_marl[geo]'") from exc
+        scale = check_positive("HeightmapTerrain.from_geotiff", "scale", scale)
+        vs = scale if vertical_scale is None else check_positive("HeightmapTerrain.from_geotiff",
+                                                                  "vertical_scale", vertical_scale)
+        try:
+            src = rasterio.open(path)
+        except Exception as exc:  # rasterio raises its own RasterioIOError for non-rasters
+            raise ValueError(f"{path!r} cannot be read as a raster: {exc}") from exc
+        with src:
+            check_int("HeightmapTerrain.from_geotiff", "band", band, minimum=1, maximum=src.count)
+            t = src.transform
+            if t.b != 0 or t.d != 0:
+                raise ValueError(f"{path!r} is rotated (transform {tuple(t)[:6]}); warp it north-up first")
+            if src.crs is not None and src.crs.is_geographic:
+                raise ValueError(f"{path!r} is in geographic coordinates ({src.crs}): cells are degrees, not "
+                                 "metres; reproject it to a projected CRS (e.g. UTM) first")
+            z = src.read(band, masked=True)
+        holes = int(np.ma.count_masked(z))
+        if holes:
+            raise ValueError(f"{path!r} has {holes} nodata cell(s) in band {band}; fill DEM holes before loading")
+        z = np.asarray(np.ma.getdata(z), dtype=np.float64)
+        dx, dy = abs(t.a), abs(t.e)
+        x0 = t.c + 0.5 * t.a  # cell centres
+        if t.e < 0:  # the file's first row is its top (north) edge: ours runs along +y
+            z = z[::-1]
+            y0 = t.f + (z.shape[0] - 0.5) * t.e
+        else:
+            y0 = t.f + 0.5 * t.e
+        return cls(heights=z * vs, cell_size=(dx * scale, dy * scale), origin=(x0 * scale, y0 * scale))
+
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> None:
         """Write ``heights``, ``cell_size`` and ``origin`` to a ``.npz`` file.
 
@@ -831,8 +880,9 @@ def make_terrain(spec: Any = "procedural", params: Mapping[str, Any] | None = No
 
     ``spec`` may be a :class:`Terrain` (returned as is), one of :data:`TERRAIN_KINDS`
     (``params`` are its fields; unknown names raise ``ValueError``), a 2-D array
-    (a heightmap with ``params`` ``cell_size``/``origin``), or a path to a
-    ``.npy``/``.npz`` heightmap file.
+    (a heightmap with ``params`` ``cell_size``/``origin``), a path to a
+    ``.npy``/``.npz`` heightmap file, or a path to a GeoTIFF DEM (``.tif``/``.tiff``,
+    ``params`` those of :meth:`HeightmapTerrain.from_geotiff`; extra ``geo``).
     """
     params = dict(params or {})
     if isinstance(spec, Terrain):
@@ -841,6 +891,8 @@ def make_terrain(spec: Any = "procedural", params: Mapping[str, Any] | None = No
         return spec
     if isinstance(spec, (str, os.PathLike)) and os.fspath(spec).endswith((".npy", ".npz")):
         return HeightmapTerrain.from_file(spec, **params)
+    if isinstance(spec, (str, os.PathLike)) and os.fspath(spec).lower().endswith((".tif", ".tiff")):
+        return HeightmapTerrain.from_geotiff(spec, **params)
     if isinstance(spec, str):
         if spec not in TERRAIN_KINDS:
             raise ValueError(f"unknown terrain kind {spec!r}; known: {sorted(TERRAIN_KINDS)}")

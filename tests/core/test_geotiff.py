@@ -1,0 +1,58 @@
+"""GeoTIFF DEMs (``HeightmapTerrain.from_geotiff``, optional extra ``geo``)."""
+
+import numpy as np
+import pytest
+
+from undulating_marl.core.terrain import HeightmapTerrain, make_terrain
+
+rasterio = pytest.importorskip("rasterio")
+from rasterio.transform import from_origin  # noqa: E402
+
+
+def _write(path, z, crs="EPSG:32616", x0=500_000.0, top=4_000_000.0, cell=30.0, nodata=None):
+    with rasterio.open(path, "w", driver="GTiff", height=z.shape[0], width=z.shape[1], count=1,
+                       dtype="float32", crs=crs, transform=from_origin(x0, top, cell, cell), nodata=nodata) as dst:
+        dst.write(z.astype(np.float32), 1)
+
+
+def test_a_utm_geotiff_loads_north_up_at_its_map_coordinates(tmp_path):
+    rows, cols = 40, 50
+    z = np.add.outer(np.arange(rows)[::-1] * 2.0, np.arange(cols) * 1.0)  # file row 0 (north) is highest
+    path = tmp_path / "dem.tif"
+    _write(path, z)
+    hm = HeightmapTerrain.from_geotiff(path)
+    assert hm.shape == (rows, cols)
+    np.testing.assert_allclose(hm.cell_size, (30.0, 30.0))
+    # cell centres: x from 500,015; y from the south edge's centre up
+    np.testing.assert_allclose(hm.origin, (500_015.0, 4_000_000.0 - 40 * 30.0 + 15.0))
+    # north (top of the file) is +y: heights rise northwards, by 2 m a cell, and eastwards by 1 m
+    _, hx, hy = hm.evaluate(np.array([500_700.0]), np.array([3_999_400.0]))
+    assert hx[0] == pytest.approx(1.0 / 30.0, rel=1e-6) and hy[0] == pytest.approx(2.0 / 30.0, rel=1e-6)
+    # scaled alike: the slopes stay; make_terrain takes the path
+    small = make_terrain(str(path), {"scale": 0.1})
+    np.testing.assert_allclose(small.cell_size, (3.0, 3.0))
+    np.testing.assert_allclose(small.heights, hm.heights * 0.1)
+    flat = HeightmapTerrain.from_geotiff(path, scale=0.1, vertical_scale=0.05)
+    np.testing.assert_allclose(flat.heights, hm.heights * 0.05)
+
+
+def test_bad_geotiffs_are_refused_by_name(tmp_path):
+    z = np.ones((10, 10))
+    geo = tmp_path / "degrees.tif"
+    _write(geo, z, crs="EPSG:4326", x0=-84.0, top=36.7, cell=0.001)
+    with pytest.raises(ValueError, match="geographic coordinates"):
+        HeightmapTerrain.from_geotiff(geo)
+    holes = tmp_path / "holes.tif"
+    z2 = z.copy()
+    z2[3, 4] = -9999.0
+    _write(holes, z2, nodata=-9999.0)
+    with pytest.raises(ValueError, match="1 nodata cell"):
+        HeightmapTerrain.from_geotiff(holes)
+    with pytest.raises(ValueError, match="GeoTIFF not found"):
+        HeightmapTerrain.from_geotiff(tmp_path / "missing.tif")
+    junk = tmp_path / "junk.tif"
+    junk.write_bytes(b"not a tiff")
+    with pytest.raises(ValueError, match="cannot be read as a raster"):
+        HeightmapTerrain.from_geotiff(junk)
+    with pytest.raises(ValueError, match="band"):
+        HeightmapTerrain.from_geotiff(holes, band=2)

@@ -69,6 +69,10 @@ class Args:
     task: str = dataclasses.field(default="", metadata={
         "help": "a task of the benchmark suite (undulating_marl.envs.tasks) on its train split, instead of "
                 "--scenario: gather, gather_sparse, gather_lead, gather_steep, mission_lead, mission_steep"})
+    curriculum: str = dataclasses.field(default="", metadata={
+        "help": "START,END: raise the terrain's difficulty linearly from START to END (in [0, 1]) over training, "
+                "through the env's set_difficulty (a terrain split or bank, e.g. with --task); each environment's "
+                "next reset draws a field at most that hard"})
     env: str = dataclasses.field(default="{}", metadata={
         "help": 'EnvConfig settings over the scenario\'s, as JSON, e.g. \'{"n_robots": 5}\''})
     out: str = dataclasses.field(default="runs/ppo", metadata={
@@ -101,6 +105,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     for name in ("total_timesteps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "checkpoint_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.curriculum:
+        curriculum_range(args.curriculum)
     if not (args.time_budget >= 0.0 and np.isfinite(args.time_budget)):
         raise ValueError(f"--time-budget must be >= 0 seconds, got {args.time_budget}")
     if args.resume:
@@ -164,6 +170,42 @@ def versions() -> dict[str, str]:
     return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
             "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
             "pettingzoo": pettingzoo.__version__, "undulating_marl": undulating_marl.__version__}
+
+
+def curriculum_range(text: str) -> tuple[float, float]:
+    """``--curriculum START,END`` as two difficulties in [0, 1]."""
+    try:
+        start, end = (float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise ValueError(f"--curriculum must be START,END (two numbers in [0, 1]), got {text!r}") from exc
+    if not (0.0 <= start <= 1.0 and 0.0 <= end <= 1.0):
+        raise ValueError(f"--curriculum values must lie in [0, 1], got {text!r}")
+    return start, end
+
+
+def curriculum_callback(text: str, total: int):
+    """An SB3 callback that sets the terrain difficulty to START + (END - START) x (the
+    fraction of ``total`` timesteps done) at the end of every rollout (the curriculum
+    hook of ``FormationVecEnv.set_difficulty``), and logs it."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    start, end = curriculum_range(text)
+
+    class Curriculum(BaseCallback):
+        def _on_training_start(self) -> None:
+            self._set(start)
+
+        def _set(self, d: float) -> None:
+            self.training_env.env_method("set_difficulty", d)
+            self.logger.record("curriculum/difficulty", d)
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            self._set(start + (end - start) * min(self.num_timesteps / max(total, 1), 1.0))
+
+    return Curriculum()
 
 
 def stop_callback(seconds: float):
@@ -271,6 +313,9 @@ def train(args: Args) -> str:
             shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
     os.makedirs(out, exist_ok=True)
     env = SB3VecEnv(args.num_envs, **settings)
+    if args.curriculum and not env.config.is_bank:
+        raise ValueError("--curriculum raises a terrain bank's difficulty: give a task (--task) or a terrain split "
+                         "(--env '{\"terrain\": \"train\"}')")
     config = {"args": dataclasses.asdict(args), "env_settings": settings, "seed": args.seed,
               "n_slots": env.num_envs, "versions": versions(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
               "command": " ".join(sys.argv)}
@@ -299,7 +344,8 @@ def train(args: Args) -> str:
     from stable_baselines3.common.callbacks import CallbackList
 
     stop = stop_callback(args.time_budget)
-    callbacks = CallbackList([callbacks, stop])
+    extra = [curriculum_callback(args.curriculum, args.total_timesteps)] if args.curriculum else []
+    callbacks = CallbackList([callbacks, *extra, stop])
     import signal
     import threading
 

@@ -12,7 +12,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-SCRIPT = os.path.join(ROOT, "baselines", "train_ppo.py")
+BASELINES = os.path.join(ROOT, "baselines")
+SCRIPT = os.path.join(BASELINES, "train_ppo.py")
 SMALL = ["--num-envs", "2", "--n-steps", "16", "--n-minibatches", "2", "--n-epochs", "1",
          "--checkpoint-every", "300", "--no-progress-bar", "--env", '{"max_cycles": 20}']
 
@@ -73,3 +74,39 @@ def test_ctrl_c_still_writes_the_model_curve_and_timing(tmp_path):
     timing = json.loads((out / "timing.json").read_text())
     assert timing["stopped"] == "interrupted" and timing["timesteps"] > 0
     assert (out / "final_model.zip").exists() and (out / "learning_curve.csv").exists()
+
+
+def test_a_task_trains_on_its_train_split_with_a_curriculum(tmp_path):
+    import sys
+
+    sys.path.insert(0, BASELINES)
+    import train_ppo
+
+    out = tmp_path / "cur"
+    args = train_ppo.parse_args(["--task", "gather", "--curriculum", "0.1,0.9", "--total-timesteps", "4000",
+                                 "--num-envs", "4", "--n-steps", "16", "--out", str(out), "--no-progress-bar",
+                                 "--env", '{"terrain_params": {"size": 8, "difficulty": 0.35}}'])
+    train_ppo.train(args)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["env_settings"]["terrain"] == "train"
+    with pytest.raises(ValueError, match="START,END"):
+        train_ppo.parse_args(["--curriculum", "0.5", "--out", str(tmp_path / "x")])
+    with pytest.raises(ValueError, match="curriculum raises a terrain bank"):
+        train_ppo.train(train_ppo.parse_args(["--curriculum", "0,1", "--total-timesteps", "100",
+                                              "--out", str(tmp_path / "y")]))
+
+
+def test_the_curriculum_callback_raises_the_difficulty_of_every_environment():
+    import sys
+
+    sys.path.insert(0, BASELINES)
+    import train_ppo
+    from stable_baselines3 import PPO
+
+    from undulating_marl.envs.sb3 import SB3VecEnv
+
+    env = SB3VecEnv(2, terrain="train", terrain_params={"size": 8})
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=36, n_epochs=1, verbose=0)
+    model.learn(18 * 8 * 3, callback=train_ppo.curriculum_callback("0.2,0.8", 18 * 8 * 4))
+    assert env.vec.world.difficulty == pytest.approx(0.2 + 0.6 * 0.75, abs=0.16)
+    assert env.vec.world.difficulty > 0.2

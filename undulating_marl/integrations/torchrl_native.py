@@ -1,0 +1,191 @@
+"""A natively batched TorchRL env over the batched core (like TorchRL's VMAS env).
+
+    from undulating_marl.integrations.torchrl_native import FormationTorchRLEnv
+    env = FormationTorchRLEnv(num_envs=1024, device="cpu", max_cycles=300)
+    td = env.rollout(10)                                   # batch_size [1024, 10]
+    from torchrl.envs.utils import check_env_specs
+    check_env_specs(env)
+
+One :class:`~undulating_marl.core.world.World` of ``num_envs`` environments is the whole
+env: a step is one call of the batched core, not a loop over PettingZoo envs (the route
+of :mod:`undulating_marl.integrations.torchrl_env`, about 20x slower at B = 1024; see
+``benchmarks/bench_torchrl.py``). Keys, with B = ``num_envs`` and m the controlled robots
+(the nine followers by default, all ten with ``controlled="all"``):
+
+==============================  ==============  ==================================================
+key                             shape           what
+==============================  ==============  ==================================================
+``("robots", "observation")``   (B, m, obs)     each robot's egocentric observation (float32)
+``("robots", "mask")``          (B, m)          True while the robot is in its episode: False
+                                                once it toppled (``topple="terminate"``) or its
+                                                team is done. Use it to drop finished robots
+                                                from the loss (``baselines/train_mappo_torchrl.py``)
+``("robots", "action")``        (B, m, 2)       (v, omega) in [-1, 1] (or (B, m) in [0, 9) with
+                                                ``action_type="discrete"``)
+``("robots", "reward")``        (B, m, 1)       the weighted sum of the terms; 0 once finished
+``("robots", "info", term)``    (B, m)          every reward term by name, from reset on
+``("robots", "done")`` etc.     (B, m, 1)       per robot: done (not in its episode), terminated,
+                                                truncated
+``"done"``, ``"terminated"``,   (B, 1)          per environment: every controlled robot done;
+``"truncated"``                                 truncated when the time limit ended it
+``"state"``                     (B, state)      the global state (``World.state``) for a
+                                                centralised critic
+``("info", "P")`` etc.          (B,)            team measures P(k), Q(k), phase, waypoint
+==============================  ==============  ==================================================
+
+Partial resets follow TorchRL's ``"_reset"`` mask (B, 1): only those environments are
+reset, the others keep their state (what the collectors do for finished environments).
+``seed`` (or ``set_seed``) seeds the world's generator. The core's arrays live in numpy on
+the CPU; with ``device="cuda"`` they are moved to the device once per step.
+
+Needs the ``torchrl`` extra (``pip install torch==2.13.0`` first on CPU machines, then
+``pip install 'undulating_marl[torchrl]'``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+try:
+    import torch
+    from tensordict import TensorDict, TensorDictBase
+    from torchrl.data import Bounded, Categorical, Composite, Unbounded
+    from torchrl.envs import EnvBase
+except ImportError as exc:  # pragma: no cover - exercised without the extra
+    raise ImportError("the native TorchRL env needs torchrl: pip install torch==2.13.0 && "
+                      "pip install 'undulating_marl[torchrl]'") from exc
+
+from undulating_marl.core import spaces
+from undulating_marl.core._actions import check_continuous, check_discrete
+from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
+from undulating_marl.core.rewards import REWARD_TERMS
+from undulating_marl.core.world import World
+
+__all__ = ["FormationTorchRLEnv"]
+
+_MEASURES = ("P", "Q", "phase", "waypoint")
+
+
+class FormationTorchRLEnv(EnvBase):
+    """``num_envs`` formation environments as one TorchRL env with ``batch_size=[num_envs]``
+    (see the module docstring). Settings are :class:`EnvConfig`'s (``config=`` or keywords)."""
+
+    def __init__(self, num_envs: int = 64, device: Any = "cpu", seed: int | None = None,
+                 config: EnvConfig | None = None, group: str = "robots", **settings: Any):
+        cfg = EnvConfig.resolve(config, settings)
+        if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.config = cfg
+        self.group = group
+        self.world = World(cfg, batch=num_envs)
+        mask = np.ones(cfg.n_robots, dtype=bool)
+        if cfg.controlled == "followers":
+            mask[0] = False
+        self.cols = np.flatnonzero(mask)
+        self.n_agents = len(self.cols)
+        self._make_specs()
+        if seed is not None:
+            self.set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b, m, g = self.batch_size[0], self.n_agents, self.group
+        dev = self.device
+        ospace = spaces.observation_space(self.config)
+        low = torch.as_tensor(np.broadcast_to(ospace.low, (b, m) + ospace.shape).copy())
+        high = torch.as_tensor(np.broadcast_to(ospace.high, (b, m) + ospace.shape).copy())
+        info = Composite({k: Unbounded((b, m), dtype=torch.float32, device=dev) for k in REWARD_TERMS},
+                         shape=(b, m), device=dev)
+        self.observation_spec = Composite({
+            g: Composite({"observation": Bounded(low, high, (b, m) + ospace.shape, dtype=torch.float32, device=dev),
+                          "mask": Categorical(2, (b, m), dtype=torch.bool, device=dev),
+                          "info": info}, shape=(b, m), device=dev),
+            "state": Unbounded((b, self.config.state_size), dtype=torch.float32, device=dev),
+            "info": Composite({k: Unbounded((b,), dtype=torch.float32, device=dev) for k in _MEASURES},
+                              shape=(b,), device=dev),
+        }, shape=(b,), device=dev)
+        if self.config.action_type == "discrete":
+            action = Categorical(len(DISCRETE_ACTIONS), (b, m), dtype=torch.int64, device=dev)
+        else:
+            action = Bounded(-1.0, 1.0, (b, m, 2), dtype=torch.float32, device=dev)
+        self.action_spec = Composite({g: Composite({"action": action}, shape=(b, m), device=dev)},
+                                     shape=(b,), device=dev)
+        self.reward_spec = Composite({g: Composite({"reward": Unbounded((b, m, 1), dtype=torch.float32,
+                                                                        device=dev)}, shape=(b, m), device=dev)},
+                                     shape=(b,), device=dev)
+        flag = {k: Categorical(2, (b, 1), dtype=torch.bool, device=dev) for k in ("done", "terminated", "truncated")}
+        agent_flag = {k: Categorical(2, (b, m, 1), dtype=torch.bool, device=dev)
+                      for k in ("done", "terminated", "truncated")}
+        self.done_spec = Composite({**flag, g: Composite(agent_flag, shape=(b, m), device=dev)},
+                                   shape=(b,), device=dev)
+
+    # ------------------------------------------------------------------ helpers
+    def _t(self, a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a)).to(self.device)
+
+    def _out(self, obs: np.ndarray, rewards: np.ndarray | None) -> TensorDictBase:
+        w, cols, g = self.world, self.cols, self.group
+        alive = w.alive[:, cols]
+        terminated = w.terminated[:, cols]
+        done = ~alive
+        team_done = done.all(axis=1, keepdims=True)
+        team_term = team_done & terminated.all(axis=1, keepdims=True)
+        b, m = alive.shape
+        terms = w.terms_block[:, :, cols]
+        agents: dict[str, Any] = {
+            "observation": self._t(obs[:, cols]),
+            "mask": self._t(alive),
+            "info": TensorDict({k: self._t(terms[i]) for i, k in enumerate(REWARD_TERMS)}, batch_size=(b, m),
+                               device=self.device),
+            "done": self._t(done[..., None]),
+            "terminated": self._t(terminated[..., None]),
+            "truncated": self._t((done & ~terminated)[..., None]),
+        }
+        if rewards is not None:
+            agents["reward"] = self._t(rewards[:, cols, None].astype(np.float32, copy=False))
+        meas = w.measures()
+        return TensorDict({
+            g: TensorDict(agents, batch_size=(b, m), device=self.device),
+            "state": self._t(w.state()),
+            "info": TensorDict({k: self._t(meas[k].astype(np.float32)) for k in _MEASURES}, batch_size=(b,),
+                               device=self.device),
+            "done": self._t(team_done),
+            "terminated": self._t(team_term),
+            "truncated": self._t(team_done & ~team_term),
+        }, batch_size=self.batch_size, device=self.device)
+
+    # ------------------------------------------------------------------ EnvBase
+    def _set_seed(self, seed: int | None) -> None:
+        self.world.seed(seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        envs = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.batch_size[0], -1).any(-1).cpu().numpy()
+            if not mask.all():
+                envs = mask
+        if envs is None or self.world.current is None:
+            self.world.reset()
+        elif envs.any():
+            self.world.reset(envs=envs)
+        return self._out(self.world.observations(), None)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        a = tensordict.get((self.group, "action")).detach().cpu().numpy()
+        b, n = self.batch_size[0], self.config.n_robots
+
+        def name(idx: tuple[int, ...]) -> str:
+            return f"env {idx[0]} agent {idx[1]} (robot_{self.cols[idx[1]]})"
+
+        if self.config.action_type == "discrete":
+            a = check_discrete(a, (b, self.n_agents), len(DISCRETE_ACTIONS), name)
+            full: np.ndarray = np.zeros((b, n), dtype=np.intp)
+        else:
+            a = check_continuous(a, (b, self.n_agents, 2), name)
+            full = np.zeros((b, n, 2), dtype=np.float32)
+        full[:, self.cols] = a
+        rewards, _, _, _, _ = self.world.advance(full)
+        return self._out(self.world.observations(), rewards)

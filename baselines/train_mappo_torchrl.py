@@ -1,0 +1,182 @@
+"""MAPPO on the natively batched TorchRL env, in the structure of TorchRL's multi-agent
+PPO tutorial (``tutorials/sphinx-tutorials/multiagent_ppo.py``), with a centralised
+critic on the global state and finished robots masked out of the loss.
+
+    python baselines/train_mappo_torchrl.py --task gather --frames 2000000 --out runs/mappo
+
+What differs from the tutorial, and why:
+
+* the env is :class:`undulating_marl.integrations.torchrl_native.FormationTorchRLEnv`
+  (one batched core, ``batch_size=[num_envs]``), group ``"robots"``;
+* the critic is centralised on ``state()`` (the env's global state, one MLP to a value
+  per robot) rather than on the concatenated observations;
+* robots leave their episode early (a toppled robot, ``topple="terminate"``): their
+  steps are still in the batch, marked by ``("robots", "mask")`` False. The loss is
+  computed per element (``reduction="none"``) and averaged over the robots that were in
+  their episode (``masked_mean`` below), so a finished robot's frozen steps neither
+  train the policy nor the critic. Per-robot ``done``/``terminated`` keys come from the
+  env itself, so GAE stops at each robot's own end.
+
+Outputs under ``--out``: ``learning_curve.csv`` (frames, mean reward per robot-step,
+success rate of the episodes that ended, seconds), ``timing.json``, ``policy.pt``
+(the actor's state dict). ``--time-budget`` stops after that many seconds of wall clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Any
+
+import torch
+from torch import nn
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``x`` over the entries where ``mask`` (broadcast to ``x``) is True."""
+    m = mask.to(x.dtype)
+    while m.dim() < x.dim():
+        m = m.unsqueeze(-1)
+    m = m.expand_as(x)
+    return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+class CentralCritic(nn.Module):
+    """Global state (..., S) -> a value per robot (..., m, 1): MAPPO's centralised critic."""
+
+    def __init__(self, state_size: int, n_agents: int, cells: int = 128):
+        super().__init__()
+        self.n_agents = n_agents
+        self.net = nn.Sequential(nn.Linear(state_size, cells), nn.Tanh(), nn.Linear(cells, cells), nn.Tanh(),
+                                 nn.Linear(cells, n_agents))
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.net(state).unsqueeze(-1)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="gather", help="a task of undulating_marl.envs.tasks (its train split)")
+    ap.add_argument("--num-envs", type=int, default=256, help="environments in the batched env")
+    ap.add_argument("--frames", type=int, default=2_000_000, help="environment steps x num_envs... in frames "
+                    "(one frame = one environment step of every robot)")
+    ap.add_argument("--frames-per-batch", type=int, default=256 * 32)
+    ap.add_argument("--epochs", type=int, default=4)
+    ap.add_argument("--minibatch", type=int, default=2048, help="frames per minibatch")
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--gamma", type=float, default=0.98)
+    ap.add_argument("--lmbda", type=float, default=0.95)
+    ap.add_argument("--clip", type=float, default=0.2)
+    ap.add_argument("--entropy", type=float, default=1e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--time-budget", type=float, default=0.0, help="stop after this many seconds (0: no limit)")
+    ap.add_argument("--out", default="runs/mappo")
+    ap.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    ap.add_argument("--env", default="{}", help="EnvConfig settings over the task's, as JSON")
+    args = ap.parse_args(argv)
+    for name in ("num_envs", "frames", "frames_per_batch", "epochs", "minibatch"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be >= 1")
+    if os.path.exists(os.path.join(args.out, "learning_curve.csv")) and not args.overwrite:
+        ap.error(f"{args.out} holds a run; pass --overwrite to replace it")
+    return args
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    from tensordict.nn import NormalParamExtractor, TensorDictModule
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+    from undulating_marl.envs.tasks import task_settings
+    from undulating_marl.integrations.torchrl_native import FormationTorchRLEnv
+
+    torch.manual_seed(args.seed)
+    settings = task_settings(args.task, "train", **json.loads(args.env))
+    env = FormationTorchRLEnv(num_envs=args.num_envs, seed=args.seed, **settings)
+    m, obs_dim = env.n_agents, env.config.obs_size
+    policy_net = nn.Sequential(
+        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * 2, n_agents=m, centralized=False,
+                      share_params=True, depth=2, num_cells=64, activation_class=nn.Tanh),
+        NormalParamExtractor())
+    policy_module = TensorDictModule(policy_net, in_keys=[("robots", "observation")],
+                                     out_keys=[("robots", "loc"), ("robots", "scale")])
+    policy = ProbabilisticActor(module=policy_module, spec=env.full_action_spec_unbatched["robots", "action"],
+                                in_keys=[("robots", "loc"), ("robots", "scale")], out_keys=[("robots", "action")],
+                                distribution_class=TanhNormal, distribution_kwargs={"low": -1.0, "high": 1.0},
+                                return_log_prob=True, log_prob_key=("robots", "sample_log_prob"))
+    critic = TensorDictModule(CentralCritic(env.config.state_size, m), in_keys=["state"],
+                              out_keys=[("robots", "state_value")])
+    collector = Collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=args.frames)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(args.frames_per_batch),
+                                    sampler=SamplerWithoutReplacement(), batch_size=args.minibatch)
+    loss_module = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=args.clip,
+                              entropy_coeff=args.entropy, normalize_advantage=False, reduction="none")
+    loss_module.set_keys(reward=("robots", "reward"), action=("robots", "action"),
+                         sample_log_prob=("robots", "sample_log_prob"), value=("robots", "state_value"),
+                         done=("robots", "done"), terminated=("robots", "terminated"))
+    loss_module.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
+    optim = torch.optim.Adam(loss_module.parameters(), args.lr)
+    os.makedirs(args.out, exist_ok=True)
+    curve = open(os.path.join(args.out, "learning_curve.csv"), "w")
+    curve.write("frames,mean_reward,episodes,success_rate,seconds\n")
+    t0 = time.perf_counter()
+    frames = 0
+    stopped = "completed"
+    for data in collector:
+        with torch.no_grad():
+            loss_module.value_estimator(data, params=loss_module.critic_network_params,
+                                        target_params=loss_module.target_critic_network_params)
+        flat = data.reshape(-1)
+        buffer.extend(flat)
+        for _ in range(args.epochs):
+            for _ in range(max(args.frames_per_batch // args.minibatch, 1)):
+                sub = buffer.sample()
+                loss = loss_module(sub)
+                mask = sub["robots", "mask"]  # robots in their episode at this step
+                total = (masked_mean(loss["loss_objective"], mask) + masked_mean(loss["loss_critic"], mask)
+                         + masked_mean(loss["loss_entropy"], mask))
+                optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), 1.0)
+                optim.step()
+        collector.update_policy_weights_()
+        frames += data.numel()
+        done = data["next", "done"][..., 0]
+        succ = data["next", "robots", "info", "success"].amax(-1)[done]
+        reward = masked_mean(data["next", "robots", "reward"], data["robots", "mask"]).item()
+        seconds = time.perf_counter() - t0
+        curve.write(f"{frames},{reward:.5f},{int(done.sum())},"
+                    f"{float(succ.float().mean()) if succ.numel() else float('nan'):.4f},{seconds:.2f}\n")
+        curve.flush()
+        if args.time_budget and seconds >= args.time_budget:
+            stopped = "time_budget"
+            break
+    collector.shutdown()
+    curve.close()
+    seconds = time.perf_counter() - t0
+    torch.save(policy.state_dict(), os.path.join(args.out, "policy.pt"))
+    timing = {"frames": frames, "timesteps": frames * m, "seconds": seconds,
+              "timesteps_per_s": frames * m / max(seconds, 1e-9), "stopped": stopped, "task": args.task}
+    with open(os.path.join(args.out, "timing.json"), "w") as f:
+        json.dump(timing, f, indent=2)
+    print(f"trained {frames:,} frames ({frames * m:,} robot-steps) in {seconds:.0f} s "
+          f"({timing['timesteps_per_s']:,.0f} robot-steps/s, {stopped}); {args.out}")
+    return timing
+
+
+def main(argv: list[str] | None = None) -> int:
+    train(parse_args(argv))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -86,6 +86,7 @@ class FormationTorchRLEnv(EnvBase):
             mask[0] = False
         self.cols = np.flatnonzero(mask)
         self.n_agents = len(self.cols)
+        self._cpu = torch.device(self.device).type == "cpu"
         self._make_specs()
         if seed is not None:
             self.set_seed(seed)
@@ -124,7 +125,9 @@ class FormationTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------------ helpers
     def _t(self, a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(a)).to(self.device)
+        # every array handed here is fresh (the core's step is pure): sharing its memory is safe
+        t = torch.from_numpy(a if a.flags.c_contiguous else np.ascontiguousarray(a))
+        return t if self._cpu else t.to(self.device)
 
     def _out(self, obs: np.ndarray, rewards: np.ndarray | None) -> TensorDictBase:
         w, cols, g = self.world, self.cols, self.group

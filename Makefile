@@ -45,6 +45,7 @@ bench: $(VENV)/.installed
 	$(PY) -m pip install -q -e ".[benchmarks]"
 	$(PY) benchmarks/bench_core.py
 	$(PY) benchmarks/bench_suite.py
+	$(PY) benchmarks/bench_torchrl.py
 
 ## The task suite's baseline table (baselines/benchmark.py) into benchmarks/BASELINES.md.
 benchmark: $(VENV)/.installed

@@ -35,7 +35,7 @@ from undulating_marl.core.task import DONE
 from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig, World
 from undulating_marl.envs.rendering import RenderMixin
 
-__all__ = ["CentralisedFormationEnv", "ENV_ID"]
+__all__ = ["CentralisedFormationEnv", "ENV_ID", "PETTINGZOO_ID"]
 
 ENV_ID = "UndulatingFormation-v2"
 
@@ -115,7 +115,23 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         return obs, reward, terminated, truncated, info
 
 
+#: The env's ids in PettingZoo's own registry (``pettingzoo.make("parallel", ...)``).
+PETTINGZOO_ID = "undulating_marl/Formation-v2"
+
+
 def register() -> None:
-    """Register ``UndulatingFormation-v2`` with Gymnasium (idempotent)."""
+    """Register ``UndulatingFormation-v2`` with Gymnasium (``gymnasium.make``, and
+    ``gymnasium.make_vec``, whose default is the batched
+    :class:`~undulating_marl.envs.gymnasium_vector.CentralisedFormationVectorEnv`), and
+    ``undulating_marl/Formation-v2`` with PettingZoo's registry where it has one
+    (1.28: ``pettingzoo.make("parallel" | "aec", id, **settings)``). Idempotent."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="undulating_marl.envs.gymnasium_env:CentralisedFormationEnv")
+        gymnasium.register(id=ENV_ID, entry_point="undulating_marl.envs.gymnasium_env:CentralisedFormationEnv",
+                           vector_entry_point="undulating_marl.envs.gymnasium_vector:CentralisedFormationVectorEnv")
+    import pettingzoo
+
+    if hasattr(pettingzoo, "register") and hasattr(pettingzoo, "parallel_registry"):
+        if PETTINGZOO_ID not in pettingzoo.parallel_registry:
+            pettingzoo.register("parallel", PETTINGZOO_ID, entry_point="undulating_marl.envs.formation_v2:parallel_env")
+        if PETTINGZOO_ID not in pettingzoo.aec_registry:
+            pettingzoo.register("aec", PETTINGZOO_ID, entry_point="undulating_marl.envs.formation_v2:env")

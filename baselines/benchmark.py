@@ -84,6 +84,21 @@ def learned(model_path: str) -> Any:
     return act
 
 
+def mappo(policy_net: str) -> Any:
+    """An ``act(vec, obs)`` for a MAPPO run's ``policy_net.pt`` (deterministic)."""
+    import train_mappo_torchrl
+
+    actor = train_mappo_torchrl.load_actor(policy_net)
+
+    def act(vec: Any, obs: np.ndarray) -> np.ndarray:
+        cols = np.flatnonzero(vec.agent_mask)
+        full = np.zeros((vec.num_envs, vec.n, 2), np.float32)
+        full[:, cols] = actor(obs[:, cols])
+        return full
+
+    return act
+
+
 def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0) -> dict[str, Any]:
     """One episode per field of ``fields`` with the policy ``act(vec, obs) -> actions`` on
     ``task`` (a scripted variant's name is accepted for ``act``)."""
@@ -175,23 +190,43 @@ def train_ippo(task: str, seed: int, timesteps: int, budget: float, runs: str, r
     return str(train_ppo.train(train_ppo.parse_args(argv)))
 
 
-def learned_rows(task: Any, models: list[str], count: int) -> tuple[list[str], dict[str, Any]]:
+def train_mappo(task: str, seed: int, timesteps: int, budget: float, runs: str, reuse: bool) -> str:
+    """One MAPPO run (``baselines/train_mappo_torchrl.py``'s defaults on the native TorchRL
+    env, the task's train split) of ``timesteps`` robot-steps (capped at ``budget``
+    seconds); returns the path of its ``policy_net.pt``."""
+    import train_mappo_torchrl
+
+    from undulating_marl.envs.tasks import TASKS
+
+    out = os.path.join(runs, task, f"mappo_seed{seed}")
+    final = os.path.join(out, "policy_net.pt")
+    if reuse and os.path.exists(final):
+        return final
+    agents = 9 if TASKS[task].settings.get("controlled") == "followers" else 10
+    argv = ["--task", task, "--seed", str(seed), "--frames", str(max(timesteps // agents, 8192)),
+            "--time-budget", str(budget), "--out", out, "--overwrite"]
+    train_mappo_torchrl.train(train_mappo_torchrl.parse_args(argv))
+    return final
+
+
+def learned_rows(task: Any, models: list[str], count: int, algo: str = "IPPO") -> tuple[list[str], dict[str, Any]]:
     """Evaluate each run's final model on the train, test and real fields; the table rows
     (aggregated over runs) and the per-run numbers."""
     per: dict[str, Any] = {}
+    make = learned if algo == "IPPO" else mappo
     for split in ("train", "test", "real"):
         fields = _fields(split, task, count)
-        per[split] = [run_cell(task.name, split, learned(m), fields) for m in models]
+        per[split] = [run_cell(task.name, split, make(m), fields) for m in models]
     rows = []
     for split, runs in per.items():
         succ = np.array([r["success"].mean() for r in runs])
         ret = np.array([r["return"].mean() for r in runs])
         lo, hi = bootstrap(succ)
         t = np.concatenate([r["time"][r["success"]] for r in runs])
-        rows.append(f"| IPPO ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
+        rows.append(f"| {algo} ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
                     f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | "
                     f"{t.mean():.0f} | " if t.size else
-                    f"| IPPO ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
+                    f"| {algo} ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
                     f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | - | ")
         rows[-1] += f"{np.mean([r['topples'].mean() for r in runs]):.2f} | " + \
             " ".join(f"{x:.2f}" for x in succ) + " |"
@@ -199,6 +234,15 @@ def learned_rows(task: Any, models: list[str], count: int) -> tuple[list[str], d
                     "success": r["success"].astype(int).tolist(), "return": r["return"].tolist()}
                    for r in runs] for split, runs in per.items()}
     return rows, out
+
+
+ALGO_TEXT = {
+    "ippo": "IPPO: SB3 PPO with parameter sharing on `SB3VecEnv` (32 envs), trained on the train split for "
+            "{steps:,} robot-steps per run (capped at {budget:g} s; {seeds} seeds), deterministic actions.",
+    "mappo": "MAPPO: `baselines/train_mappo_torchrl.py` on the native TorchRL env (256 envs; centralised critic on "
+             "`state()`, finished robots masked out of the loss), trained on the train split for {steps:,} "
+             "robot-steps per run (capped at {budget:g} s; {seeds} seeds), deterministic actions (tanh of the mean).",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -210,13 +254,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policies", default=",".join(POLICIES))
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "BASELINES.md"))
     ap.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    ap.add_argument("--learned", default="", help="tasks (comma-separated, or 'all') to train and evaluate IPPO on")
+    ap.add_argument("--learned", default="", help="tasks (comma-separated, or 'all') to train and evaluate the "
+                    "learned baselines (--algos) on")
     ap.add_argument("--seeds", type=int, default=3, help="IPPO training runs (seeds 0..N-1) per task")
-    ap.add_argument("--timesteps", type=int, default=3_000_000, help="timesteps (robot-steps) per IPPO run")
+    ap.add_argument("--timesteps", type=int, default=3_000_000, help="timesteps (robot-steps) per learned run")
     ap.add_argument("--budget", type=float, default=600.0,
                     help="wall-clock cap (s) per IPPO training run: it stops at --timesteps or at this")
     ap.add_argument("--runs", default=os.path.join(ROOT, "runs", "benchmark"), help="where the IPPO runs go")
-    ap.add_argument("--reuse", action="store_true", help="evaluate existing IPPO runs instead of training again")
+    ap.add_argument("--reuse", action="store_true", help="evaluate existing runs instead of training again")
+    ap.add_argument("--algos", default="ippo,mappo", help="learned baselines: ippo (SB3), mappo (TorchRL)")
     args = ap.parse_args(argv)
     tasks = args.tasks.split(",")
     unknown = [t for t in tasks if t not in TASKS]
@@ -243,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown --learned task(s) {bad}")
     if args.seeds < 1 or args.budget <= 0:
         ap.error("--seeds must be >= 1 and --budget > 0")
+    algos = [a for a in args.algos.split(",") if a]
+    if not algos or set(algos) - {"ippo", "mappo"}:
+        ap.error(f"--algos must name ippo and/or mappo, got {args.algos!r}")
     sys.path.insert(0, HERE)
     per_run: dict[str, Any] = {}
     best_test: dict[str, float] = {}
@@ -262,25 +311,27 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name} {split} {variant}: {_fmt(r)}", flush=True)
         lines.append("")
         if name in learn:
-            models = [train_ippo(name, seed, args.timesteps, args.budget, args.runs, args.reuse)
-                      for seed in range(args.seeds)]
-            rows, per_run[name] = learned_rows(t, models, args.fields)
-            lines += [f"IPPO: SB3 PPO with parameter sharing on `SB3VecEnv` (32 envs), trained on the train split "
-                      f"for {args.timesteps:,} timesteps per run (capped at {args.budget:g} s; {args.seeds} seeds), "
-                      "deterministic actions. "
-                      "Success: mean over runs [95% bootstrap interval over runs] and IQM over runs; train: "
-                      f"{args.fields} train fields of the task's range.", "",
-                      "| policy | split | success [95% CI] | IQM | mean return | time (s) | topples | per run |",
-                      "|---|---|---|---:|---:|---:|---:|---|", *rows, ""]
-            test = np.mean([r["success_rate"] for r in per_run[name]["test"]])
-            real = np.mean([r["success_rate"] for r in per_run[name]["real"]])
-            train = np.mean([r["success_rate"] for r in per_run[name]["train"]])
-            summary.append(f"| `{name}` | {train:.2f} | {test:.2f} | {real:.2f} | {best_test[name]:.2f} |")
+            cells = []
+            per_run[name] = {}
+            for algo in algos:
+                train_fn = train_ippo if algo == "ippo" else train_mappo
+                models = [train_fn(name, seed, args.timesteps, args.budget, args.runs, args.reuse)
+                          for seed in range(args.seeds)]
+                rows, per_run[name][algo] = learned_rows(t, models, args.fields, algo.upper())
+                lines += [ALGO_TEXT[algo].format(steps=args.timesteps, budget=args.budget, seeds=args.seeds) +
+                          " Success: mean over runs [95% bootstrap interval over runs] and IQM over runs; train: "
+                          f"{args.fields} train fields of the task's range.", "",
+                          "| policy | split | success [95% CI] | IQM | mean return | time (s) | topples | per run |",
+                          "|---|---|---|---:|---:|---:|---:|---|", *rows, ""]
+                for split in ("train", "test", "real"):
+                    cells.append(f"{np.mean([r['success_rate'] for r in per_run[name][algo][split]]):.2f}")
+            summary.append(f"| `{name}` | " + " | ".join(cells) + f" | {best_test[name]:.2f} |")
     if summary:
-        lines[6:6] = ["## IPPO at a glance", "", f"Mean success over {args.seeds} training runs of "
-                      f"{args.timesteps:,} timesteps each (train: fields of the training split; test and real held "
-                      "out), against the best scripted baseline on test:", "",
-                      "| task | IPPO train | IPPO test | IPPO real | best scripted, test |", "|---|---:|---:|---:|---:|",
+        head = " | ".join(f"{a.upper()} {sp}" for a in algos for sp in ("train", "test", "real"))
+        lines[6:6] = ["## Learned baselines at a glance", "", f"Mean success over {args.seeds} training runs of "
+                      f"{args.timesteps:,} robot-steps each (train: fields of the training split; test and real "
+                      "held out), against the best scripted baseline on test:", "",
+                      f"| task | {head} | best scripted, test |", "|---|" + "---:|" * (3 * len(algos) + 1),
                       *summary, ""]
         import json
 
@@ -289,9 +340,9 @@ def main(argv: list[str] | None = None) -> int:
             json.dump({"timesteps": args.timesteps, "budget_s": args.budget, "seeds": args.seeds, "runs": per_run},
                   f, indent=1)
         # marl-eval's raw layout: env -> task -> algorithm -> run -> absolute metrics
-        raw = {"undulating_marl": {task: {"ippo": {f"seed_{k}": {"absolute_metrics": {
+        raw = {"undulating_marl": {task: {algo: {f"seed_{k}": {"absolute_metrics": {
             "success_rate": [r["test"][k]["success_rate"]], "return": [r["test"][k]["mean_return"]]}}
-            for k in range(args.seeds)}} for task, r in per_run.items()}}
+            for k in range(args.seeds)} for algo, r in by_algo.items()} for task, by_algo in per_run.items()}}
         with open(os.path.join(ROOT, "benchmarks", "results", "marl_eval_baselines.json"), "w") as f:
             json.dump(raw, f, indent=1)
     lines.append(f"Total {time.perf_counter() - t0:.0f} s.")

@@ -19,7 +19,8 @@ What differs from the tutorial, and why:
 
 Outputs under ``--out``: ``learning_curve.csv`` (frames, mean reward per robot-step,
 success rate of the episodes that ended, seconds), ``timing.json``, ``policy.pt``
-(the actor's state dict). ``--time-budget`` stops after that many seconds of wall clock.
+(the actor's state dict), ``policy_net.pt`` (its network with its sizes, for
+:func:`load_actor`). ``--time-budget`` stops after that many seconds of wall clock.
 """
 
 from __future__ import annotations
@@ -45,6 +46,33 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         m = m.unsqueeze(-1)
     m = m.expand_as(x)
     return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+def build_policy_net(obs_dim: int, n_agents: int) -> nn.Module:
+    """The actor's network: a shared MLP per robot to (loc, scale) of 2 actions."""
+    from tensordict.nn import NormalParamExtractor
+    from torchrl.modules import MultiAgentMLP
+
+    return nn.Sequential(
+        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * 2, n_agents=n_agents, centralized=False,
+                      share_params=True, depth=2, num_cells=64, activation_class=nn.Tanh),
+        NormalParamExtractor())
+
+
+def load_actor(path: str) -> Any:
+    """``act(obs) -> actions``: the deterministic policy (tanh of the mean) of a run's
+    ``policy_net.pt``, for observations (B, m, obs) as numpy."""
+    saved = torch.load(path, weights_only=False)
+    net = build_policy_net(saved["obs_dim"], saved["n_agents"])
+    net.load_state_dict(saved["state_dict"])
+    net.eval()
+
+    def act(obs: Any) -> Any:
+        with torch.no_grad():
+            loc, _ = net(torch.as_tensor(obs, dtype=torch.float32))
+        return torch.tanh(loc).numpy()
+
+    return act
 
 
 class CentralCritic(nn.Module):
@@ -89,11 +117,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
-    from tensordict.nn import NormalParamExtractor, TensorDictModule
+    from tensordict.nn import TensorDictModule
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
     from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-    from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+    from torchrl.modules import ProbabilisticActor, TanhNormal
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
     from undulating_marl.envs.tasks import task_settings
@@ -103,10 +131,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     settings = task_settings(args.task, "train", **json.loads(args.env))
     env = FormationTorchRLEnv(num_envs=args.num_envs, seed=args.seed, **settings)
     m, obs_dim = env.n_agents, env.config.obs_size
-    policy_net = nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * 2, n_agents=m, centralized=False,
-                      share_params=True, depth=2, num_cells=64, activation_class=nn.Tanh),
-        NormalParamExtractor())
+    policy_net = build_policy_net(obs_dim, m)
     policy_module = TensorDictModule(policy_net, in_keys=[("robots", "observation")],
                                      out_keys=[("robots", "loc"), ("robots", "scale")])
     policy = ProbabilisticActor(module=policy_module, spec=env.full_action_spec_unbatched["robots", "action"],
@@ -164,6 +189,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     curve.close()
     seconds = time.perf_counter() - t0
     torch.save(policy.state_dict(), os.path.join(args.out, "policy.pt"))
+    torch.save({"state_dict": policy_net.state_dict(), "obs_dim": obs_dim, "n_agents": m, "task": args.task},
+               os.path.join(args.out, "policy_net.pt"))
     timing = {"frames": frames, "timesteps": frames * m, "seconds": seconds,
               "timesteps_per_s": frames * m / max(seconds, 1e-9), "stopped": stopped, "task": args.task}
     with open(os.path.join(args.out, "timing.json"), "w") as f:

@@ -236,6 +236,58 @@ def learned_rows(task: Any, models: list[str], count: int, algo: str = "IPPO") -
     return rows, out
 
 
+def plot_curves(runs: str, tasks: list[str], seeds: int, path: str) -> str | None:
+    """Learning curves over training runs: per task, IPPO's mean episode return and
+    MAPPO's mean reward per robot-step against robot-steps, the median over seeds with
+    the band from the lowest to the highest run. Returns the PNG's path (None without
+    matplotlib or runs)."""
+    from undulating_marl.envs.tasks import TASKS
+
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    series: dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]] = {}
+    for task in tasks:
+        for algo, col_x, col_y, scale in (("ippo", "timesteps", "mean_return", 1), ("mappo", "frames", "mean_reward",
+                                                                                       None)):
+            for seed in range(seeds):
+                f = os.path.join(runs, task, f"{algo}_seed{seed}", "learning_curve.csv")
+                if not os.path.exists(f):
+                    continue
+                data = np.genfromtxt(f, delimiter=",", names=True)
+                if data.size < 2:
+                    continue
+                agents = 9 if TASKS[task].settings.get("controlled") == "followers" else 10
+                x = data[col_x] * (scale or agents)  # MAPPO counts frames: every robot steps in one
+                series.setdefault(task, {}).setdefault(algo, []).append((x, data[col_y]))
+    if not series:
+        return None
+    fig, axes = plt.subplots(2, len(series), figsize=(3.2 * len(series), 5.5), squeeze=False)
+    for c, (task, algos) in enumerate(series.items()):
+        for r, algo in enumerate(("ippo", "mappo")):
+            ax = axes[r, c]
+            curves = algos.get(algo, [])
+            if curves:
+                grid = np.linspace(0, min(x[-1] for x, _ in curves), 100)
+                ys = np.array([np.interp(grid, x, y) for x, y in curves])
+                ax.plot(grid / 1e6, np.median(ys, axis=0), color="C0" if algo == "ippo" else "C1")
+                ax.fill_between(grid / 1e6, ys.min(axis=0), ys.max(axis=0), alpha=0.3,
+                                color="C0" if algo == "ippo" else "C1")
+            ax.set_title(f"{task}: {algo.upper()}", fontsize=9)
+            ax.set_xlabel("robot-steps (M)", fontsize=8)
+            ax.set_ylabel("episode return" if algo == "ippo" else "reward per robot-step", fontsize=8)
+            ax.tick_params(labelsize=7)
+    fig.suptitle(f"Learning curves: median over {seeds} training runs, band = lowest to highest run", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 ALGO_TEXT = {
     "ippo": "IPPO: SB3 PPO with parameter sharing on `SB3VecEnv` (32 envs), trained on the train split for "
             "{steps:,} robot-steps per run (capped at {budget:g} s; {seeds} seeds), deterministic actions.",
@@ -345,6 +397,11 @@ def main(argv: list[str] | None = None) -> int:
             for k in range(args.seeds)} for algo, r in by_algo.items()} for task, by_algo in per_run.items()}}
         with open(os.path.join(ROOT, "benchmarks", "results", "marl_eval_baselines.json"), "w") as f:
             json.dump(raw, f, indent=1)
+    if learn:
+        png = plot_curves(args.runs, learn, args.seeds, os.path.join(ROOT, "benchmarks", "results",
+                                                                     "learning_curves.png"))
+        if png:
+            lines += ["## Learning curves", "", "![learning curves](results/learning_curves.png)", ""]
     lines.append(f"Total {time.perf_counter() - t0:.0f} s.")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:

@@ -107,6 +107,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--out", default="runs/mappo")
     ap.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     ap.add_argument("--env", default="{}", help="EnvConfig settings over the task's, as JSON")
+    ap.add_argument("--wandb", default="", help="Weights & Biases project to log to; empty: off (extra 'wandb')")
+    ap.add_argument("--wandb-mode", default="online", choices=("online", "offline", "disabled"))
     args = ap.parse_args(argv)
     for name in ("num_envs", "frames", "frames_per_batch", "epochs", "minibatch"):
         if getattr(args, name) < 1:
@@ -151,6 +153,14 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     loss_module.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
     optim = torch.optim.Adam(loss_module.parameters(), args.lr)
     os.makedirs(args.out, exist_ok=True)
+    run = None
+    if args.wandb:
+        try:
+            import wandb
+        except ImportError as exc:
+            raise ImportError("--wandb needs Weights & Biases: pip install 'undulating_marl[wandb]'") from exc
+        run = wandb.init(project=args.wandb, dir=args.out, mode=args.wandb_mode, config=vars(args),
+                         name=os.path.basename(os.path.abspath(args.out)))
     curve = open(os.path.join(args.out, "learning_curve.csv"), "w")
     curve.write("frames,mean_reward,episodes,success_rate,seconds\n")
     t0 = time.perf_counter()
@@ -182,6 +192,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         curve.write(f"{frames},{reward:.5f},{int(done.sum())},"
                     f"{float(succ.float().mean()) if succ.numel() else float('nan'):.4f},{seconds:.2f}\n")
         curve.flush()
+        if run is not None:
+            run.log({"frames": frames, "mean_reward": reward, "episodes": int(done.sum()),
+                     "success_rate": float(succ.float().mean()) if succ.numel() else None}, step=frames)
         if args.time_budget and seconds >= args.time_budget:
             stopped = "time_budget"
             break
@@ -195,6 +208,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
               "timesteps_per_s": frames * m / max(seconds, 1e-9), "stopped": stopped, "task": args.task}
     with open(os.path.join(args.out, "timing.json"), "w") as f:
         json.dump(timing, f, indent=2)
+    if run is not None:
+        run.summary.update(timing)
+        run.finish()
     print(f"trained {frames:,} frames ({frames * m:,} robot-steps) in {seconds:.0f} s "
           f"({timing['timesteps_per_s']:,.0f} robot-steps/s, {stopped}); {args.out}")
     return timing

@@ -86,6 +86,11 @@ class Args:
         "help": "stop training after this many seconds (0: no limit); the model, curve and timing are still "
                 "written"})
     progress_bar: bool = dataclasses.field(default=True, metadata={"help": "show a progress bar"})
+    wandb: str = dataclasses.field(default="", metadata={
+        "help": "Weights & Biases project to log to (the TensorBoard logs, synced, and the config); empty: off. "
+                "Needs the extra 'wandb'"})
+    wandb_mode: str = dataclasses.field(default="online", metadata={
+        "help": "W&B mode: online, offline (writes under --out/wandb, sync later with `wandb sync`) or disabled"})
     device: str = dataclasses.field(default="cpu", metadata={"help": "torch device"})
 
 
@@ -107,6 +112,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.curriculum:
         curriculum_range(args.curriculum)
+    if args.wandb_mode not in ("online", "offline", "disabled"):
+        raise ValueError(f"--wandb-mode must be online, offline or disabled, got {args.wandb_mode!r}")
     if not (args.time_budget >= 0.0 and np.isfinite(args.time_budget)):
         raise ValueError(f"--time-budget must be >= 0 seconds, got {args.time_budget}")
     if args.resume:
@@ -324,6 +331,7 @@ def train(args: Args) -> str:
         cfg_path = os.path.join(out, f"config_resume_{int(time.time())}.json")
     with open(cfg_path, "w") as f:
         json.dump(config, f, indent=2)
+    run = start_wandb(args, out, config)
     if args.resume:
         model = PPO.load(args.resume, env=env, device=args.device)
         reset = False
@@ -372,9 +380,24 @@ def train(args: Args) -> str:
         plot_curve(os.path.join(out, "learning_curve.csv"), os.path.join(out, "learning_curve.png"))
     except ImportError:
         print("matplotlib missing: no learning_curve.png (pip install 'undulating_marl[render]')")
+    if run is not None:
+        run.summary.update({"timesteps": trained, "seconds": seconds, "stopped": stopped})
+        run.finish()
     print(f"trained {trained:,} timesteps in {seconds:.0f} s ({trained / max(seconds, 1e-9):,.0f}/s, {stopped}); "
           f"model: {final}")
     return final
+
+
+def start_wandb(args: Args, out: str, config: dict[str, Any]) -> Any:
+    """A Weights & Biases run syncing the TensorBoard logs, or None without ``--wandb``."""
+    if not args.wandb:
+        return None
+    try:
+        import wandb
+    except ImportError as exc:
+        raise ImportError("--wandb needs Weights & Biases: pip install 'undulating_marl[wandb]'") from exc
+    return wandb.init(project=args.wandb, dir=out, mode=args.wandb_mode, config=config, sync_tensorboard=True,
+                      name=os.path.basename(os.path.abspath(out)))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,3 +36,12 @@ def test_a_short_run_trains_and_writes_its_outputs(tmp_path):
     assert (out / "policy.pt").exists()
     with pytest.raises(SystemExit):
         mappo.parse_args(["--out", str(out)])  # holds a run: refused without --overwrite
+
+
+def test_weights_and_biases_logs_offline(tmp_path):
+    pytest.importorskip("wandb")
+    out = tmp_path / "wb"
+    mappo.train(mappo.parse_args(["--num-envs", "8", "--frames", "256", "--frames-per-batch", "256",
+                                  "--minibatch", "128", "--epochs", "1", "--out", str(out), "--wandb", "test",
+                                  "--wandb-mode", "offline"]))
+    assert list((out / "wandb").glob("offline-run-*"))

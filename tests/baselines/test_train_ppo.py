@@ -110,3 +110,15 @@ def test_the_curriculum_callback_raises_the_difficulty_of_every_environment():
     model.learn(18 * 8 * 3, callback=train_ppo.curriculum_callback("0.2,0.8", 18 * 8 * 4))
     assert env.vec.world.difficulty == pytest.approx(0.2 + 0.6 * 0.75, abs=0.16)
     assert env.vec.world.difficulty > 0.2
+
+
+def test_weights_and_biases_logs_offline_into_the_run_folder(tmp_path):
+    pytest.importorskip("wandb")
+    out = tmp_path / "wb"
+    r = _train("--total-timesteps", "600", "--out", str(out), "--wandb", "undulating-marl-test",
+               "--wandb-mode", "offline")
+    assert r.returncode == 0, r.stderr[-2000:]
+    runs = list((out / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
+    r = _train("--out", str(tmp_path / "x"), "--wandb", "p", "--wandb-mode", "sometimes")
+    assert r.returncode != 0 and "--wandb-mode" in r.stderr

@@ -30,15 +30,7 @@ def test_swap_kernel_equals_numpy_reference(n, b):
                                       numpy_routes.allocate_pairwise_swap(pos, slots, start, neighbours=k))
 
 
-def _all_pairs_nearest(pos, k):
-    """The numpy route: all n^2 offsets, a stable sort of each row."""
-    dx = pos[:, None, :, 0] - pos[:, :, None, 0]
-    dy = pos[:, None, :, 1] - pos[:, :, None, 1]
-    d2 = dx * dx + dy * dy
-    idx = np.arange(pos.shape[1])
-    d2[:, idx, idx] = np.inf
-    order = np.argsort(d2, axis=-1, kind="stable")[..., :k]
-    return order, *(np.take_along_axis(a, order, axis=-1) for a in (dx, dy, d2))
+_all_pairs_nearest = numpy_routes.nearest  # the reference: all n^2 offsets, a stable sort of each row
 
 
 @pytest.mark.parametrize("layout", ["uniform", "cluster", "ties", "line", "tiny"])

@@ -40,6 +40,20 @@ __all__ = ["CentralisedFormationEnv", "ENV_ID", "PETTINGZOO_ID"]
 ENV_ID = "UndulatingFormation-v2"
 
 
+def centralised_spaces(config: EnvConfig) -> tuple[np.ndarray, gymnasium.spaces.Box, gymnasium.Space]:
+    """The controlled robots' columns and the centralised env's observation and action
+    spaces (see the module docstring); the batched VectorEnv's single spaces too."""
+    cols = np.arange(1 if config.controlled == "followers" else 0, config.n_robots)
+    space = spaces.observation_space(config)
+    k = len(cols)
+    obs = gymnasium.spaces.Box(np.tile(space.low, k), np.tile(space.high, k), dtype=np.float32)
+    if config.action_type == "discrete":
+        act: gymnasium.Space = gymnasium.spaces.MultiDiscrete([len(DISCRETE_ACTIONS)] * k)
+    else:
+        act = gymnasium.spaces.Box(-1.0, 1.0, (2 * k,), np.float32)
+    return cols, obs, act
+
+
 class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
     """See the module docstring."""
 
@@ -49,15 +63,7 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         self._set_render_mode(render_mode)
         self.config = EnvConfig.resolve(config, settings)
         self.world = World(self.config, batch=1)
-        self.cols = np.arange(1 if self.config.controlled == "followers" else 0, self.config.n_robots)
-        space = spaces.observation_space(self.config)
-        k = len(self.cols)
-        self.observation_space = gymnasium.spaces.Box(np.tile(space.low, k), np.tile(space.high, k),
-                                                      dtype=np.float32)
-        if self.config.action_type == "discrete":
-            self.action_space: gymnasium.Space = gymnasium.spaces.MultiDiscrete([len(DISCRETE_ACTIONS)] * k)
-        else:
-            self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (2 * k,), np.float32)
+        self.cols, self.observation_space, self.action_space = centralised_spaces(self.config)
         self._done = True
 
     def _obs(self) -> np.ndarray:

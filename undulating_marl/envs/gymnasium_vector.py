@@ -28,12 +28,12 @@ import gymnasium
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from undulating_marl.core import spaces
 from undulating_marl.core._actions import check_continuous, check_discrete
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import World
+from undulating_marl.envs.gymnasium_env import centralised_spaces
 
 __all__ = ["CentralisedFormationVectorEnv"]
 
@@ -49,15 +49,7 @@ class CentralisedFormationVectorEnv(VectorEnv):
         self.config = EnvConfig.resolve(config, settings)
         self.num_envs = num_envs
         self.world = World(self.config, batch=num_envs)
-        self.cols = np.arange(1 if self.config.controlled == "followers" else 0, self.config.n_robots)
-        k = len(self.cols)
-        space = spaces.observation_space(self.config)
-        self.single_observation_space = gymnasium.spaces.Box(np.tile(space.low, k), np.tile(space.high, k),
-                                                             dtype=np.float32)
-        if self.config.action_type == "discrete":
-            self.single_action_space: gymnasium.Space = gymnasium.spaces.MultiDiscrete([len(DISCRETE_ACTIONS)] * k)
-        else:
-            self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (2 * k,), np.float32)
+        self.cols, self.single_observation_space, self.single_action_space = centralised_spaces(self.config)
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
         self._started = False

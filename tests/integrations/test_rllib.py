@@ -68,7 +68,13 @@ def test_one_ppo_iteration_on_loopback_only_ray(local_ray):
 
     steep = {"max_cycles": 120, "terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}}
     ep = run_episode(steep, f"rllib:{path}", seed=0)
-    assert ep["steps"] == 120 and ep["topples"] >= 1, (ep["steps"], ep["topples"])
+    # whether this one-iteration policy topples a robot depends on its (unseeded) training;
+    # the episode must run to its end either way
+    assert ep["steps"] == 120, ep["steps"]
+    # and with agents gone, the policy answers for the ones still there only
+    live = ["robot_2", "robot_5", "robot_7"]
+    part = pol.act(live, {a: obs[a] for a in live})
+    assert list(part) == live and all(env.action_space(a).contains(x) for a, x in part.items())
 
 
 def test_mappings_and_errors():

@@ -223,13 +223,11 @@ def learned_rows(task: Any, models: list[str], count: int, algo: str = "IPPO") -
         ret = np.array([r["return"].mean() for r in runs])
         lo, hi = bootstrap(succ)
         t = np.concatenate([r["time"][r["success"]] for r in runs])
+        time_s = f"{t.mean():.0f}" if t.size else "-"
         rows.append(f"| {algo} ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
-                    f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | "
-                    f"{t.mean():.0f} | " if t.size else
-                    f"| {algo} ({len(runs)} runs) | {split} ({len(runs[0]['success'])}) | {succ.mean():.2f} "
-                    f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | - | ")
-        rows[-1] += f"{np.mean([r['topples'].mean() for r in runs]):.2f} | " + \
-            " ".join(f"{x:.2f}" for x in succ) + " |"
+                    f"[{lo:.2f}, {hi:.2f}] | {iqm(succ):.2f} | {ret.mean():.1f} | {time_s} | "
+                    f"{np.mean([r['topples'].mean() for r in runs]):.2f} | "
+                    + " ".join(f"{x:.2f}" for x in succ) + " |")
     out = {split: [{"success_rate": float(r["success"].mean()), "mean_return": float(r["return"].mean()),
                     "success": r["success"].astype(int).tolist(), "return": r["return"].tolist()}
                    for r in runs] for split, runs in per.items()}

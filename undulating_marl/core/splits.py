@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+from typing import Any
 
 import numpy as np
 
@@ -67,14 +68,14 @@ def difficulty_params(d: float) -> dict[str, float]:
     return {"steepness": 3.0 + 21.0 * d, "feature_size": 60.0 - 35.0 * d, "roughness": 0.1 + 0.5 * d}
 
 
-def _procedural(seed: int, d: float) -> np.ndarray:
-    return ProceduralTerrain(seed=int(seed), bounds=DEFAULT_BOUNDS, **difficulty_params(d)).heightmap.heights
+def _procedural(seed: int, d: float) -> Any:
+    return ProceduralTerrain(seed=int(seed), bounds=DEFAULT_BOUNDS, **difficulty_params(d)).heightmap
 
 
 def _bank_of(seeds: list[int], diffs: np.ndarray, notes: str, prefix: str) -> TerrainBank:
-    first = ProceduralTerrain(seed=0, bounds=DEFAULT_BOUNDS).heightmap
-    heights = np.stack([_procedural(s, float(d)) for s, d in zip(seeds, diffs, strict=True)])
-    return TerrainBank(heights=heights, cell_size=first.cell_size, origin=first.origin,
+    fields = [_procedural(s, float(d)) for s, d in zip(seeds, diffs, strict=True)]
+    heights = np.stack([f.heights for f in fields])  # one grid: every field's cells and origin are the first's
+    return TerrainBank(heights=heights, cell_size=fields[0].cell_size, origin=fields[0].origin,
                        names=[f"{prefix}_seed{s}_d{d:.2f}" for s, d in zip(seeds, diffs, strict=True)],
                        difficulty=diffs, notes=notes)
 

@@ -17,14 +17,14 @@ $(VENV)/.installed: pyproject.toml
 demo: $(VENV)/.installed
 	$(PY) -m undulating_marl.tools.cli evaluate --out out/demo --overwrite
 
-# A second environment with Ray RLlib 2.60, which pins gymnasium 1.2.2: the whole suite
-# runs there too, with the RLlib test that the first environment skips.
+# A second environment with Ray RLlib 2.60, which pins gymnasium 1.2.2, and BenchMARL 1.5.2, which pins
+# torchrl<0.12: the whole suite runs there too, with the RLlib and BenchMARL tests that the first one skips.
 RLLIB_VENV ?= .venv-rllib
 $(RLLIB_VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(RLLIB_VENV)
 	$(RLLIB_VENV)/bin/python -m pip install -q --upgrade pip
 	$(RLLIB_VENV)/bin/python -m pip install -q torch==2.13.0
-	$(RLLIB_VENV)/bin/python -m pip install -q -e ".[test,render,training,rllib]"
+	$(RLLIB_VENV)/bin/python -m pip install -q -e ".[test,render,training,rllib,benchmarl]"
 	touch $@
 
 ## Lint and run the test suite (latest dependencies, then the RLlib / gymnasium 1.2.2 environment).

@@ -2,14 +2,15 @@
 
     python baselines/train_rllib.py --iterations 50 --out runs/rllib              # local Ray
     RAY_ADDRESS=ray://head:10001 python baselines/train_rllib.py --num-env-runners 32 \\
-        --num-envs-per-env-runner 4 --out /shared/runs/rllib                       # a cluster
+        --num-envs-per-env-runner 8 --out /shared/runs/rllib                       # a cluster
 
 Locally Ray listens on 127.0.0.1 only, with its session files under ``--temp-dir``.
 With ``--address`` (or ``RAY_ADDRESS``) it joins that cluster instead and the env runners
 spread over its nodes; every node needs this package installed (``pip install
 'undulating_marl[rllib]'``). Writes to ``--out``: ``config.json`` (arguments, env
 settings, versions), ``progress.csv`` (per iteration: env steps, timesteps/s, mean
-return), and a checkpoint per ``--checkpoint-every`` iterations plus the final one,
+return), ``runners.json`` (each env runner's
+node, process and env steps), and a checkpoint per ``--checkpoint-every`` iterations plus the final one,
 each with ``undulating_marl.json`` so that ``undulating-marl evaluate --policies
 rllib:<checkpoint>`` can load it. Also ``undulating-marl train-rllib``.
 """
@@ -35,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="one policy for all robots, or leader and followers separately (needs gathering_all)")
     ap.add_argument("--iterations", type=int, default=20, help="RLlib training iterations")
     ap.add_argument("--num-env-runners", type=int, default=1, help="env runner actors (0: sample in the driver)")
-    ap.add_argument("--num-envs-per-env-runner", type=int, default=1, help="envs each runner steps")
+    ap.add_argument("--num-envs-per-env-runner", type=int, default=8,
+                    help="envs each runner steps (RLlib loops over them; batches the policy over them)")
     ap.add_argument("--train-batch-size", type=int, default=4000, help="env steps per iteration")
     ap.add_argument("--minibatch-size", type=int, default=500)
     ap.add_argument("--num-epochs", type=int, default=5)
@@ -110,6 +112,12 @@ def main(argv: list[str] | None = None) -> int:
                     json.dump(meta, f, indent=2)
                 print(f"checkpoint: {path}", flush=True)
         progress.close()
+        runners = um_rllib.runner_report(algo)
+        with open(os.path.join(args.out, "runners.json"), "w") as f:
+            json.dump(runners, f, indent=2)
+        nodes = sorted({r["node_id"] for r in runners})
+        print(f"env runners: {len(runners)} on {len(nodes)} node(s), "
+              f"{sum(r['env_steps'] for r in runners)} env steps in all (runners.json)", flush=True)
         algo.stop()
     finally:
         ray.shutdown()

@@ -45,14 +45,41 @@ except ImportError as exc:  # pragma: no cover - depends on the install
     raise ImportError("undulating_marl.integrations.rllib needs Ray RLlib: pip install torch==2.13.0 && "
                       "pip install 'undulating_marl[rllib]'") from exc
 
-__all__ = ["ENV_NAME", "MAPPINGS", "register", "init_ray", "policy_mapping", "ppo_config", "build_algo", "RLlibPolicy"]
+__all__ = ["ENV_NAME", "MAPPINGS", "register", "init_ray", "policy_mapping", "ppo_config", "build_algo",
+           "runner_report", "RLlibPolicy"]
 
 ENV_NAME = "undulating_formation"
 MAPPINGS = ("shared", "leader_followers")
 
 
+class _CountingEnv(ParallelPettingZooEnv):
+    """RLlib's own wrapper, counting the env steps this copy took (for :func:`runner_report`)."""
+
+    env_steps = 0
+
+    def step(self, action_dict: dict[str, Any]) -> Any:
+        self.env_steps += 1
+        return super().step(action_dict)
+
+
 def _make_env(config: dict[str, Any]) -> ParallelPettingZooEnv:
-    return ParallelPettingZooEnv(parallel_env(**dict(config)))
+    return _CountingEnv(parallel_env(**dict(config)))
+
+
+def _runner_info(runner: Any) -> dict[str, Any]:
+    envs = getattr(runner.env, "envs", None) or [runner.env]
+    return {"node_id": ray.get_runtime_context().get_node_id(), "node_ip": ray.util.get_node_ip_address(),
+            "pid": os.getpid(), "num_envs": len(envs),
+            "env_steps": int(sum(getattr(e.unwrapped, "env_steps", 0) for e in envs))}
+
+
+def runner_report(algo: Any) -> list[dict[str, Any]]:
+    """Per env runner of ``algo``: the Ray node it ran on (id and IP), its process, how
+    many envs it steps and how many env steps they took so far. The remote runners where
+    there are any, else the driver's own (``num_env_runners=0``)."""
+    group = algo.env_runner_group
+    remote = group.num_remote_env_runners() > 0
+    return list(group.foreach_env_runner(_runner_info, local_env_runner=not remote))
 
 
 def register(name: str = ENV_NAME) -> str:

@@ -1,0 +1,88 @@
+"""The README's cluster route, tested as a cluster: a two-node Ray cluster on this machine
+(Ray's own ``ray.cluster_utils.Cluster``, both nodes on 127.0.0.1, one CPU each, no
+dashboard), ``baselines/train_rllib.py --address ...`` with an env runner on each node;
+both nodes must have sampled, and every port Ray listened on must be on loopback. The
+cluster uses token authentication (Ray 2.60's default), the token in the test's folder.
+Runs where the `rllib` extra is installed (CI's second environment)."""
+
+import json
+import os
+import secrets
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray.rllib")
+
+from ray._raylet import AuthenticationTokenLoader, Config  # noqa: E402
+from ray.cluster_utils import Cluster  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+RAY_PROCESSES = ("ray::", "raylet", "gcs_server", "ray_client", "dashboard")
+
+
+def _ray_listeners() -> list[str]:
+    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, check=True).stdout.splitlines()
+    return [line for line in out if any(name in line for name in RAY_PROCESSES)]
+
+
+def _local_address(line: str) -> str:
+    return line.split()[3].rsplit(":", 1)[0]
+
+
+@pytest.fixture
+def two_node_cluster(tmp_path_factory, monkeypatch):
+    root = tmp_path_factory.mktemp("rc")  # short: Ray's socket paths must stay < 107 bytes
+    monkeypatch.setenv("HOME", str(root / "home"))  # Ray writes ~/.ray/auth_token
+    monkeypatch.setenv("RAY_TMPDIR", str(root))  # Cluster writes <tmp>/ray/ray_current_cluster
+    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # what init_ray does: loopback only
+    (root / "ray").mkdir()
+    # Token authentication, Ray 2.60's default for a new cluster, with the token in the test's
+    # folder: the nodes and train_rllib.py read it through the environment. Ray caches the
+    # token and its mode per process, so reset both (as Ray's own reset_auth_token_state).
+    token = root / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_MODE", "token")
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
+    monkeypatch.delenv("RAY_AUTH_TOKEN", raising=False)
+    Config.initialize("")
+    AuthenticationTokenLoader.instance().reset_cache()
+    from ray._private import ray_constants
+
+    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", False)
+    node = {"num_cpus": 1, "node_ip_address": "127.0.0.1", "temp_dir": str(root / "ray")}
+    cluster = Cluster(initialize_head=True, head_node_args={**node, "include_dashboard": False},
+                      shutdown_at_exit=True)
+    cluster.add_node(**node)
+    cluster.wait_for_nodes()
+    try:
+        yield cluster, root
+    finally:
+        cluster.shutdown()
+        monkeypatch.undo()
+        Config.initialize("")
+        AuthenticationTokenLoader.instance().reset_cache()
+
+
+def test_train_rllib_samples_on_both_nodes_of_a_loopback_cluster(two_node_cluster):
+    cluster, root = two_node_cluster
+    node_ids = {cluster.head_node.node_id, *(n.node_id for n in cluster.worker_nodes)}
+    assert len(node_ids) == 2
+    out_dir = root / "run"
+    run = subprocess.run([sys.executable, str(ROOT / "baselines" / "train_rllib.py"), "--address", cluster.address,
+                          "--num-env-runners", "2", "--iterations", "1", "--train-batch-size", "200",
+                          "--minibatch-size", "100", "--num-epochs", "1", "--env", '{"max_cycles": 30}',
+                          "--out", str(out_dir)], capture_output=True, text=True, timeout=300, env=os.environ)
+    assert run.returncode == 0, run.stderr[-3000:]
+    listeners = _ray_listeners()  # the cluster's servers, and the runners' agents started for the run
+    assert listeners, "found no Ray process listening: the check would pass vacuously"
+    for line in listeners:
+        assert _local_address(line) in ("127.0.0.1", "[::ffff:127.0.0.1]", "[::1]"), line
+    runners = json.loads((out_dir / "runners.json").read_text())
+    assert len(runners) == 2
+    assert {r["node_id"] for r in runners} == node_ids  # one env runner on each node ...
+    assert all(r["env_steps"] > 0 for r in runners)  # ... and each sampled
+    assert "env runners: 2 on 2 node(s)" in run.stdout
+    assert (out_dir / "checkpoint_00001" / "undulating_marl.json").exists()

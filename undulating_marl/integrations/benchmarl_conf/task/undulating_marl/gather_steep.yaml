@@ -1,0 +1,11 @@
+# BenchMARL task config for undulating_marl's `gather_steep` task (hard): gather on steep fields (99th-percentile slope 16-24 degrees) with a 5 x 5 height patch observed; a toppled robot is out
+# Loaded by undulating_marl.integrations.benchmarl_task (UndulatingMarlTask.GATHER_STEEP.get_from_yaml(),
+# or `python -m undulating_marl.integrations.benchmarl_task algorithm=mappo task=undulating_marl/gather_steep`).
+# The card: python -c "from undulating_marl.envs.tasks import card; print(card('gather_steep'))"
+
+# terrain split: train (procedural, for training), test (200 frozen fields), real (DEM crops)
+split: train
+# episode length in steps (also BenchMARL's evaluation rollout length); the task's own is 300
+max_steps: 300
+# any other EnvConfig setting on top of the task's, e.g. {n_robots: 6} or {action_type: discrete}
+settings: {}

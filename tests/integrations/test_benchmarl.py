@@ -51,6 +51,24 @@ def test_specs_and_group_map_are_what_benchmarl_reads():
     assert env.config.terrain == "test"
 
 
+def test_leader_and_followers_as_two_groups_train_with_one_policy_each(tmp_path):
+    task = bt.UndulatingMarlTask.GATHER_LEAD.get_task({"max_steps": 30, "group_map": "leader_followers"})
+    env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
+    assert task.group_map(env) == {"leader": ["robot_0"], "followers": [f"robot_{i}" for i in range(1, 10)]}
+    assert set(task.observation_spec(env).keys(True, True)) == {("leader", "observation"),
+                                                               ("followers", "observation")}
+    cfg = ExperimentConfig.get_from_yaml()
+    for k, v in {**SHORT, "max_n_iters": 1, "evaluation": False, "share_policy_params": True}.items():
+        setattr(cfg, k, v)
+    cfg.save_folder = str(tmp_path)
+    exp = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)
+    exp.run()
+    assert set(exp.group_map) == {"leader", "followers"}
+    assert len(_scalar(tmp_path, "train_leader_loss_objective")) == 1
+    assert len(_scalar(tmp_path, "train_followers_loss_objective")) == 1
+
+
 def test_bad_task_configs_are_refused_by_name():
     with pytest.raises(ValueError, match="max_step"):
         bt.UndulatingMarlTask.GATHER.get_task({"split": "train", "max_step": 10})
@@ -58,6 +76,10 @@ def test_bad_task_configs_are_refused_by_name():
         bt.UndulatingMarlTask.GATHER.get_task({"split": "validation"})
     with pytest.raises(ValueError, match="n_robots"):
         bt.UndulatingMarlTask.GATHER.get_task({"settings": {"n_robots": 0}})
+    with pytest.raises(ValueError, match="group_map must be one of"):
+        bt.UndulatingMarlTask.GATHER_LEAD.get_task({"group_map": "pairs"})
+    with pytest.raises(ValueError, match="leader is an agent"):
+        bt.UndulatingMarlTask.GATHER.get_task({"group_map": "leader_followers"})
     with pytest.raises(ValueError, match="not both"):
         bt.UndulatingMarlTask.GATHER.get_task({"max_steps": 10, "settings": {"max_cycles": 20}})
 

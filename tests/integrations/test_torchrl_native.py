@@ -102,3 +102,35 @@ def test_bad_actions_are_named():
         env.step(td)
     with pytest.raises(ValueError, match="num_envs"):
         FormationTorchRLEnv(num_envs=0)
+
+
+def test_leader_and_followers_groups_carry_the_one_groups_numbers():
+    lead = {"controlled": "all", "task": "mission", "max_cycles": 25}
+    two = FormationTorchRLEnv(num_envs=3, seed=4, group_map="leader_followers", **lead)
+    one = FormationTorchRLEnv(num_envs=3, seed=4, **lead)
+    check_env_specs(FormationTorchRLEnv(num_envs=3, seed=4, group_map="leader_followers", **lead))
+    assert two.groups.keys() == {"leader", "followers"} and two.group is None
+    a, b = two.reset(), one.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        act = torch.from_numpy(rng.uniform(-1, 1, (3, 10, 2)).astype(np.float32))
+        a["leader", "action"], a["followers", "action"] = act[:, :1], act[:, 1:]
+        b["robots", "action"] = act
+        a, b = two.step(a)["next"], one.step(b)["next"]
+        for key in (("observation",), ("reward",), ("mask",), ("done",), ("info", "formation")):
+            joined = torch.cat([a[("leader",) + key], a[("followers",) + key]], dim=1)
+            assert torch.equal(joined, b[("robots",) + key]), key
+        assert torch.equal(a["done"], b["done"]) and torch.equal(a["state"], b["state"])
+
+
+def test_bad_group_maps_are_refused_by_name():
+    with pytest.raises(ValueError, match="group_map must be one of"):
+        FormationTorchRLEnv(num_envs=2, group_map="pairs")
+    with pytest.raises(ValueError, match="controlled='all'"):
+        FormationTorchRLEnv(num_envs=2, group_map="leader_followers")  # the leader is scripted by default
+    env = FormationTorchRLEnv(num_envs=2, seed=0, controlled="all", group_map="leader_followers")
+    td = env.reset()
+    td["leader", "action"] = torch.zeros(2, 1, 2)
+    td["followers", "action"] = torch.full((2, 9, 2), float("nan"))
+    with pytest.raises(ValueError, match="followers agent 0 \\(robot_1\\)"):
+        env.step(td)

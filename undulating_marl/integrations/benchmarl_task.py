@@ -34,11 +34,15 @@ Every task of :mod:`undulating_marl.envs.tasks` is a member (``GATHER``, ``GATHE
 ``settings``   any other :class:`~undulating_marl.core.config.EnvConfig` setting on top of
                the task's (``{n_robots: 6}``, ``{action_type: discrete}``)
 
+and one optional key, ``group_map``: ``one`` (default; one group ``robots``) or
+``leader_followers`` (groups ``leader`` and ``followers``, one policy each; only where
+the leader is an agent: ``task=undulating_marl/gather_lead +task.group_map=leader_followers``).
+
 A key BenchMARL does not know is refused with a ``ValueError`` naming it, and so is a bad
 setting (the same check as every other entry point).
 
 What BenchMARL sees: one group, ``robots`` (the controlled robots: the followers, or all
-ten where the leader is an agent); ``(robots, observation)`` as the models' input;
+ten where the leader is an agent), or ``leader`` and ``followers``; ``(robots, observation)`` as the models' input;
 ``state`` (``World.state``) for centralised critics such as MAPPO's; every reward term
 under ``(robots, info)``, and the team's success rate logged as
 ``undulating_marl/success`` by :meth:`UndulatingMarlClass.log_info`. BenchMARL has no
@@ -60,6 +64,7 @@ from pathlib import Path
 from typing import Any
 
 try:
+    import torch
     from benchmarl.environments import Task, TaskClass, task_config_registry
     from benchmarl.environments import tasks as _benchmarl_tasks
     from benchmarl.utils import _read_yaml_config
@@ -71,13 +76,14 @@ except ImportError as exc:  # pragma: no cover - exercised without the extra
                       "pip install 'undulating_marl[benchmarl]'") from exc
 
 from undulating_marl.envs import tasks as _tasks
+from undulating_marl.integrations.torchrl_native import GROUP_MAPS
 
 __all__ = ["UndulatingMarlClass", "UndulatingMarlTask", "CONF_DIR", "register", "main"]
 
 #: The folder that holds ``task/undulating_marl/<task>.yaml`` (hydra's search path entry).
 CONF_DIR = Path(__file__).with_name("benchmarl_conf")
 ENV_NAME = "undulating_marl"
-_KEYS = ("split", "max_steps", "settings")
+_KEYS = ("split", "max_steps", "settings", "group_map")
 
 
 def _settings(name: str, config: dict[str, Any]) -> dict[str, Any]:
@@ -100,6 +106,13 @@ class UndulatingMarlClass(TaskClass):
     def __init__(self, name: str, config: dict[str, Any] | None):
         super().__init__(name, config)
         self.settings = _settings(name.lower(), self.config)  # a bad config fails here, named
+        group_map = self.config.get("group_map") or "one"
+        if group_map not in GROUP_MAPS:
+            raise ValueError(f"undulating_marl/{name.lower()}: group_map must be one of {GROUP_MAPS}, "
+                             f"got {group_map!r}")
+        if group_map == "leader_followers" and self.settings.get("controlled") != "all":
+            raise ValueError(f"undulating_marl/{name.lower()}: group_map 'leader_followers' needs a task whose "
+                             "leader is an agent (gather_lead, mission_lead, mission_steep)")
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device: Any) -> Callable[[], EnvBase]:
@@ -107,7 +120,9 @@ class UndulatingMarlClass(TaskClass):
 
         settings = dict(self.settings)
         settings["action_type"] = "continuous" if continuous_actions else "discrete"
-        return lambda: FormationTorchRLEnv(num_envs=num_envs, device=device, seed=seed, **settings)
+        group_map = self.config.get("group_map") or "one"
+        return lambda: FormationTorchRLEnv(num_envs=num_envs, device=device, seed=seed, group_map=group_map,
+                                           **settings)
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -122,19 +137,20 @@ class UndulatingMarlClass(TaskClass):
         return int(env.config.max_cycles)
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
-        return {env.group: [f"robot_{c}" for c in env.cols]}
+        return {g: [f"robot_{c}" for c in cols] for g, cols in env.groups.items()}
+
+    @staticmethod
+    def _without(env: EnvBase, *group_keys: str) -> Composite:
+        spec = env.full_observation_spec_unbatched.clone()
+        for key in ("state", "info", *((g, k) for g in env.groups for k in group_keys)):
+            del spec[key]
+        return spec
 
     def observation_spec(self, env: EnvBase) -> Composite:
-        spec = env.full_observation_spec_unbatched.clone()
-        for key in ("state", "info", (env.group, "info"), (env.group, "mask")):
-            del spec[key]
-        return spec
+        return self._without(env, "info", "mask")
 
     def info_spec(self, env: EnvBase) -> Composite | None:
-        spec = env.full_observation_spec_unbatched.clone()
-        for key in ("state", "info", (env.group, "observation"), (env.group, "mask")):
-            del spec[key]
-        return spec
+        return self._without(env, "observation", "mask")
 
     def state_spec(self, env: EnvBase) -> Composite | None:
         return Composite({"state": env.full_observation_spec_unbatched["state"].clone()})
@@ -156,7 +172,8 @@ class UndulatingMarlClass(TaskClass):
         done = nxt.get("done").squeeze(-1)
         if not bool(done.any()):
             return {}
-        success = nxt.get(("robots", "info", "success")).amax(-1)
+        groups = [k for k in nxt.keys() if isinstance(k, str) and (k, "info", "success") in nxt.keys(True)]
+        success = torch.cat([nxt.get((g, "info", "success")) for g in groups], dim=-1).amax(-1)
         return {"undulating_marl/success": float(success[done].float().mean())}
 
 

@@ -33,6 +33,11 @@ key                             shape           what
 ``("info", "P")`` etc.          (B,)            team measures P(k), Q(k), phase, waypoint
 ==============================  ==============  ==================================================
 
+With ``group_map="leader_followers"`` (tasks where the leader is an agent) the robots'
+keys sit in two groups instead, ``"leader"`` (robot_0, m = 1) and ``"followers"``, each
+with the keys above, so that a library can train one policy per group (BenchMARL does);
+the root flags stay the team's.
+
 Partial resets follow TorchRL's ``"_reset"`` mask (B, 1): only those environments are
 reset, the others keep their state (what the collectors do for finished environments).
 ``seed`` (or ``set_seed``) seeds the world's generator. The core's arrays live in numpy on
@@ -63,9 +68,13 @@ from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.world import World
 
-__all__ = ["FormationTorchRLEnv"]
+__all__ = ["FormationTorchRLEnv", "GROUP_MAPS"]
 
 _MEASURES = ("P", "Q", "phase", "waypoint")
+#: ``"one"``: every controlled robot in one group (named by ``group``, ``"robots"`` by
+#: default); ``"leader_followers"``: groups ``"leader"`` (robot_0) and ``"followers"``,
+#: for tasks where the leader is an agent (``controlled="all"``), e.g. one policy each.
+GROUP_MAPS = ("one", "leader_followers")
 
 
 class FormationTorchRLEnv(EnvBase):
@@ -73,19 +82,29 @@ class FormationTorchRLEnv(EnvBase):
     (see the module docstring). Settings are :class:`EnvConfig`'s (``config=`` or keywords)."""
 
     def __init__(self, num_envs: int = 64, device: Any = "cpu", seed: int | None = None,
-                 config: EnvConfig | None = None, group: str = "robots", **settings: Any):
+                 config: EnvConfig | None = None, group: str = "robots", group_map: str = "one",
+                 **settings: Any):
         cfg = EnvConfig.resolve(config, settings)
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        if group_map not in GROUP_MAPS:
+            raise ValueError(f"group_map must be one of {GROUP_MAPS}, got {group_map!r}")
+        if group_map == "leader_followers" and cfg.controlled != "all":
+            raise ValueError("group_map 'leader_followers' needs the leader as an agent (controlled='all'), "
+                             f"got controlled={cfg.controlled!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.config = cfg
-        self.group = group
-        self.world = World(cfg, batch=num_envs)
         mask = np.ones(cfg.n_robots, dtype=bool)
         if cfg.controlled == "followers":
             mask[0] = False
         self.cols = np.flatnonzero(mask)
         self.n_agents = len(self.cols)
+        #: group name -> the robot indices of its agents, in order
+        self.groups: dict[str, np.ndarray] = (
+            {group: self.cols} if group_map == "one"
+            else {"leader": self.cols[:1], "followers": self.cols[1:]})
+        self.group = group if group_map == "one" else None
+        self.world = World(cfg, batch=num_envs)
         self._cpu = torch.device(self.device).type == "cpu"
         self._make_specs()
         if seed is not None:
@@ -93,35 +112,38 @@ class FormationTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
-        b, m, g = self.batch_size[0], self.n_agents, self.group
-        dev = self.device
+        b, dev = self.batch_size[0], self.device
         ospace = spaces.observation_space(self.config)
-        low = torch.as_tensor(np.broadcast_to(ospace.low, (b, m) + ospace.shape).copy())
-        high = torch.as_tensor(np.broadcast_to(ospace.high, (b, m) + ospace.shape).copy())
-        info = Composite({k: Unbounded((b, m), dtype=torch.float32, device=dev) for k in REWARD_TERMS},
-                         shape=(b, m), device=dev)
+        obs, actions, rewards, flags = {}, {}, {}, {}
+        for g, cols in self.groups.items():
+            m = len(cols)
+            low = torch.as_tensor(np.broadcast_to(ospace.low, (b, m) + ospace.shape).copy())
+            high = torch.as_tensor(np.broadcast_to(ospace.high, (b, m) + ospace.shape).copy())
+            info = Composite({k: Unbounded((b, m), dtype=torch.float32, device=dev) for k in REWARD_TERMS},
+                             shape=(b, m), device=dev)
+            obs[g] = Composite({"observation": Bounded(low, high, (b, m) + ospace.shape, dtype=torch.float32,
+                                                       device=dev),
+                                "mask": Categorical(2, (b, m), dtype=torch.bool, device=dev),
+                                "info": info}, shape=(b, m), device=dev)
+            if self.config.action_type == "discrete":
+                action = Categorical(len(DISCRETE_ACTIONS), (b, m), dtype=torch.int64, device=dev)
+            else:
+                action = Bounded(-1.0, 1.0, (b, m, 2), dtype=torch.float32, device=dev)
+            actions[g] = Composite({"action": action}, shape=(b, m), device=dev)
+            rewards[g] = Composite({"reward": Unbounded((b, m, 1), dtype=torch.float32, device=dev)},
+                                   shape=(b, m), device=dev)
+            flags[g] = Composite({k: Categorical(2, (b, m, 1), dtype=torch.bool, device=dev)
+                                  for k in ("done", "terminated", "truncated")}, shape=(b, m), device=dev)
         self.observation_spec = Composite({
-            g: Composite({"observation": Bounded(low, high, (b, m) + ospace.shape, dtype=torch.float32, device=dev),
-                          "mask": Categorical(2, (b, m), dtype=torch.bool, device=dev),
-                          "info": info}, shape=(b, m), device=dev),
+            **obs,
             "state": Unbounded((b, self.config.state_size), dtype=torch.float32, device=dev),
             "info": Composite({k: Unbounded((b,), dtype=torch.float32, device=dev) for k in _MEASURES},
                               shape=(b,), device=dev),
         }, shape=(b,), device=dev)
-        if self.config.action_type == "discrete":
-            action = Categorical(len(DISCRETE_ACTIONS), (b, m), dtype=torch.int64, device=dev)
-        else:
-            action = Bounded(-1.0, 1.0, (b, m, 2), dtype=torch.float32, device=dev)
-        self.action_spec = Composite({g: Composite({"action": action}, shape=(b, m), device=dev)},
-                                     shape=(b,), device=dev)
-        self.reward_spec = Composite({g: Composite({"reward": Unbounded((b, m, 1), dtype=torch.float32,
-                                                                        device=dev)}, shape=(b, m), device=dev)},
-                                     shape=(b,), device=dev)
-        flag = {k: Categorical(2, (b, 1), dtype=torch.bool, device=dev) for k in ("done", "terminated", "truncated")}
-        agent_flag = {k: Categorical(2, (b, m, 1), dtype=torch.bool, device=dev)
-                      for k in ("done", "terminated", "truncated")}
-        self.done_spec = Composite({**flag, g: Composite(agent_flag, shape=(b, m), device=dev)},
-                                   shape=(b,), device=dev)
+        self.action_spec = Composite(actions, shape=(b,), device=dev)
+        self.reward_spec = Composite(rewards, shape=(b,), device=dev)
+        root = {k: Categorical(2, (b, 1), dtype=torch.bool, device=dev) for k in ("done", "terminated", "truncated")}
+        self.done_spec = Composite({**root, **flags}, shape=(b,), device=dev)
 
     # ------------------------------------------------------------------ helpers
     def _t(self, a: np.ndarray) -> torch.Tensor:
@@ -130,28 +152,34 @@ class FormationTorchRLEnv(EnvBase):
         return t if self._cpu else t.to(self.device)
 
     def _out(self, obs: np.ndarray, rewards: np.ndarray | None) -> TensorDictBase:
-        w, cols, g = self.world, self.cols, self.group
-        alive = w.alive[:, cols]
-        terminated = w.terminated[:, cols]
-        done = ~alive
-        team_done = done.all(axis=1, keepdims=True)
-        team_term = team_done & terminated.all(axis=1, keepdims=True)
-        b, m = alive.shape
-        terms = w.terms_block[:, :, cols]
-        agents: dict[str, Any] = {
-            "observation": self._t(obs[:, cols]),
-            "mask": self._t(alive),
-            "info": TensorDict({k: self._t(terms[i]) for i, k in enumerate(REWARD_TERMS)}, batch_size=(b, m),
-                               device=self.device),
-            "done": self._t(done[..., None]),
-            "terminated": self._t(terminated[..., None]),
-            "truncated": self._t((done & ~terminated)[..., None]),
-        }
-        if rewards is not None:
-            agents["reward"] = self._t(rewards[:, cols, None].astype(np.float32, copy=False))
+        w, cols = self.world, self.cols
+        alive_all, terminated_all = w.alive, w.terminated
+        # the team (every controlled robot) decides the root flags, whatever the groups
+        team_done = ~alive_all[:, cols].any(axis=1, keepdims=True)
+        team_term = team_done & terminated_all[:, cols].all(axis=1, keepdims=True)
+        b = alive_all.shape[0]
+        out: dict[str, Any] = {}
+        for g, gcols in self.groups.items():
+            alive = alive_all[:, gcols]
+            terminated = terminated_all[:, gcols]
+            done = ~alive
+            terms = w.terms_block[:, :, gcols]
+            m = len(gcols)
+            agents: dict[str, Any] = {
+                "observation": self._t(obs[:, gcols]),
+                "mask": self._t(alive),
+                "info": TensorDict({k: self._t(terms[i]) for i, k in enumerate(REWARD_TERMS)}, batch_size=(b, m),
+                                   device=self.device),
+                "done": self._t(done[..., None]),
+                "terminated": self._t(terminated[..., None]),
+                "truncated": self._t((done & ~terminated)[..., None]),
+            }
+            if rewards is not None:
+                agents["reward"] = self._t(rewards[:, gcols, None].astype(np.float32, copy=False))
+            out[g] = TensorDict(agents, batch_size=(b, m), device=self.device)
         meas = w.measures()
         return TensorDict({
-            g: TensorDict(agents, batch_size=(b, m), device=self.device),
+            **out,
             "state": self._t(w.state()),
             "info": TensorDict({k: self._t(meas[k].astype(np.float32)) for k in _MEASURES}, batch_size=(b,),
                                device=self.device),
@@ -177,18 +205,19 @@ class FormationTorchRLEnv(EnvBase):
         return self._out(self.world.observations(), None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        a = tensordict.get((self.group, "action")).detach().cpu().numpy()
         b, n = self.batch_size[0], self.config.n_robots
+        discrete = self.config.action_type == "discrete"
+        full: np.ndarray = np.zeros((b, n), dtype=np.intp) if discrete else np.zeros((b, n, 2), dtype=np.float32)
+        for g, gcols in self.groups.items():
+            a = tensordict.get((g, "action")).detach().cpu().numpy()
 
-        def name(idx: tuple[int, ...]) -> str:
-            return f"env {idx[0]} agent {idx[1]} (robot_{self.cols[idx[1]]})"
+            def name(idx: tuple[int, ...], g: str = g if self.group is None else "", gcols: np.ndarray = gcols) -> str:
+                return f"env {idx[0]} {g + ' ' if g else ''}agent {idx[1]} (robot_{gcols[idx[1]]})"
 
-        if self.config.action_type == "discrete":
-            a = check_discrete(a, (b, self.n_agents), len(DISCRETE_ACTIONS), name)
-            full: np.ndarray = np.zeros((b, n), dtype=np.intp)
-        else:
-            a = check_continuous(a, (b, self.n_agents, 2), name)
-            full = np.zeros((b, n, 2), dtype=np.float32)
-        full[:, self.cols] = a
+            if discrete:
+                a = check_discrete(a, (b, len(gcols)), len(DISCRETE_ACTIONS), name)
+            else:
+                a = check_continuous(a, (b, len(gcols), 2), name)
+            full[:, gcols] = a
         rewards, _, _, _, _ = self.world.advance(full)
         return self._out(self.world.observations(), rewards)

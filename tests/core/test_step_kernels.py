@@ -174,6 +174,7 @@ CONFIGS = [
      "terrain": "hills",
      "terrain_params": {"centers": [[0, 0], [20, 10], [-15, -20]], "heights": [25, -12, 18], "widths": [9, 8, 10]}},
     {"terrain": "sinusoid", "n_robots": 40, "formation": "grid", "start_spread": 90.0},
+    {"self_allocation": True, "task": "mission", "controlled": "all"},
 ]
 
 

@@ -64,3 +64,64 @@ def test_limited_sensing_hides_far_neighbours_and_drops_some_at_the_given_rate()
         um.parallel_env(sensing_dropout=1.0)
     with pytest.raises(ValueError, match="sensing_range"):
         um.parallel_env(sensing_range=-3.0)
+
+
+def test_self_allocation_hides_the_own_slot_and_lists_every_slot_nearest_first():
+    venv = FormationVecEnv(4, self_allocation=True, max_cycles=30)
+    obs, _ = venv.reset(seed=11)
+    cfg = venv.config
+    assert cfg.observed_slots == 9 and cfg.obs_size == obs_layout.size(4, 0, 9) == obs.shape[-1]
+    lay = obs_layout.layout(4, 0, 9)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        obs, *_ = venv.step(rng.uniform(-1, 1, (4, 10, 2)).astype(np.float32))
+    w = venv.world
+    assert np.all(obs[:, 1:, lay["goal_distance"][0]] == 0.0)  # no follower is told its slot
+    block = obs[..., lay["slots"][0]].reshape(4, 10, 9, 2).astype(np.float64)
+    fwd, right = np.arctanh(block[..., 0]) * cfg.obs_scale, np.arctanh(block[..., 1]) * cfg.obs_scale
+    c, sn = np.cos(w.robots.psi)[..., None], np.sin(w.robots.psi)[..., None]
+    x = w.robots.pos[..., 0:1] + fwd * c + right * sn  # back to the world frame
+    y = w.robots.pos[..., 1:2] + fwd * sn - right * c
+    slots = w.task.targets[:, 1:]
+    for b in range(4):
+        for i in range(10):
+            got = sorted(zip(np.round(x[b, i], 2), np.round(y[b, i], 2), strict=True))
+            want = sorted(zip(np.round(slots[b, :, 0], 2), np.round(slots[b, :, 1], 2), strict=True))
+            np.testing.assert_allclose(got, want, atol=0.05)
+    dist = np.hypot(fwd, right)
+    assert np.all(np.diff(dist, axis=-1) >= -1e-3)  # nearest first
+    # the default env keeps its layout: no slots block
+    assert FormationVecEnv(2).config.obs_size == obs_layout.size(4, 0)
+
+
+def test_self_allocation_shares_the_formation_and_progress_terms():
+    venv = FormationVecEnv(3, self_allocation=True, max_cycles=40)
+    venv.reset(seed=2)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        venv.step(rng.uniform(-1, 1, (3, 10, 2)).astype(np.float32))
+        terms = venv.world.last_terms
+        team = venv.world.task.distances[:, 1:].mean(axis=1)
+        np.testing.assert_allclose(terms["formation"], np.repeat(team[:, None], 10, axis=1).astype(np.float32))
+        assert np.all(terms["progress"][:, 1:] == terms["progress"][:, 1:2])
+    plain = FormationVecEnv(3, max_cycles=40)
+    plain.reset(seed=2)
+    plain.step(np.zeros((3, 10, 2), np.float32))
+    assert not np.all(plain.world.last_terms["formation"][:, 1:] == plain.world.last_terms["formation"][:, 1:2])
+    with pytest.raises(ValueError, match="self_allocation must be True or False"):
+        um.parallel_env(self_allocation="yes")
+
+
+def test_the_privileged_scripted_policy_solves_gather_alloc_on_held_out_seeds():
+    from undulating_marl.core.task import DONE
+    from undulating_marl.tools.measures import make_policy
+
+    env = make_task("gather_alloc", "test")
+    solved = 0
+    for seed in (900000, 900001, 900002):  # the held-out set: never tuned on
+        obs, _ = env.reset(seed=seed)
+        policy = make_policy("paper_no_tilt", env)
+        while env.agents:
+            obs, _, _, _, infos = env.step(policy.act(env.agents, obs))
+        solved += bool(env.unwrapped.world.task.phase[0] == DONE)
+    assert solved == 3

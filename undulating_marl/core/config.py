@@ -269,7 +269,13 @@ class EnvConfig:
     @property
     def obs_size(self) -> int:
         """Length of one robot's observation (:func:`observations.size`)."""
-        return obs_layout.size(self.n_neighbours, self.heightmap_patch)
+        return obs_layout.size(self.n_neighbours, self.heightmap_patch, self.observed_slots)
+
+    @property
+    def observed_slots(self) -> int:
+        """Slots in each observation's ``slots`` block: the followers' with
+        ``task.self_allocation``, else 0."""
+        return self.n_robots - 1 if self.task.self_allocation else 0
 
     @property
     def state_size(self) -> int:
@@ -280,7 +286,7 @@ class EnvConfig:
 SHORTHANDS: dict[str, str] = {
     "dt": "sim", "substeps": "sim", "boundary": "sim", "dtype": "sim",
     "allocation": "task", "swap_neighbours": "task", "formation_tolerance": "task",
-    "waypoint_radius": "task", "waypoints": "task",
+    "waypoint_radius": "task", "waypoints": "task", "self_allocation": "task",
 }
 
 

@@ -69,6 +69,12 @@ def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) ->
     return goals, has
 
 
+def team_slot_distance(distances: np.ndarray) -> np.ndarray:
+    """(B,) the followers' mean distance to their allocated slots (the formation error,
+    in metres, of ``TaskConfig.formation_tolerance``)."""
+    return distances[:, 1:].mean(axis=1) if distances.shape[1] > 1 else np.zeros(distances.shape[0])
+
+
 def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> np.ndarray:
     """(B, n) each robot's distance still to go (m), the potential whose change is the
     ``progress`` reward term: a follower's distance to its allocated slot; the leader's,
@@ -76,8 +82,11 @@ def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig
     route from there to the last waypoint (0 in the gathering task, where the leader
     has no goal of its own). Slot motion and reallocation are part of the change, so
     the term's sum over an episode telescopes to (start - end potential): a goal that
-    moves cannot be farmed (a spinning leader's followers gain nothing by chasing)."""
+    moves cannot be farmed (a spinning leader's followers gain nothing by chasing).
+    With ``task_cfg.self_allocation`` every follower's is the team's, the followers' mean."""
     pot = task.distances.copy()
+    if task_cfg.self_allocation:  # the team's: every follower's is the followers' mean
+        pot[:, 1:] = team_slot_distance(task.distances)[:, None]
     if task_cfg.kind == "mission":
         route = task_cfg.route
         seg = np.sqrt(((route[1:] - route[:-1]) ** 2).sum(axis=-1))

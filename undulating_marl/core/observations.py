@@ -11,6 +11,10 @@ observation (``_step_kernels.observations``) writes each part at the start
 :func:`index` gives it, and is tested bit for bit against the numpy reference in
 ``tests/reference/numpy_routes.py``, which writes the parts through :func:`index` too.
 
+With ``TaskConfig.self_allocation`` the env tells no follower its slot: its goal entries
+read distance 0, and the ``slots`` block lists every follower slot instead (nearest
+first), so that the agents must share the slots out among themselves.
+
 The steering goal is the allocated slot for a follower, the current waypoint for the
 leader in the mission task (its own position, i.e. distance 0, when gathering).
 """
@@ -32,7 +36,8 @@ class ObsField:
 
     name: str
     width: int | str
-    """Entries, or ``"neighbours"`` (3 per neighbour) / ``"patch"`` (patch side squared)."""
+    """Entries, or ``"neighbours"`` (3 per neighbour) / ``"patch"`` (patch side squared) /
+    ``"slots"`` (2 per follower slot, with ``TaskConfig.self_allocation``; else none)."""
     low: float
     high: float
     meaning: str
@@ -57,23 +62,28 @@ FIELDS: tuple[ObsField, ...] = (
     ObsField("neighbours", "neighbours", -1.0, 1.0,
              "k-th nearest neighbour: forward, right (tanh(. / s)), present (1, or 0 for padding)"),
     ObsField("patch", "patch", -1.0, 1.0, "egocentric height patch, tanh(dz / 2 m), row-major, rows ahead first"),
+    ObsField("slots", "slots", -1.0, 1.0,
+             "every follower slot, nearest first: forward, right (tanh(. / s)); only with self_allocation"),
 )
 
 
-def _width(field: ObsField, n_neighbours: int, heightmap_patch: int) -> int:
+def _width(field: ObsField, n_neighbours: int, heightmap_patch: int, n_slots: int) -> int:
     if field.width == "neighbours":
         return 3 * n_neighbours
     if field.width == "patch":
         return heightmap_patch * heightmap_patch
+    if field.width == "slots":
+        return 2 * n_slots
     return int(field.width)
 
 
-def layout(n_neighbours: int = 4, heightmap_patch: int = 0) -> dict[str, tuple[slice, ObsField]]:
-    """``name -> (slice, field)`` for a config's neighbour count and patch side."""
+def layout(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> dict[str, tuple[slice, ObsField]]:
+    """``name -> (slice, field)`` for a config's neighbour count, patch side and observed
+    slots (``EnvConfig.observed_slots``: the followers' count with self-allocation, else 0)."""
     out: dict[str, tuple[slice, ObsField]] = {}
     start = 0
     for f in FIELDS:
-        w = _width(f, n_neighbours, heightmap_patch)
+        w = _width(f, n_neighbours, heightmap_patch, n_slots)
         out[f.name] = (slice(start, start + w), f)
         start += w
     return out
@@ -92,16 +102,16 @@ def index(name: str) -> int:
 FIXED = _START["phase"] + 3
 
 
-def size(n_neighbours: int = 4, heightmap_patch: int = 0) -> int:
+def size(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> int:
     """Length of one robot's observation."""
-    return FIXED + 3 * n_neighbours + heightmap_patch * heightmap_patch
+    return FIXED + 3 * n_neighbours + heightmap_patch * heightmap_patch + 2 * n_slots
 
 
-def bounds(n_neighbours: int = 4, heightmap_patch: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def bounds(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(low, high), float32, of the observation space."""
-    lo = np.empty(size(n_neighbours, heightmap_patch), dtype=np.float32)
+    lo = np.empty(size(n_neighbours, heightmap_patch, n_slots), dtype=np.float32)
     hi = np.empty_like(lo)
-    for sl, f in layout(n_neighbours, heightmap_patch).values():
+    for sl, f in layout(n_neighbours, heightmap_patch, n_slots).values():
         lo[sl], hi[sl] = f.low, f.high
     return lo, hi
 
@@ -110,14 +120,16 @@ def _fmt(v: float) -> str:
     return "pi/2" if v == _HALF_PI else "-pi/2" if v == -_HALF_PI else f"{v:g}"
 
 
-def table(n_neighbours: int = 4, heightmap_patch: int = 0) -> str:
+def table(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> str:
     """The layout as a reStructuredText table (index, quantity, bounds)."""
     rows = []
-    for sl, f in layout(n_neighbours, heightmap_patch).values():
+    for sl, f in layout(n_neighbours, heightmap_patch, n_slots).values():
         if f.width == "neighbours":
             where = f"{sl.start} + 3k"
         elif f.width == "patch":
             where = "... (m x m)"
+        elif f.width == "slots":
+            where = "... (2 per slot)"
         else:
             where = str(sl.start) if sl.stop - sl.start == 1 else f"{sl.start} - {sl.stop - 1}"
         rows.append((where, f"``{f.name}``: {f.meaning}", f"[{_fmt(f.low)}, {_fmt(f.high)}]"))

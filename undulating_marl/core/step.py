@@ -39,7 +39,7 @@ from undulating_marl.core import _kernels, _step_kernels
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.formation import Formation
-from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals
+from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals, team_slot_distance
 from undulating_marl.core.rewards import (
     COMPILED_TERMS,
     REWARD_TERMS,
@@ -316,8 +316,12 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     derived = _derived(new, new_task, params)
     near = derived["near"]
     thr = (2.0 * params.robot.body_radius) ** 2
+    slot_distance = new_task.distances
+    if params.task.self_allocation:  # every follower's formation term is the team's
+        slot_distance = slot_distance.copy()
+        slot_distance[:, 1:] = team_slot_distance(new_task.distances)[:, None]
     inputs = TermInputs(goals_before=state.goals, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
-                        z_after=new.z, slot_distance=new_task.distances, potential_before=state.potential,
+                        z_after=new.z, slot_distance=slot_distance, potential_before=state.potential,
                         potential_after=derived["potential"], theta=p.theta, margin=p.margin,
                         toppled_before=robots.toppled, topple_ends=cfg.topple == "terminate",
                         phase_before=task.phase, phase_after=new_task.phase, done_phase=DONE,
@@ -351,8 +355,14 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
 def observe(state: WorldState, params: Params) -> np.ndarray:
     """(B, n, obs_size) float32 observations, laid out by :mod:`undulating_marl.core.observations`.
     A new array on every call."""
-    out = _observe_parts(state, params)
     cfg = params.config
+    if params.task.self_allocation:  # no follower is told its slot: its goal is itself
+        goals = state.goals.copy()
+        goals[:, 1:] = state.robots.pos[:, 1:]
+        out = _observe_parts(dataclasses.replace(state, goals=goals), params)
+        out[..., cfg.obs_size - 2 * cfg.observed_slots:] = slot_block(state, params)
+    else:
+        out = _observe_parts(state, params)
     if cfg.n_neighbours and (cfg.sensing_range is not None or cfg.sensing_dropout > 0):
         _limit_sensing(out, state, params)
     if cfg.heightmap_patch:
@@ -391,6 +401,22 @@ def _limit_sensing(out: np.ndarray, state: WorldState, params: Params) -> None:
         hidden |= u < cfg.sensing_dropout
     for c in range(3):  # forward, right, present of each neighbour
         out[..., obs_layout.FIXED + c:obs_layout.FIXED + 3 * kk:3][hidden] = 0.0
+
+
+def slot_block(state: WorldState, params: Params) -> np.ndarray:
+    """(B, n, 2 (n - 1)) float32: every follower slot in each robot's body frame, nearest
+    first, as (forward, right) pairs of tanh(. / obs_scale) (the layout's ``slots``)."""
+    r = state.robots
+    slots = state.task.targets[:, 1:]  # (B, n - 1, 2): the slots, whoever holds them
+    d = slots[:, None, :, :] - r.pos[:, :, None, :]  # (B, n, n - 1, 2)
+    c, sn = np.cos(r.psi)[..., None], np.sin(r.psi)[..., None]
+    fwd = d[..., 0] * c + d[..., 1] * sn
+    right = d[..., 0] * sn - d[..., 1] * c
+    order = np.argsort(fwd * fwd + right * right, axis=-1, kind="stable")
+    fwd = np.take_along_axis(fwd, order, axis=-1)
+    right = np.take_along_axis(right, order, axis=-1)
+    inv = 1.0 / params.config.obs_scale
+    return np.tanh(np.stack([fwd, right], axis=-1) * inv).reshape(d.shape[0], d.shape[1], -1).astype(np.float32)
 
 
 def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarray) -> np.ndarray:

@@ -85,11 +85,21 @@ class TaskConfig:
     swap_neighbours: int = 0
     """Eq. (4) over every follower pair (0, the paper), or only over pairs among each
     other's k nearest robots (k > 0): O(n k) per step, for hundreds of robots."""
+    self_allocation: bool = False
+    """True: the agents share the slots out themselves. No follower observes its
+    allocated slot (its goal entries read distance 0; the observation's ``slots`` block
+    lists every follower slot instead), and each follower's ``formation`` and ``progress``
+    terms are the team's: the followers' mean slot distance and its change. The env still
+    allocates (``allocation``) to measure the formation error P(k), so success is
+    the same test as without; a privileged policy may read the allocation from the state."""
 
     def __post_init__(self) -> None:
         check_choice("TaskConfig", "kind", self.kind, ("gathering", "mission"))
         check_choice("TaskConfig", "allocation", self.allocation, ALLOCATION_KINDS)
         check_int("TaskConfig", "swap_neighbours", self.swap_neighbours, minimum=0)
+        if not isinstance(self.self_allocation, (bool, np.bool_)):
+            raise ValueError(f"TaskConfig.self_allocation must be True or False, got {self.self_allocation!r}")
+        set_field(self, "self_allocation", bool(self.self_allocation))
         set_field(self, "formation_tolerance",
                   check_positive("TaskConfig", "formation_tolerance", self.formation_tolerance))
         set_field(self, "waypoint_radius", check_positive("TaskConfig", "waypoint_radius", self.waypoint_radius))

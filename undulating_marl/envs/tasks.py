@@ -15,6 +15,9 @@ task                      level    what makes it hard
 ``gather``                easy     nothing in particular: followers reach their slots
                                    around a waiting scripted leader on gentle fields
 ``gather_sparse``         medium   neighbours seen only within 15 m, each lost 20% of steps
+``gather_alloc``          medium   no slot allocated to anyone: every follower sees all nine
+                                   slots and the team's formation reward, so the agents must
+                                   share the slots out (a coordination task)
 ``gather_lead``           medium   the leader is an agent too: it must keep still while
                                    the team forms (its objective is the team's error)
 ``gather_steep``          hard     fields of 16-24 degrees at the 99th percentile (difficulty
@@ -26,8 +29,7 @@ task                      level    what makes it hard
 
 Every task starts robots on stable ground (``start_margin`` 0.3 for every heading), so
 no episode is lost at reset; success is the ``success`` term (the task's last phase
-reached), the same for every policy. Tasks named in the issue and not built yet:
-allocation by the agents themselves (every slot observed, no env-side allocation) and
+reached), the same for every policy. A task named in the issue and not built yet:
 variable team size (n drawn per episode, padded agents masked).
 """
 
@@ -74,6 +76,11 @@ TASKS: dict[str, Task] = {t.name: t for t in (
          "20% of steps", {"task": "gathering", "controlled": "followers", "max_cycles": 300,
                           "sensing_range": 15.0, "sensing_dropout": 0.2}, GENTLE, 0.0,
          "as gather", "paper_no_tilt"),
+    Task("gather_alloc", "medium", "gather with no slot allocated by the env: each follower sees every slot "
+         "and the team's formation reward, and the nine must share the slots out themselves",
+         {"task": "gathering", "controlled": "followers", "max_cycles": 300, "self_allocation": True}, GENTLE, 0.0,
+         "as gather (the formation error under the env's own allocation of the robots' positions)",
+         "paper_no_tilt"),
     Task("gather_lead", "medium", "all ten robots are agents; the leader must hold still while the team forms",
          {"task": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
          "as gather", "paper_no_tilt"),
@@ -129,7 +136,8 @@ def card(name: str) -> str:
     sensing = ""
     if cfg.sensing_range is not None:
         sensing = f"; neighbours within {cfg.sensing_range:g} m, each lost with p = {cfg.sensing_dropout:g}"
-    parts = ", ".join(f"{f.name}" for f in obs_layout.FIELDS if f.width != "patch" or cfg.heightmap_patch)
+    parts = ", ".join(f"{f.name}" for f in obs_layout.FIELDS
+                      if (f.width != "patch" or cfg.heightmap_patch) and (f.width != "slots" or cfg.observed_slots))
     w = cfg.reward_weights.as_dict()
     dp, lo = difficulty_params(t.difficulty), difficulty_params(t.min_difficulty)
     rows = [
@@ -138,7 +146,9 @@ def card(name: str) -> str:
         ("observation", f"Box({cfg.obs_size},) float32 per agent: {parts} "
                         f"({cfg.n_neighbours} neighbours{sensing}"
                         + (f", {cfg.heightmap_patch} x {cfg.heightmap_patch} height patch" if cfg.heightmap_patch
-                           else "") + "); global `state()` of size " + str(cfg.state_size)),
+                           else "")
+                        + (f", all {cfg.observed_slots} slots, no own slot" if cfg.observed_slots else "")
+                        + "); global `state()` of size " + str(cfg.state_size)),
         ("action", "Box(-1, 1, (2,)): forward speed and yaw rate as fractions of their limits"),
         ("reward", ", ".join(f"{k} {v:g}" for k, v in w.items())),
         ("success", t.success),

@@ -25,7 +25,7 @@ and our config folder on hydra's search path)::
     python -m undulating_marl.integrations.benchmarl_task algorithm=ippo task=undulating_marl/gather_steep \\
         task.split=test experiment.max_n_frames=300000
 
-Every task of :mod:`undulating_marl.envs.tasks` is a member (``GATHER``, ``GATHER_SPARSE``,
+Every task of :mod:`undulating_marl.envs.tasks` is a member (``GATHER``, ``GATHER_SPARSE``, ``GATHER_ALLOC``,
 ``GATHER_LEAD``, ``GATHER_STEEP``, ``MISSION_LEAD``, ``MISSION_STEEP``); its YAML
 (``benchmarl_conf/task/undulating_marl/<task>.yaml``) has three keys:
 
@@ -182,6 +182,7 @@ class UndulatingMarlTask(Task):
 
     GATHER = None
     GATHER_SPARSE = None
+    GATHER_ALLOC = None
     GATHER_LEAD = None
     GATHER_STEEP = None
     MISSION_LEAD = None

@@ -20,8 +20,12 @@ Writes to ``--out``:
   allocation, with their path crossings;
 * ``results.md`` / ``results.json``: the tables over the seeds (mean and 95% t-interval):
   each controller variant (the paper's with and without tilt stabilisation, and our
-  ``lookahead``, ``lookahead_pf`` and ``safe_lookahead``), and each allocation kind with
-  the paper's controller.
+  ``lookahead``, ``lookahead_pf``, ``safe_lookahead`` and ``safe``), and each allocation
+  kind with the paper's controller;
+* ``scripted.md`` / ``scripted.json`` (skipped with ``--no-comparison``): every variant on
+  four terrains (:data:`COMPARISON_TERRAINS`), on the script's own seeds and on held-out
+  seeds (``--heldout``, default the first 20 of ``heldout``: never tuned on), with the
+  paired difference ``safe - other`` of each measure and its 95% t-interval.
 
 Every robot runs the named controller (``controlled="all"``), so a variant's leader
 law applies to the leader too. The seeds (20000...) are disjoint from the evaluation's
@@ -47,8 +51,23 @@ from undulating_marl.tools.seeds import PAPER_SEEDS, SEED_SETS, parse_seeds
 SEEDS = PAPER_SEEDS
 #: Every file the script writes into --out (refused if any exists, unless --overwrite).
 OUTPUTS = ("results.md", "results.json", "fig3_gathering_PQ.png", "fig4_paths_tilt.png", "fig5_paths_no_tilt.png",
-           "fig6_path_following.png", "fig7_path_following_PQ.png", "fig_allocation.png")
-VARIANTS = ("paper_no_tilt", "paper", "lookahead", "lookahead_pf", "safe_lookahead")
+           "fig6_path_following.png", "fig7_path_following_PQ.png", "fig_allocation.png", "scripted.md",
+           "scripted.json")
+VARIANTS = ("paper_no_tilt", "paper", "lookahead", "lookahead_pf", "safe_lookahead", "safe")
+#: The four terrains of the scripted-baseline comparison (``scripted.md``): the paper's
+#: default hills, a drivable procedural field, and two crops of the real DEM (the
+#: ``real`` split's fields 10 and 40, scaled to the robot). Fixed before any result.
+COMPARISON_TERRAINS = ("hills", "procedural", "dem_10", "dem_40")
+#: Measures of the comparison: key, label, format, and whether lower is better.
+COMPARISON_ROWS = (("success", "mission completed", "{:.2f}", False),
+                   ("no_collision", "episodes without a collision step", "{:.2f}", False),
+                   ("collision_steps", "collision steps", "{:.1f}", True),
+                   ("time_to_formation_s", "time to formation (s)", "{:.0f}", True),
+                   ("mission_time_s", "mission time (s)", "{:.0f}", True),
+                   ("gathering_mean_theta", "mean theta, gathering", "{:.4f}", True),
+                   ("mean_theta", "mean theta, mission", "{:.4f}", True),
+                   ("max_theta", "max theta", "{:.3f}", True),
+                   ("topples", "topples", "{:.2f}", True))
 ALLOCATIONS = ("fixed", "swap", "optimal")
 PAPER_MINUTES = {"paper": 188.0, "paper_no_tilt": 111.0}  # the paper's whole-operation times
 
@@ -69,6 +88,105 @@ def _segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarr
     d3 = orient(B0, B1, A0)
     d4 = orient(B0, B1, A1)
     return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+def comparison_settings(terrain: str) -> dict[str, Any]:
+    """The experiment's settings on one of :data:`COMPARISON_TERRAINS`."""
+    if terrain == "hills":
+        return experiment_settings()
+    if terrain == "procedural":
+        return experiment_settings(terrain="procedural", terrain_params={"seed": 4242, "steepness": 12.0})
+    if terrain.startswith("dem_"):
+        from undulating_marl.core.splits import split_bank
+        from undulating_marl.core.terrain import HeightmapTerrain
+
+        bank = split_bank("real")
+        k = int(terrain[4:])
+        return experiment_settings(terrain=HeightmapTerrain(heights=bank.heights[k], cell_size=bank.cell_size,
+                                                            origin=bank.origin))
+    raise ValueError(f"unknown comparison terrain {terrain!r}; known: {COMPARISON_TERRAINS}")
+
+
+def _measures(ep: dict[str, Any]) -> dict[str, Any]:
+    g = gathering_steps(ep)
+    th = np.asarray(ep["trace"]["theta"][:g])
+    out = {r[0]: ep.get(r[0]) for r in COMPARISON_ROWS}
+    out["gathering_mean_theta"] = float(np.nanmean(th)) if len(th) and np.isfinite(th).any() else None
+    out["no_collision"] = float(ep["collision_steps"] == 0)
+    out["success"] = float(ep["success"])
+    out["seed"] = ep["seed"]
+    return out
+
+
+def run_comparison(seed_sets: dict[str, tuple[int, ...]], terrains: tuple[str, ...] = COMPARISON_TERRAINS,
+                   progress: bool = True) -> dict[str, dict[str, dict[str, list[dict[str, Any]]]]]:
+    """Every variant on every terrain and seed set: set -> terrain -> variant -> measures per seed."""
+    out: dict[str, dict[str, dict[str, list[dict[str, Any]]]]] = {}
+    total = sum(len(v) for v in seed_sets.values()) * len(terrains) * len(VARIANTS)
+    done, t0 = 0, time.perf_counter()
+    for set_name, seeds in seed_sets.items():
+        for terrain in terrains:
+            settings = comparison_settings(terrain)
+            for v in VARIANTS:
+                rows = []
+                for s in seeds:
+                    rows.append(_measures(run_episode(settings, v, s)))
+                    done += 1
+                    if progress:
+                        print(f"\r[{'#' * int(30 * done / total):30s}] {done}/{total} {set_name} {terrain} {v} "
+                              f"{time.perf_counter() - t0:5.0f} s", end="", flush=True)
+                out.setdefault(set_name, {}).setdefault(terrain, {})[v] = rows
+    if progress:
+        print()
+    return out
+
+
+def paired(a: list[dict[str, Any]], b: list[dict[str, Any]], key: str) -> dict[str, float | int]:
+    """Mean and 95% t-interval of the per-seed difference a - b of ``key`` (seeds where both have it)."""
+    diffs = [x[key] - y[key] for x, y in zip(a, b, strict=True)
+             if x[key] is not None and y[key] is not None and np.isfinite(x[key]) and np.isfinite(y[key])]
+    return mean_ci(diffs)
+
+
+def comparison_tables(runs: dict[str, dict[str, dict[str, list[dict[str, Any]]]]]) -> tuple[str, dict[str, Any]]:
+    """``scripted.md``: per seed set and terrain, ``safe`` and every variant, then the
+    paired difference ``safe - other`` of each measure with its 95% t-interval; a
+    difference whose interval excludes 0 is marked better or worse."""
+    others = [v for v in VARIANTS if v != "safe"]
+    md = ["# Scripted baselines: `safe` against the paper's controller and the other variants", "",
+          "Every robot runs the variant (`controlled=\"all\"`), the paper's mission (gather, then 8 waypoints, at "
+          "most 1500 steps). Mean ± 95% t-interval over seeds; then `safe - other`, paired by seed, with its "
+          "95% t-interval: **better** / *worse* where the interval excludes 0 (- where neither). The "
+          "`heldout` seeds (900000...) are never tuned on: `safe`'s parameters were set on the `paper` seeds "
+          "(20000...) on the default hills only.", ""]
+    summary: dict[str, Any] = {}
+    for set_name, by_terrain in runs.items():
+        for terrain, by_variant in by_terrain.items():
+            n = len(next(iter(by_variant.values())))
+            seeds = [r["seed"] for r in next(iter(by_variant.values()))]
+            md += [f"## {terrain}, {set_name} seeds ({n}: {seeds[0]}..{seeds[-1]})", "",
+                   "| measure | " + " | ".join(VARIANTS) + " | " + " | ".join(f"safe - {o}" for o in others) + " |",
+                   "|---|" + "---:|" * (len(VARIANTS) + len(others))]
+            cell: dict[str, Any] = {}
+            for key, label, fmt, lower in COMPARISON_ROWS:
+                vals = {v: mean_ci([r[key] for r in by_variant[v]]) for v in VARIANTS}
+                diffs = {o: paired(by_variant["safe"], by_variant[o], key) for o in others}
+                cell[key] = {"values": vals, "safe_minus": diffs}
+                texts = []
+                for o in others:
+                    d = diffs[o]
+                    t = "-" if d["n"] == 0 else fmt.replace(":.", ":+.").format(d["mean"]) + (
+                        "" if not np.isfinite(d["ci95"]) else " ± " + fmt.format(d["ci95"])) + (
+                        f" (n={d['n']})" if d["n"] < n else "")
+                    if d["n"] > 1 and np.isfinite(d["ci95"]) and abs(d["mean"]) > d["ci95"]:
+                        good = (d["mean"] < 0) == lower
+                        t = f"**{t}** better" if good else f"*{t}* worse"
+                    texts.append(t)
+                md.append(f"| {label} | " + " | ".join(format_stat(vals[v], fmt, n) for v in VARIANTS) + " | "
+                          + " | ".join(texts) + " |")
+            md.append("")
+            summary.setdefault(set_name, {})[terrain] = cell
+    return "\n".join(md) + "\n", summary
 
 
 def path_crossings(positions: np.ndarray, steps: int) -> int:
@@ -288,11 +406,21 @@ def main(argv: list[str] | None = None) -> int:
                     help="a lone K: the first K seeds from 20000 on (default 10, the tables' size); or a set name ("
                          + ", ".join(SEED_SETS) + "), NAME:K, a range a-b or a comma-separated list "
                          "(see undulating_marl.tools.seeds)")
+    ap.add_argument("--heldout", default="heldout:20",
+                    help="the held-out seeds of the scripted comparison (scripted.md; never tuned on)")
+    ap.add_argument("--comparison-seeds", default="10",
+                    help="the own seeds of the scripted comparison (a lone K: the first K from 20000 on)")
+    ap.add_argument("--no-comparison", action="store_true",
+                    help="skip the scripted comparison over four terrains (scripted.md)")
     ap.add_argument("--out", default="out/paper", help="output folder")
     ap.add_argument("--overwrite", action="store_true", help="replace the script's files already in --out")
     args = ap.parse_args(argv)
     try:
         seeds = parse_seeds(args.seeds, SEEDS)
+        heldout = parse_seeds(args.heldout, SEEDS)
+        own = parse_seeds(args.comparison_seeds, SEEDS)
+        if set(heldout) & set(own):
+            raise ValueError("--heldout and --comparison-seeds share seeds")
         check_out_dir(args.out, [os.path.join(args.out, n) for n in OUTPUTS], args.overwrite)
     except ValueError as exc:
         print(f"reproduce_paper: {exc}", file=sys.stderr)
@@ -312,6 +440,16 @@ def main(argv: list[str] | None = None) -> int:
         written = []
         print(f"no figures: {exc} (pip install 'undulating_marl[render]')")
     print(md)
+    if not args.no_comparison:
+        runs = run_comparison({"paper": own, "heldout": heldout})
+        cmd, csum = comparison_tables(runs)
+        with open(os.path.join(args.out, "scripted.md"), "w") as f:
+            f.write(cmd)
+        with open(os.path.join(args.out, "scripted.json"), "w") as f:
+            json.dump({"seed_sets": {"paper": list(own), "heldout": list(heldout)}, "summary": csum, "runs": runs},
+                      f, indent=1)
+        written += [os.path.join(args.out, n) for n in ("scripted.md", "scripted.json")]
+        print(cmd)
     print("wrote", ", ".join([os.path.join(args.out, "results.md"), *written]))
     print(f"total {time.perf_counter() - t0:.0f} s")
     return 0

@@ -21,7 +21,10 @@ Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
     look-ahead instead of the next step only;
   - ``"lookahead_pf"``: the same, kept on while path following;
   - ``"safe_lookahead"``: ``lookahead`` plus collision awareness: candidates must keep
-    2.5 m from the other robots, and a robot with none waits.
+    2.5 m from the other robots, and a robot with none waits;
+  - ``"safe"``: whole commands (v, omega) chosen under a discrete-time control barrier
+    function on spacing, a 3-step terrain look-ahead on tilt and a right-hand-rule
+    deadlock breaker (:mod:`undulating_marl.baselines.safe`).
 """
 
 from __future__ import annotations
@@ -72,7 +75,47 @@ class ControllerConfig:
     current position. Where no approaching candidate does, the robot steps aside with
     the clear candidate nearest the eq. (1) rate, and waits (v = 0) if none is clear."""
 
+    safe: bool = False
+    """Use the ``safe`` controller (:mod:`undulating_marl.baselines.safe`) instead of
+    eq. (3): whole commands chosen under a discrete-time barrier on spacing, a terrain
+    look-ahead on tilt and a right-hand-rule deadlock breaker. The fields below are its."""
+    speed_scales: tuple[float, ...] = (1.0, 0.5, 0.0)
+    """``safe``: candidate speeds as fractions of the eq. (5) speed."""
+    spacing: float = 2.5
+    """``safe``: the barrier's distance D (m); collisions are counted below 2 body radii."""
+    barrier_gamma: float = 0.5
+    """``safe``: the barrier's decay rate gamma in (0, 1]: h(k+1) >= (1 - gamma) h(k)."""
+    theta_cap: float = 0.25
+    """``safe``: candidates whose worst predicted theta exceeds this are dropped while others remain."""
+    progress_slack: float = 0.7
+    """``safe``: candidates that gain at least (1 - this) of the best gain in utility over
+    standing still (progress as a fraction of the nominal command's, less the heading
+    still to turn) compete on tilt."""
+    progress_slack_following: float = 0.0
+    """``safe``: the same slack while path following (0: the most useful safe command)."""
+    heading_weight: float = 1.0
+    """``safe``: weight of the heading still to turn at the horizon, (1 - cos error) / 2."""
+    stall: float = 0.5
+    """``safe``: a robot whose best safe utility is more than this below its best unconstrained one is blocked."""
+    detour: float = 1.5
+    """``safe``: a stalled robot steers for its goal rotated this far (rad) to its right."""
+
     def __post_init__(self) -> None:
+        check_bool("ControllerConfig", "safe", self.safe)
+        scales = tuple(float(x) for x in np.atleast_1d(np.asarray(self.speed_scales, dtype=float)))
+        if not scales or not all(np.isfinite(x) and 0.0 <= x <= 1.0 for x in scales):
+            raise ValueError(f"ControllerConfig.speed_scales must be fractions in [0, 1], got {self.speed_scales!r}")
+        set_field(self, "speed_scales", scales)
+        for name in ("spacing", "theta_cap", "detour"):
+            set_field(self, name, check_positive("ControllerConfig", name, getattr(self, name)))
+        for name in ("progress_slack", "progress_slack_following", "heading_weight", "stall"):
+            set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
+            if getattr(self, name) < 0:
+                raise ValueError(f"ControllerConfig.{name} must be >= 0, got {getattr(self, name)}")
+        gamma = check_real("ControllerConfig", "barrier_gamma", self.barrier_gamma)
+        if not 0.0 < gamma <= 1.0:
+            raise ValueError(f"ControllerConfig.barrier_gamma must be in (0, 1], got {gamma}")
+        set_field(self, "barrier_gamma", gamma)
         set_field(self, "sigma", check_positive("ControllerConfig", "sigma", self.sigma))
         set_field(self, "d0", check_positive("ControllerConfig", "d0", self.d0))
         if self.v_max is not None:
@@ -97,6 +140,7 @@ CONTROLLER_VARIANTS: dict[str, ControllerConfig] = {
     "lookahead": ControllerConfig(lookahead=3),
     "lookahead_pf": ControllerConfig(lookahead=3, tilt_in_path_following=True),
     "safe_lookahead": ControllerConfig(lookahead=3, clearance=2.5),
+    "safe": ControllerConfig(safe=True, lookahead=3),
 }
 
 
@@ -201,6 +245,10 @@ def control(
     cfg: ControllerConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Commands (v, omega), each (B, n), for every robot from the world state."""
+    if cfg.safe:
+        from undulating_marl.baselines.safe import safe_control
+
+        return safe_control(robots, task, terrain, robot, sim, task_cfg, cfg)
     dt = robots.psi.dtype
     v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
     goals, has_goal = steering_goals(robots, task, task_cfg)

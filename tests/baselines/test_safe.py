@@ -1,0 +1,69 @@
+"""The ``safe`` scripted controller (``undulating_marl.baselines.safe``): its barrier
+test, its config, and a batched gathering on the reproduction's own (tuning) seeds
+that keeps every pair apart. The held-out comparison is ``baselines/reproduce_paper.py``'s
+``scripted.md``."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import undulating_marl as um
+from undulating_marl.baselines.controller import CONTROLLER_VARIANTS, ControllerConfig
+from undulating_marl.baselines.policies import ScriptedPolicy
+from undulating_marl.baselines.safe import barrier_safe
+from undulating_marl.core.task import DONE
+from undulating_marl.core.world import World
+from undulating_marl.envs.vector import FormationVecEnv
+
+
+def test_barrier_refuses_closing_in_and_allows_passing_by():
+    pos = np.array([[[0.0, 0.0], [4.0, 0.0]]])  # two robots 4 m apart, both still
+    vel = np.zeros_like(pos)
+    # robot 0's candidates: 1.5 m straight at robot 1, 1.5 m sideways, stay
+    pred = np.array([[[[1.5, 0.0], [0.0, 1.5], [0.0, 0.0]], [[4.0, 0.0]] * 3]])
+    safe, slack = barrier_safe(pred, pos, vel, 1.0, spacing=2.5, gamma=0.5)
+    # h0 = 16 - 6.25 = 9.75; straight: h1 = 6.25 - 6.25 = 0 < 4.875; sideways: 18.25 - 6.25 = 12
+    assert safe[0, 0].tolist() == [False, True, True]
+    np.testing.assert_allclose(slack[0, 0], [0.0 - 4.875, 12.0 - 4.875, 9.75 - 4.875])
+    # the other robot coming on at 2 m/s makes standing still unsafe too
+    vel[0, 1] = [-2.0, 0.0]
+    safe, _ = barrier_safe(pred, pos, vel, 1.0, spacing=2.5, gamma=0.5)
+    assert not safe[0, 0, 2]
+
+
+@pytest.mark.parametrize("field,value", [("speed_scales", (1.0, 1.5)), ("speed_scales", ()),
+                                         ("barrier_gamma", 0.0), ("barrier_gamma", 1.5), ("spacing", -1.0),
+                                         ("progress_slack", -0.1), ("stall", float("nan"))])
+def test_bad_safe_settings_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        ControllerConfig(safe=True, **{field: value})
+
+
+def test_safe_keeps_every_pair_apart_while_gathering_on_its_own_seeds():
+    """Own seeds of the reproduction (20000...), where its parameters were set; the
+    held-out claim is the comparison table's, not this test's."""
+    venv = FormationVecEnv(6, controlled="all", task="gathering", max_cycles=200)
+    policy = ScriptedPolicy(venv, "safe")
+    world = World(venv.config, batch=6)  # no autoreset: a formed environment stays DONE
+    world.reset(seed=20000)
+    min_q = np.inf
+    for _ in range(200):
+        world.advance(policy.act_batch(world))
+        min_q = min(min_q, float(world.measures()["Q"].min()))
+        if (world.task.phase == DONE).all():
+            break
+    assert min_q >= 2.0  # never two robots within the collision distance (2 body radii)
+    assert (world.task.phase == DONE).all()  # and every environment formed
+
+
+def test_safe_drives_the_pettingzoo_env_through_its_actions_only():
+    env = um.parallel_env(controlled="all", max_cycles=40)
+    policy = ScriptedPolicy(env, "safe")
+    obs, _ = env.reset(seed=20001)
+    before = dataclasses.replace(env.unwrapped.world.robots)
+    actions = policy(obs)
+    assert set(actions) == set(env.agents)
+    assert all(env.action_space(a).contains(actions[a]) for a in actions)
+    np.testing.assert_array_equal(env.unwrapped.world.robots.pos, before.pos)  # acting moved nothing
+    assert CONTROLLER_VARIANTS["safe"].safe

@@ -1,0 +1,169 @@
+"""The ``safe`` scripted controller: spacing by a discrete-time control barrier function,
+tilt by a look-ahead on the terrain, and a right-hand-rule deadlock breaker.
+
+It replaces the paper's per-robot choice of a yaw rate (eq. 3) by a choice of a whole
+command (v, omega) among sampled candidates, batched over every robot of every
+environment, and drives the env only through those commands:
+
+1. **Candidates.** Speeds ``speed_scales`` x the eq. (5) consensus speed, each with the
+   eq. (1) chasing rate and ``tilt_candidates`` yaw rates over [-omega_max, omega_max].
+2. **Spacing: a discrete-time control barrier function** (Agrawal & Sreenath, RSS 2017,
+   "Discrete control barrier functions for safety-critical control of discrete
+   systems"; for robot teams, Wang, Ames & Egerstedt, IEEE T-RO 2017, "Safety barrier
+   certificates for collisions-free multirobot systems"). For every pair,
+   h_ij = |p_i - p_j|^2 - D^2 with D = 2 body radii + ``spacing_margin``; a candidate is
+   safe if h_ij(k+1) >= (1 - gamma) h_ij(k) for every other robot j, where robot j is
+   predicted to hold its current velocity over the step (the velocity-obstacle
+   assumption). Each robot assumes the others do not yield, so the constraint is
+   conservative for both of an approaching pair. A robot with no safe candidate takes
+   the one that keeps the largest barrier value (usually stopping or backing off).
+3. **Tilt: a look-ahead on the terrain.** Each candidate's utility is its first step's
+   progress towards the goal as a fraction of the nominal command's (1 full, 0 none),
+   less ``heading_weight`` times the heading still to turn after it, (1 - cos error) / 2
+   (so that a robot facing away turns in place rather than waits). Each candidate is
+   also held for ``lookahead`` steps through :func:`~undulating_marl.core.robot.predict`,
+   the env's own motion model, for its worst predicted theta. Among the safe candidates
+   that gain at least (1 - ``progress_slack``) of the best candidate's gain in utility
+   over standing still, those whose worst theta stays within
+   ``theta_cap`` are kept where there are any, and the one with the smallest worst
+   theta is taken: the paper's eq. (3) idea (least tilt among approaching commands), but
+   over a horizon and without giving up more than a set share of the progress. As in
+   the paper, tilt trades progress mainly while gathering: while path following the
+   slack is ``progress_slack_following`` (0 takes the most useful safe command).
+4. **Deadlock breaker: the right-hand rule** (as in Zhou et al., IEEE RA-L 2017,
+   "Fast, on-line collision avoidance for dynamic vehicles using buffered Voronoi
+   cells"). A robot that is away from its goal and blocked (the barrier takes more than
+   ``stall`` of its best utility away) steers instead for a point rotated
+   ``detour`` radians to the right of its goal, so that two robots blocking each other
+   both pass on the same side.
+
+Everything else is the paper's: the goals and phases (eq. 4, Fig. 2), eq. (1) and
+eq. (5). The variant is ``safe`` in :data:`~undulating_marl.baselines.controller.CONTROLLER_VARIANTS`;
+``baselines/reproduce_paper.py`` compares it with the others on its own seeds and on
+the held-out seeds, over four terrains.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
+from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
+from undulating_marl.core.task import GATHERING, TaskConfig, TaskState
+from undulating_marl.core.terrain import Terrain
+
+if TYPE_CHECKING:  # pragma: no cover
+    from undulating_marl.baselines.controller import ControllerConfig
+
+__all__ = ["safe_control", "barrier_safe"]
+
+
+def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, spacing: float,
+                 gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The discrete-time barrier test of candidates ``pred`` (B, n, C, 2) against the
+    other robots at ``pos`` (B, n, 2) moving at ``vel`` (B, n, 2) m/s for ``dt`` s.
+
+    Returns (safe (B, n, C): h_ij(k+1) >= (1 - gamma) h_ij(k) for every j != i,
+    worst (B, n, C): the smallest h_ij(k+1) - (1 - gamma) h_ij(k) over j)."""
+    n = pos.shape[-2]
+    others = pos + vel * dt  # (B, n, 2): each robot where it goes at its current velocity
+    d0 = pos[:, :, None, :] - pos[:, None, :, :]  # (B, i, j, 2)
+    h0 = (d0 * d0).sum(axis=-1) - spacing * spacing  # (B, i, j)
+    d1 = pred[:, :, :, None, :] - others[:, None, None, :, :]  # (B, i, C, j, 2)
+    h1 = (d1 * d1).sum(axis=-1) - spacing * spacing  # (B, i, C, j)
+    slack = h1 - (1.0 - gamma) * h0[:, :, None, :]
+    slack = np.where(np.eye(n, dtype=bool)[None, :, None, :], np.inf, slack)
+    worst = slack.min(axis=-1)
+    return worst >= 0.0, worst
+
+
+def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
+                 task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
+    dt = robots.psi.dtype
+    v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
+    goals, has_goal = steering_goals(robots, task, task_cfg)
+    sigma = min(cfg.sigma, robot.omega_max)
+    v_nom = consensus_speeds(task.distances.astype(dt, copy=False), v_max, cfg.d0, sim.dt)
+    if task_cfg.kind == "mission":
+        wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
+        v_nom[:, 0] = np.minimum(v_nom[:, 0], wd / sim.dt)
+    d_goal = goals - robots.pos
+    now = np.sqrt((d_goal * d_goal).sum(axis=-1))  # (B, n)
+
+    # Deadlock breaker's goal: rotated to the right of the goal around the robot.
+    c, s = np.cos(-cfg.detour), np.sin(-cfg.detour)
+    detour_goal = robots.pos + np.stack([c * d_goal[..., 0] - s * d_goal[..., 1],
+                                         s * d_goal[..., 0] + c * d_goal[..., 1]], axis=-1).astype(dt)
+
+    # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
+    gathering = task.phase[:, None] == GATHERING
+    slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
+
+    def choose(target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        omega_chase = np.clip(chase_rate(robots.pos, robots.psi, target, sigma), -robot.omega_max, robot.omega_max)
+        rates = np.concatenate([omega_chase[..., None],
+                                np.broadcast_to(np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates,
+                                                            dtype=dt), omega_chase.shape + (cfg.tilt_candidates,))],
+                               axis=-1)  # (B, n, R): eq. (1) first, so that it wins ties
+        scales = np.asarray(cfg.speed_scales, dtype=dt)
+        cand_w = np.broadcast_to(rates[..., None, :], rates.shape[:-1] + (len(scales), rates.shape[-1]))
+        cand_v = np.broadcast_to((v_nom[..., None] * scales)[..., None], cand_w.shape)
+        cand_w = cand_w.reshape(rates.shape[:-1] + (-1,))
+        cand_v = cand_v.reshape(cand_w.shape)
+        pos = np.broadcast_to(robots.pos[..., None, :], cand_w.shape + (2,))
+        psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
+        grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
+        worst_theta = None
+        first = first_psi = None
+        for k in range(cfg.lookahead):
+            pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
+            th = theta_at(grad, psi)
+            worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
+            if k == 0:
+                first, first_psi = pos, psi
+        assert first is not None and first_psi is not None and worst_theta is not None
+        vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
+        safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
+        # utility: the first step's progress as a fraction of the nominal command's (1: full,
+        # 0: none) less the heading still to turn after it, (1 - cos err) / 2 (so that a
+        # robot facing away turns in place rather than waits); the horizon is for tilt only
+        rel = first - target[..., None, :]
+        dist1 = np.sqrt((rel * rel).sum(axis=-1))
+        t_now = np.sqrt(((robots.pos - target) ** 2).sum(axis=-1))[..., None]
+        nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
+        bearing = np.arctan2(-rel[..., 1], -rel[..., 0])
+        turn = 0.5 * (1.0 - np.cos(bearing - first_psi))
+        util = (t_now - dist1) / nominal - cfg.heading_weight * turn
+        best_util = np.where(safe, util, -np.inf).max(axis=-1, keepdims=True)
+        # eligible: safe, and gaining at least (1 - progress_slack) of the best gain over
+        # standing still; among them the flattest, one within theta_cap where there is one
+        # utility of standing still: no progress, the heading error of now
+        d_now = target - robots.pos
+        err_now = np.arctan2(d_now[..., 1], d_now[..., 0]) - robots.psi
+        stay = (-cfg.heading_weight * 0.5 * (1.0 - np.cos(err_now)))[..., None]
+        gain_best = np.maximum(best_util - stay, 0.0)
+        pool = safe & (util - stay >= (1.0 - slack_u) * gain_best)
+        flat = pool & (worst_theta <= cfg.theta_cap)
+        pool = np.where(flat.any(axis=-1, keepdims=True), flat, pool)
+        score = np.where(pool, worst_theta, np.inf)
+        best = np.argmin(score, axis=-1)
+        fallback = np.argmax(slack, axis=-1)  # nothing safe: keep the barrier as high as possible
+        pick = np.where(pool.any(axis=-1), best, fallback)[..., None]
+        v = np.take_along_axis(cand_v, pick, axis=-1)[..., 0]
+        w = np.take_along_axis(cand_w, pick, axis=-1)[..., 0]
+        # blocked: the barrier costs it most of its utility (what the others take away)
+        blocked = (util.max(axis=-1) - best_util[..., 0]) > cfg.stall
+        return v, w, blocked
+
+    v, omega, blocked = choose(goals)
+    stalled = has_goal & (now > task_cfg.formation_tolerance) & blocked
+    if stalled.any():
+        v2, w2, _ = choose(detour_goal)
+        v = np.where(stalled, v2, v)
+        omega = np.where(stalled, w2, omega)
+    v = np.where(has_goal, v, dt.type(0.0))
+    omega = np.where(has_goal, omega, dt.type(0.0))
+    return v.astype(dt, copy=False), omega.astype(dt, copy=False)

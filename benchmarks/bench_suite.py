@@ -44,6 +44,7 @@ TARGETS = {
     "batched_vs_vmas_diff_drive": 1.5,
     "training_vs_supersuit": 1.5,
     "controller_tilt_1024": 500_000,
+    "controller_safe_1024": 200_000,
     "single_env_steps": 5_000,
     "single_300_robots": 500,
 }
@@ -216,13 +217,16 @@ def section_training(repeats: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- controller
+CONTROLLER_ROWS = ("paper", "paper_no_tilt", "safe_lookahead", "safe")
+
+
 def section_controller(repeats: int) -> dict[str, Any]:
     from undulating_marl.baselines.controller import control, controller_variant
     from undulating_marl.core.world import EnvConfig, World
 
     print("scripted controller, batched (robot-steps/s of control())", flush=True)
     out: dict[str, Any] = {}
-    for variant in ("paper", "paper_no_tilt", "safe_lookahead"):
+    for variant in CONTROLLER_ROWS:
         for b in (1, 64, 1024):
             world = World(EnvConfig(), batch=b)
             world.reset(seed=0)
@@ -376,11 +380,13 @@ def report(res: dict[str, Any]) -> str:
     if "controller" in res:
         lines += ["## Scripted controller, batched (robot-steps/s of `control()`)", "",
                   "| variant | B=1 | B=64 | B=1024 |", "|---|---:|---:|---:|"]
-        for v in ("paper", "paper_no_tilt", "safe_lookahead"):
+        for v in CONTROLLER_ROWS:
             lines.append(f"| {v} | " + " | ".join(f"{_m(res['controller'].get(f'{v}@{b}')):,.0f}"
                                                    for b in (1, 64, 1024)) + " |")
         targets.append(("controller, tilt on (21 candidates), B=1024 >= 500,000 (issue 3)",
                         _verdict(_m(res["controller"].get("paper@1024")), TARGETS["controller_tilt_1024"])))
+        targets.append(("controller `safe`, B=1024 >= 200,000 (issue 15)",
+                        _verdict(_m(res["controller"].get("safe@1024")), TARGETS["controller_safe_1024"])))
         lines.append("")
     if "growth" in res:
         g = res["growth"]

@@ -140,7 +140,7 @@ CONTROLLER_VARIANTS: dict[str, ControllerConfig] = {
     "lookahead": ControllerConfig(lookahead=3),
     "lookahead_pf": ControllerConfig(lookahead=3, tilt_in_path_following=True),
     "safe_lookahead": ControllerConfig(lookahead=3, clearance=2.5),
-    "safe": ControllerConfig(safe=True, lookahead=3),
+    "safe": ControllerConfig(safe=True, lookahead=3, tilt_candidates=10),
 }
 
 

@@ -6,7 +6,8 @@ command (v, omega) among sampled candidates, batched over every robot of every
 environment, and drives the env only through those commands:
 
 1. **Candidates.** Speeds ``speed_scales`` x the eq. (5) consensus speed, each with the
-   eq. (1) chasing rate and ``tilt_candidates`` yaw rates over [-omega_max, omega_max].
+   eq. (1) chasing rate towards the goal, the same towards the detour point (4 below)
+   and ``tilt_candidates`` yaw rates over [-omega_max, omega_max], all predicted once.
 2. **Spacing: a discrete-time control barrier function** (Agrawal & Sreenath, RSS 2017,
    "Discrete control barrier functions for safety-critical control of discrete
    systems"; for robot teams, Wang, Ames & Egerstedt, IEEE T-RO 2017, "Safety barrier
@@ -47,8 +48,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
+from undulating_marl.core import _kernels
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
 from undulating_marl.core.task import GATHERING, TaskConfig, TaskState
@@ -60,22 +63,43 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["safe_control", "barrier_safe"]
 
 
+def _barrier_worst_py(pred: np.ndarray, pos: np.ndarray, others: np.ndarray, d2: float, keep: float,
+                      out: np.ndarray) -> None:  # pragma: no cover - compiled below
+    nb, n, nc = pred.shape[0], pred.shape[1], pred.shape[2]
+    for b in numba.prange(nb):
+        for i in range(n):
+            for c in range(nc):
+                px, py = pred[b, i, c, 0], pred[b, i, c, 1]
+                worst = np.inf
+                for j in range(n):
+                    if j == i:
+                        continue
+                    ax, ay = pos[b, i, 0] - pos[b, j, 0], pos[b, i, 1] - pos[b, j, 1]
+                    h0 = ax * ax + ay * ay - d2
+                    bx, by = px - others[b, j, 0], py - others[b, j, 1]
+                    h1 = bx * bx + by * by - d2
+                    slack = h1 - keep * h0
+                    if slack < worst:
+                        worst = slack
+                out[b, i, c] = worst
+
+
+_barrier_worst = _kernels._jit_parallel(_barrier_worst_py)
+
+
 def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, spacing: float,
                  gamma: float) -> tuple[np.ndarray, np.ndarray]:
     """The discrete-time barrier test of candidates ``pred`` (B, n, C, 2) against the
     other robots at ``pos`` (B, n, 2) moving at ``vel`` (B, n, 2) m/s for ``dt`` s.
 
     Returns (safe (B, n, C): h_ij(k+1) >= (1 - gamma) h_ij(k) for every j != i,
-    worst (B, n, C): the smallest h_ij(k+1) - (1 - gamma) h_ij(k) over j)."""
-    n = pos.shape[-2]
-    others = pos + vel * dt  # (B, n, 2): each robot where it goes at its current velocity
-    d0 = pos[:, :, None, :] - pos[:, None, :, :]  # (B, i, j, 2)
-    h0 = (d0 * d0).sum(axis=-1) - spacing * spacing  # (B, i, j)
-    d1 = pred[:, :, :, None, :] - others[:, None, None, :, :]  # (B, i, C, j, 2)
-    h1 = (d1 * d1).sum(axis=-1) - spacing * spacing  # (B, i, C, j)
-    slack = h1 - (1.0 - gamma) * h0[:, :, None, :]
-    slack = np.where(np.eye(n, dtype=bool)[None, :, None, :], np.inf, slack)
-    worst = slack.min(axis=-1)
+    worst (B, n, C) float64: the smallest h_ij(k+1) - (1 - gamma) h_ij(k) over j). One
+    compiled pass over the pairs, O(B n^2 C) without the (B, n, C, n) intermediates."""
+    pred64 = np.ascontiguousarray(pred, dtype=np.float64)
+    pos64 = np.ascontiguousarray(pos, dtype=np.float64)
+    others = pos64 + np.asarray(vel, dtype=np.float64) * dt  # each robot where it goes at its velocity
+    worst = np.empty(pred.shape[:3], dtype=np.float64)
+    _barrier_worst(pred64, pos64, others, float(spacing) ** 2, 1.0 - float(gamma), worst)
     return worst >= 0.0, worst
 
 
@@ -102,45 +126,48 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     gathering = task.phase[:, None] == GATHERING
     slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
 
+    # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
+    # detour point, and a grid of yaw rates, each at every speed scale.
+    chase_goal = np.clip(chase_rate(robots.pos, robots.psi, goals, sigma), -robot.omega_max, robot.omega_max)
+    chase_detour = np.clip(chase_rate(robots.pos, robots.psi, detour_goal, sigma), -robot.omega_max,
+                           robot.omega_max)
+    grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
+    rates = np.concatenate([chase_goal[..., None], chase_detour[..., None],
+                            np.broadcast_to(grid, chase_goal.shape + (cfg.tilt_candidates,))], axis=-1)
+    scales = np.asarray(cfg.speed_scales, dtype=dt)
+    cand_w = np.broadcast_to(rates[..., None, :], rates.shape[:-1] + (len(scales), rates.shape[-1]))
+    cand_v = np.broadcast_to((v_nom[..., None] * scales)[..., None], cand_w.shape)
+    cand_w = cand_w.reshape(rates.shape[:-1] + (-1,))  # (B, n, C), eq. (1) towards the goal first
+    cand_v = cand_v.reshape(cand_w.shape)
+    pos = np.broadcast_to(robots.pos[..., None, :], cand_w.shape + (2,))
+    psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
+    grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
+    worst_theta = first = first_psi = None
+    for k in range(cfg.lookahead):
+        pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
+        th = theta_at(grad, psi)
+        worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
+        if k == 0:
+            first, first_psi = pos, psi
+    assert first is not None and first_psi is not None and worst_theta is not None
+    vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
+    safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
+    nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
+
     def choose(target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        omega_chase = np.clip(chase_rate(robots.pos, robots.psi, target, sigma), -robot.omega_max, robot.omega_max)
-        rates = np.concatenate([omega_chase[..., None],
-                                np.broadcast_to(np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates,
-                                                            dtype=dt), omega_chase.shape + (cfg.tilt_candidates,))],
-                               axis=-1)  # (B, n, R): eq. (1) first, so that it wins ties
-        scales = np.asarray(cfg.speed_scales, dtype=dt)
-        cand_w = np.broadcast_to(rates[..., None, :], rates.shape[:-1] + (len(scales), rates.shape[-1]))
-        cand_v = np.broadcast_to((v_nom[..., None] * scales)[..., None], cand_w.shape)
-        cand_w = cand_w.reshape(rates.shape[:-1] + (-1,))
-        cand_v = cand_v.reshape(cand_w.shape)
-        pos = np.broadcast_to(robots.pos[..., None, :], cand_w.shape + (2,))
-        psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
-        grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
-        worst_theta = None
-        first = first_psi = None
-        for k in range(cfg.lookahead):
-            pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
-            th = theta_at(grad, psi)
-            worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
-            if k == 0:
-                first, first_psi = pos, psi
-        assert first is not None and first_psi is not None and worst_theta is not None
-        vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
-        safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
         # utility: the first step's progress as a fraction of the nominal command's (1: full,
         # 0: none) less the heading still to turn after it, (1 - cos err) / 2 (so that a
         # robot facing away turns in place rather than waits); the horizon is for tilt only
         rel = first - target[..., None, :]
         dist1 = np.sqrt((rel * rel).sum(axis=-1))
         t_now = np.sqrt(((robots.pos - target) ** 2).sum(axis=-1))[..., None]
-        nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
         bearing = np.arctan2(-rel[..., 1], -rel[..., 0])
         turn = 0.5 * (1.0 - np.cos(bearing - first_psi))
         util = (t_now - dist1) / nominal - cfg.heading_weight * turn
         best_util = np.where(safe, util, -np.inf).max(axis=-1, keepdims=True)
         # eligible: safe, and gaining at least (1 - progress_slack) of the best gain over
-        # standing still; among them the flattest, one within theta_cap where there is one
-        # utility of standing still: no progress, the heading error of now
+        # standing still (no progress, the heading error of now); among them the flattest,
+        # one within theta_cap where there is one
         d_now = target - robots.pos
         err_now = np.arctan2(d_now[..., 1], d_now[..., 0]) - robots.psi
         stay = (-cfg.heading_weight * 0.5 * (1.0 - np.cos(err_now)))[..., None]

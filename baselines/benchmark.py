@@ -36,7 +36,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-POLICIES = ("paper", "paper_no_tilt", "lookahead", "safe_lookahead")
+POLICIES = ("paper", "paper_no_tilt", "lookahead", "safe_lookahead", "safe")
 
 
 def _fields(split: str, task: Any, count: int) -> np.ndarray:

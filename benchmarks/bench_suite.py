@@ -506,6 +506,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, smaller sizes")
     ap.add_argument("--only", default="single,batched,training,controller,growth,bank")
+    ap.add_argument("--out", default=None,
+                    help="Markdown report (default benchmarks/RESULTS.md, with results/suite.json); give another "
+                         "path for a partial run (--only) so that RESULTS.md keeps the full suite")
     args = ap.parse_args(argv)
     sections = args.only.split(",")
     unknown = set(sections) - {"single", "batched", "training", "controller", "growth", "bank"}
@@ -530,10 +533,12 @@ def main(argv: list[str] | None = None) -> int:
     res["seconds"] = time.perf_counter() - t0
     md = report(res)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "suite.json"), "w") as f:
+    path = args.out or os.path.join(HERE, "RESULTS.md")
+    json_path = os.path.join(HERE, "results", "suite.json") if args.out is None else os.path.splitext(path)[0] + ".json"
+    with open(json_path, "w") as f:
         json.dump(res, f, indent=1, default=float)
-    path = os.path.join(HERE, "RESULTS.md")
-    md = md.rstrip() + "\n\n" + kept_history(path)
+    if args.out is None:
+        md = md.rstrip() + "\n\n" + kept_history(path)
     with open(path, "w") as f:
         f.write(md)
     print(md)

@@ -84,7 +84,8 @@ def _barrier_worst_py(pred: np.ndarray, pos: np.ndarray, others: np.ndarray, d2:
                 out[b, i, c] = worst
 
 
-_barrier_worst = _kernels._jit_parallel(_barrier_worst_py)
+_barrier_worst = _kernels._jit(_barrier_worst_py)  # prange runs as range here
+_barrier_worst_par = _kernels._jit_parallel(_barrier_worst_py)
 
 
 def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, spacing: float,
@@ -99,7 +100,9 @@ def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, 
     pos64 = np.ascontiguousarray(pos, dtype=np.float64)
     others = pos64 + np.asarray(vel, dtype=np.float64) * dt  # each robot where it goes at its velocity
     worst = np.empty(pred.shape[:3], dtype=np.float64)
-    _barrier_worst(pred64, pos64, others, float(spacing) ** 2, 1.0 - float(gamma), worst)
+    # the parallel build for large batches on the main thread only, as the core's kernels
+    kernel = _barrier_worst_par if _kernels._parallel(pred.shape[0]) else _barrier_worst
+    kernel(pred64, pos64, others, float(spacing) ** 2, 1.0 - float(gamma), worst)
     return worst >= 0.0, worst
 
 

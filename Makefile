@@ -49,7 +49,7 @@ bench: $(VENV)/.installed
 
 ## The task suite's baseline table (baselines/benchmark.py) into benchmarks/BASELINES.md.
 benchmark: $(VENV)/.installed
-	$(PY) baselines/benchmark.py --fields 40 --learned all --seeds 3 --timesteps 3000000
+	$(PY) baselines/benchmark.py --fields 40 --learned all --seeds 5 --timesteps 3000000
 
 ## The paper's Section 4 experiment (baselines/reproduce_paper.py) into out/paper.
 reproduce: $(VENV)/.installed

@@ -3,7 +3,7 @@ Fields"): 10 robots, the paper's formation, sampling interval 1.2 s, the default
 undulating field, random start poses; gathering with and without tilt stabilisation,
 then path following along 8 waypoints on a 40 m circle.
 
-    python baselines/reproduce_paper.py --out out/paper          # 10 seeds, under a minute on 2 cores
+    python baselines/reproduce_paper.py --out out/paper          # ~10 min on 2 cores (--no-comparison: ~40 s)
     undulating-marl reproduce --seeds 20 --out out/paper20
 
 Writes to ``--out``:

@@ -69,10 +69,14 @@ def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) ->
     return goals, has
 
 
-def team_slot_distance(distances: np.ndarray) -> np.ndarray:
-    """(B,) the followers' mean distance to their allocated slots (the formation error,
-    in metres, of ``TaskConfig.formation_tolerance``)."""
-    return distances[:, 1:].mean(axis=1) if distances.shape[1] > 1 else np.zeros(distances.shape[0])
+def team_slot_distances(distances: np.ndarray) -> np.ndarray:
+    """(B, n) a copy of the slot distances with every follower's replaced by the
+    followers' mean (the formation error, in metres, of ``TaskConfig.formation_tolerance``):
+    what each follower is paid on with ``TaskConfig.self_allocation``."""
+    out = distances.copy()
+    if out.shape[1] > 1:
+        out[:, 1:] = distances[:, 1:].mean(axis=1, keepdims=True)
+    return out
 
 
 def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> np.ndarray:
@@ -84,9 +88,7 @@ def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig
     the term's sum over an episode telescopes to (start - end potential): a goal that
     moves cannot be farmed (a spinning leader's followers gain nothing by chasing).
     With ``task_cfg.self_allocation`` every follower's is the team's, the followers' mean."""
-    pot = task.distances.copy()
-    if task_cfg.self_allocation:  # the team's: every follower's is the followers' mean
-        pot[:, 1:] = team_slot_distance(task.distances)[:, None]
+    pot = team_slot_distances(task.distances) if task_cfg.self_allocation else task.distances.copy()
     if task_cfg.kind == "mission":
         route = task_cfg.route
         seg = np.sqrt(((route[1:] - route[:-1]) ** 2).sum(axis=-1))

@@ -39,7 +39,7 @@ from undulating_marl.core import _kernels, _step_kernels
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.formation import Formation
-from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals, team_slot_distance
+from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals, team_slot_distances
 from undulating_marl.core.rewards import (
     COMPILED_TERMS,
     REWARD_TERMS,
@@ -316,10 +316,8 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     derived = _derived(new, new_task, params)
     near = derived["near"]
     thr = (2.0 * params.robot.body_radius) ** 2
-    slot_distance = new_task.distances
-    if params.task.self_allocation:  # every follower's formation term is the team's
-        slot_distance = slot_distance.copy()
-        slot_distance[:, 1:] = team_slot_distance(new_task.distances)[:, None]
+    # with self-allocation every follower's formation term is the team's
+    slot_distance = team_slot_distances(new_task.distances) if params.task.self_allocation else new_task.distances
     inputs = TermInputs(goals_before=state.goals, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
                         z_after=new.z, slot_distance=slot_distance, potential_before=state.potential,
                         potential_after=derived["potential"], theta=p.theta, margin=p.margin,

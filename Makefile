@@ -3,14 +3,14 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-slow lint bench benchmark reproduce train clean
+.PHONY: demo test test-slow lint docs bench benchmark reproduce train clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	# torch first, pinned: a bare torch (or SB3 before torch) pulls a multi-GB CUDA build
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test,render,training]"
+	$(PY) -m pip install -q -e ".[test,render,training,docs]"
 	touch $@
 
 ## Run the main job: the baseline evaluation on the default scenario (quick seed set), into out/demo.
@@ -27,18 +27,24 @@ $(RLLIB_VENV)/.installed: pyproject.toml
 	$(RLLIB_VENV)/bin/python -m pip install -q -e ".[test,render,training,rllib,benchmarl]"
 	touch $@
 
-## Lint and run the test suite (latest dependencies, then the RLlib / gymnasium 1.2.2 environment).
+## Lint, build the docs (warnings fail) and run the test suite (latest dependencies, then the RLlib / BenchMARL environment).
 test: $(VENV)/.installed $(RLLIB_VENV)/.installed
-	$(PY) -m ruff check undulating_marl tests benchmarks baselines
+	$(PY) -m ruff check undulating_marl tests benchmarks baselines docs
+	$(MAKE) docs
 	$(PY) -m pytest -q
 	$(RLLIB_VENV)/bin/python -m pytest -q -p no:cacheprovider
 
-## The README's expensive shell blocks too (make demo, training, the paper's experiment): minutes.
+## The README's and the docs' expensive blocks too (make demo, full-size training, the paper's experiment): minutes.
 test-slow: $(VENV)/.installed
-	UNDULATING_MARL_SLOW_TESTS=1 $(PY) -m pytest -q tests/test_readme.py
+	UNDULATING_MARL_SLOW_TESTS=1 $(PY) -m pytest -q tests/test_readme.py tests/docs/test_pages.py
 
 lint: $(VENV)/.installed
-	$(PY) -m ruff check undulating_marl tests benchmarks baselines
+	$(PY) -m ruff check undulating_marl tests benchmarks baselines docs
+
+## The docs site into docs/_build/html (open index.html; works offline). A warning or a broken reference fails it.
+docs: $(VENV)/.installed
+	MPLBACKEND=Agg $(PY) -m sphinx -W --keep-going -n -q -b html docs docs/_build/html
+	@echo "docs: docs/_build/html/index.html"
 
 ## Speed benchmarks against peers (see benchmarks/README.md); writes benchmarks/RESULTS.md.
 bench: $(VENV)/.installed
@@ -60,4 +66,4 @@ train: $(VENV)/.installed
 	$(PY) baselines/train_ppo.py --out runs/ppo
 
 clean:
-	rm -rf $(VENV) $(RLLIB_VENV) out
+	rm -rf $(VENV) $(RLLIB_VENV) out docs/_build docs/_generated

@@ -283,8 +283,7 @@ def _relief(ax: Any, terrain: Any) -> None:
     xs, ys, z = terrain.sample_grid(200, 200)
     shade = LightSource(azdeg=315, altdeg=45).shade(z, cmap=plt.cm.gist_earth, vert_exag=3, blend_mode="soft")
     ax.imshow(shade, origin="lower", extent=(b.xmin, b.xmax, b.ymin, b.ymax))
-    cs = ax.contour(xs, ys, z, levels=14, colors="k", linewidths=0.35, alpha=0.6)
-    ax.clabel(cs, fontsize=5, fmt="%.0f")
+    ax.contour(xs, ys, z, levels=10, colors="k", linewidths=0.3, alpha=0.35)
 
 
 def _paths(ax: Any, pos: np.ndarray, upto: int, title: str) -> None:
@@ -295,6 +294,41 @@ def _paths(ax: Any, pos: np.ndarray, upto: int, title: str) -> None:
         ax.plot(p[-1, i, 0], p[-1, i, 1], "s", ms=3, mec="k", color=f"C{i % 10}")
     ax.set_title(title, fontsize=9)
     lo, hi = p.reshape(-1, 2).min(0) - 8, p.reshape(-1, 2).max(0) + 8
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+
+
+def _formation_snapshots(ax: Any, pos: np.ndarray, start: int, end: int, waypoints: np.ndarray, dt: float,
+                         instants: int = 5, trail: int = 15) -> None:
+    """The paper's Figure 6 style: the formation as a connected shape at a few instants
+    (the leader joined to each follower, the followers' outline around it), the leader's
+    path, and each robot's short trail before each instant."""
+    import matplotlib.pyplot as plt
+
+    ax.plot(np.r_[waypoints[:, 0], waypoints[:1, 0]], np.r_[waypoints[:, 1], waypoints[:1, 1]], "w--", lw=0.8)
+    ax.plot(waypoints[:, 0], waypoints[:, 1], "wx", ms=7, mew=1.5)
+    ax.plot(pos[start:end + 1, 0, 0], pos[start:end + 1, 0, 1], "-", color="w", lw=1.6, alpha=0.9)
+    colours = plt.cm.plasma(np.linspace(0.05, 0.85, instants))
+    for c, k in zip(colours, np.linspace(start, end, instants).astype(int), strict=True):
+        p = pos[k]
+        lead, fol = p[0], p[1:]
+        centre = p.mean(axis=0)
+        order = np.argsort(np.arctan2(fol[:, 1] - centre[1], fol[:, 0] - centre[0]))
+        ring = fol[order]
+        ax.fill(ring[:, 0], ring[:, 1], color=c, alpha=0.25, lw=0)
+        ax.plot(np.r_[ring[:, 0], ring[:1, 0]], np.r_[ring[:, 1], ring[:1, 1]], "-", color=c, lw=1.2)
+        for f in fol:
+            ax.plot([lead[0], f[0]], [lead[1], f[1]], "-", color=c, lw=0.5, alpha=0.8)
+        lo = max(start, k - trail)
+        for i in range(p.shape[0]):
+            ax.plot(pos[lo:k + 1, i, 0], pos[lo:k + 1, i, 1], "-", color=c, lw=0.8, alpha=0.9)
+        ax.scatter(fol[:, 0], fol[:, 1], s=16, color=c, edgecolors="k", linewidths=0.4, zorder=3)
+        ax.plot(lead[0], lead[1], "*", color="r", mec="k", mew=0.5, ms=12, zorder=4)
+        ax.annotate(f"{k * dt:.0f} s", lead, xytext=(6, 6), textcoords="offset points", fontsize=7, color="w",
+                    weight="bold")
+    seg = pos[start:end + 1].reshape(-1, 2)
+    lo, hi = seg.min(0) - 12, seg.max(0) + 12
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
@@ -350,20 +384,9 @@ def figures(episodes: dict[str, list[dict[str, Any]]], out: str) -> list[str]:
     _relief(ax, terrain)
     wp = experiment_settings().get("waypoints")
     wp = np.asarray(wp) if wp is not None else um.parallel_env(**experiment_settings()).world.task_cfg.waypoints
-    ax.plot(np.r_[wp[:, 0], wp[:1, 0]], np.r_[wp[:, 1], wp[:1, 1]], "w--", lw=0.8)
-    ax.plot(wp[:, 0], wp[:, 1], "wx", ms=6)
-    p = ep["positions"]
-    for i in range(p.shape[1]):
-        ax.plot(p[g:end + 1, i, 0], p[g:end + 1, i, 1], "-", lw=0.7, color=f"C{i % 10}")
-    for k in np.linspace(g, end, 7).astype(int):
-        ax.scatter(p[k, :, 0], p[k, :, 1], s=14, c="k", marker="o", zorder=3)
-        ax.plot(p[k, 0, 0], p[k, 0, 1], "r*", ms=9, zorder=4)
-    lo, hi = p[g:].reshape(-1, 2).min(0) - 15, p[g:].reshape(-1, 2).max(0) + 15
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_title(f"Path following with snapshots (leader: red star), paper's controller, seed {ep['seed']} "
-                 "(cf. Figure 6)", fontsize=8)
+    _formation_snapshots(ax, ep["positions"], g, end, wp, dt)
+    ax.set_title(f"Path following, paper's controller, seed {ep['seed']} (cf. Figure 6)\nthe formation at five "
+                 "instants (leader: red star), the leader's path (white), each robot's last 15 steps", fontsize=8)
     fig.tight_layout()
     paths.append(os.path.join(out, "fig6_path_following.png"))
     fig.savefig(paths[-1], dpi=110)

@@ -57,7 +57,7 @@ def _env() -> dict[str, str]:
 
 
 def test_the_readme_has_the_blocks_this_test_expects():
-    assert len(PYTHON) >= 3 and len(SHELL) >= 4
+    assert len(PYTHON) >= 1 and len(SHELL) >= 1  # the rest lives in docs/ (tests/docs/test_pages.py)
     first = BLOCKS[0]
     assert first[1] == "bash" and "make demo" in first[3] and "make test" in first[3]
     for line, lang, mark, _ in BLOCKS:

@@ -87,3 +87,10 @@ def test_mappings_and_errors():
         um_rllib.policy_mapping("per_robot", ["robot_0"])
     with pytest.raises(ValueError, match="no RLlib checkpoint"):
         um_rllib.RLlibPolicy("/nonexistent/ckpt")
+
+
+def test_a_session_folder_too_deep_for_rays_sockets_is_refused_by_name(tmp_path):
+    deep = tmp_path / ("x" * 60) / "ray"
+    with pytest.raises(ValueError, match="too deep for its sockets"):
+        um_rllib.init_ray(temp_dir=str(deep))
+    assert not ray.is_initialized()

@@ -7,7 +7,6 @@ Runs where the `rllib` extra is installed (CI's second environment)."""
 
 import json
 import os
-import secrets
 import subprocess
 import sys
 from pathlib import Path
@@ -16,8 +15,7 @@ import pytest
 
 pytest.importorskip("ray.rllib")
 
-from ray._raylet import AuthenticationTokenLoader, Config  # noqa: E402
-from ray.cluster_utils import Cluster  # noqa: E402
+from undulating_marl.integrations import rllib as um_rllib  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 RAY_PROCESSES = ("ray::", "raylet", "gcs_server", "ray_client", "dashboard")
@@ -35,35 +33,16 @@ def _local_address(line: str) -> str:
 @pytest.fixture
 def two_node_cluster(tmp_path_factory, monkeypatch):
     root = tmp_path_factory.mktemp("rc")  # short: Ray's socket paths must stay < 107 bytes
-    monkeypatch.setenv("HOME", str(root / "home"))  # Ray writes ~/.ray/auth_token
-    monkeypatch.setenv("RAY_TMPDIR", str(root))  # Cluster writes <tmp>/ray/ray_current_cluster
-    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # what init_ray does: loopback only
-    (root / "ray").mkdir()
-    # Token authentication, Ray 2.60's default for a new cluster, with the token in the test's
-    # folder: the nodes and train_rllib.py read it through the environment. Ray caches the
-    # token and its mode per process, so reset both (as Ray's own reset_auth_token_state).
-    token = root / "auth_token"
-    token.write_text(secrets.token_hex(32))
-    monkeypatch.setenv("RAY_AUTH_MODE", "token")
-    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
-    monkeypatch.delenv("RAY_AUTH_TOKEN", raising=False)
-    Config.initialize("")
-    AuthenticationTokenLoader.instance().reset_cache()
-    from ray._private import ray_constants
-
-    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", False)
-    node = {"num_cpus": 1, "node_ip_address": "127.0.0.1", "temp_dir": str(root / "ray")}
-    cluster = Cluster(initialize_head=True, head_node_args={**node, "include_dashboard": False},
-                      shutdown_at_exit=True)
-    cluster.add_node(**node)
-    cluster.wait_for_nodes()
-    try:
+    monkeypatch.setenv("HOME", str(root / "home"))  # keep Ray's ~/.ray out of the real home
+    with um_rllib.local_cluster(root, num_nodes=2) as cluster:
         yield cluster, root
-    finally:
-        cluster.shutdown()
-        monkeypatch.undo()
-        Config.initialize("")
-        AuthenticationTokenLoader.instance().reset_cache()
+
+
+def test_local_cluster_refuses_bad_arguments_by_name(tmp_path):
+    with pytest.raises(ValueError, match="num_nodes"):
+        um_rllib.local_cluster(tmp_path, num_nodes=0).__enter__()
+    with pytest.raises(ValueError, match="too deep"):
+        um_rllib.local_cluster(tmp_path / ("x" * 50)).__enter__()
 
 
 def test_train_rllib_samples_on_both_nodes_of_a_loopback_cluster(two_node_cluster):

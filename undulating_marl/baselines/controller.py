@@ -3,7 +3,7 @@ and speed consensus (eq. 5), on top of the task's allocation and phases (eq. 4, 
 
 :func:`control` maps the world state (robot states and task state, all (B, n, ...))
 to commands ``v`` (m/s) and ``omega`` (rad/s) for every robot. It runs no simulation of
-its own: the tilt stabiliser's one-step look-ahead calls :func:`robot.predict`, the
+its own: the tilt stabiliser's one-step look-ahead calls :func:`~undulating_marl.core.robot.predict`, the
 same motion model the env steps with. Eqs. (1) and (5) and the steering goals live in
 :mod:`undulating_marl.core.guidance`, which the env's scripted leader uses too.
 

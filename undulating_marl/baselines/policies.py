@@ -8,7 +8,7 @@ contract); a policy must not answer for them, and the env refuses actions for th
 
 * :class:`ScriptedPolicy`: the paper's controller (or a named variant). It reads the
   privileged world state (``env.world``) that a scripted baseline may use and computes
-  commands with :func:`controller.control`; the env alone advances the simulation.
+  commands with :func:`~undulating_marl.baselines.controller.control`; the env alone advances the simulation.
 * :class:`RandomPolicy`: uniform samples of each live agent's action space (seeded).
 * :class:`SB3Policy`: a saved Stable-Baselines3 model acting deterministically on each
   robot's own observation. **Loading a model file unpickles it, which runs code that
@@ -56,7 +56,7 @@ class Policy:
     """Base class: ``policy(observations, infos=None) -> {agent: action}`` for the live
     agents of the env it was built for.
 
-    Subclasses implement :meth:`act`, which gets the live agents' names and their
+    Subclasses implement ``act``, which gets the live agents' names and their
     observations in the same order. Built without an env (``env=None``), a policy
     answers for every key of the observation dict, which is right only where that dict
     holds live agents alone.

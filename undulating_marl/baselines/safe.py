@@ -12,7 +12,7 @@ environment, and drives the env only through those commands:
    "Discrete control barrier functions for safety-critical control of discrete
    systems"; for robot teams, Wang, Ames & Egerstedt, IEEE T-RO 2017, "Safety barrier
    certificates for collisions-free multirobot systems"). For every pair,
-   h_ij = |p_i - p_j|^2 - D^2 with D = 2 body radii + ``spacing_margin``; a candidate is
+   ``h_ij = |p_i - p_j|^2 - D^2`` with D = 2 body radii + ``spacing_margin``; a candidate is
    safe if h_ij(k+1) >= (1 - gamma) h_ij(k) for every other robot j, where robot j is
    predicted to hold its current velocity over the step (the velocity-obstacle
    assumption). Each robot assumes the others do not yield, so the constraint is

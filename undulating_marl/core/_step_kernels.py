@@ -1,10 +1,10 @@
 """Compiled robot step, pose, Gaussian-hills terrain, observations, reward terms and done flags.
 
 :func:`undulating_marl.core.robot.step_with_pose` and
-:meth:`undulating_marl.core.terrain.GaussianHillsTerrain.evaluate` run here; on one
+``GaussianHillsTerrain.evaluate`` run here; on one
 environment of 10 robots a numpy call costs more than the arithmetic it does, so this
 is what the single environment's speed rests on. The step is split only at the
-terrain lookups (:func:`_lookup`), so that any Python :class:`Terrain` plugs in.
+terrain lookups (``_lookup``), so that any Python :class:`~undulating_marl.core.terrain.Terrain` plugs in.
 
 This is the only runtime route (see :mod:`undulating_marl.core._kernels` for why). It
 gives the numbers of the readable numpy reference in ``tests/reference/numpy_routes.py``
@@ -341,7 +341,7 @@ def _k_done(phase: Any, done: int, toppled: Any, oob: Any, topple_ends: bool, bo
 class StepConsts(NamedTuple):
     """The names of the step kernels' constants of one (robot, sim, dtype); each is a
     scalar of the state's dtype, rounded as numpy rounds a Python float against an array
-    of it. The kernels get them as a structured scalar (:func:`_record`)."""
+    of it. The kernels get them as a structured scalar (``_record``)."""
 
     v_lo: Any  # -v_max
     v_hi: Any  # v_max

@@ -69,7 +69,7 @@ class EnvConfig:
     """Every setting of the environment. Unknown keyword arguments raise ``ValueError``.
 
     ``terrain`` is a kind name (see ``terrain.TERRAIN_KINDS``) with ``terrain_params``,
-    a :class:`Terrain`, a 2-D heightmap array or a ``.npy``/``.npz`` path.
+    a :class:`~undulating_marl.core.terrain.Terrain`, a 2-D heightmap array or a ``.npy``/``.npz`` path.
     """
 
     n_robots: int = 10
@@ -145,9 +145,9 @@ class EnvConfig:
     robot: Any = None
     """A RobotConfig or a mapping of its fields."""
     robot_model: Any = "diff_drive"
-    """What the two action entries mean: a name of :data:`undulating_marl.core.robots.ROBOT_MODELS`
+    """What the two action entries mean: a name of :data:`~undulating_marl.core.robots.base.ROBOT_MODELS`
     (``"diff_drive"``: speed and yaw rate; ``"ackermann"``: speed and steering) or a
-    :class:`~undulating_marl.core.robots.RobotModel`."""
+    :class:`~undulating_marl.core.robots.base.RobotModel`."""
 
     def __post_init__(self) -> None:
         check_int("EnvConfig", "n_robots", self.n_robots, minimum=2, maximum=MAX_ROBOTS)
@@ -268,7 +268,7 @@ class EnvConfig:
 
     @property
     def obs_size(self) -> int:
-        """Length of one robot's observation (:func:`observations.size`)."""
+        """Length of one robot's observation (:func:`undulating_marl.core.observations.size`)."""
         return obs_layout.size(self.n_neighbours, self.heightmap_patch, self.observed_slots)
 
     @property

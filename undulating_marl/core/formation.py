@@ -130,6 +130,7 @@ def _circle(n: int, s: float) -> np.ndarray:
     return np.vstack([np.zeros((1, 2)), ring])
 
 
+#: Formation name -> its offsets (units of ``formation_spacing``).
 FORMATION_KINDS = {
     "paper": None,
     "line": _line,
@@ -204,7 +205,7 @@ def assigned_targets(slots: np.ndarray, assignment: np.ndarray) -> np.ndarray:
 
 
 def target_distances(pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """|T_i - x_i| (B, n) in the ground plane."""
+    """``|T_i - x_i|`` (B, n) in the ground plane."""
     d = targets - pos
     return np.sqrt((d * d).sum(axis=-1))
 
@@ -271,7 +272,7 @@ def allocate(kind: str, pos: np.ndarray, slots: np.ndarray, assignment: np.ndarr
 
 
 def formation_error(pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """P(k) = sum_i |x_i - T_i| per environment (B,), metres."""
+    """``P(k) = sum_i |x_i - T_i|`` per environment (B,), metres."""
     return target_distances(pos, targets).sum(axis=-1)
 
 
@@ -285,7 +286,7 @@ def pairwise_distances(pos: np.ndarray) -> np.ndarray:
 
 
 def min_pairwise_distance(pos: np.ndarray) -> np.ndarray:
-    """Q(k) = min_{i != j} |x_i - x_j| per environment (B,); inf for one robot."""
+    """``Q(k) = min_{i != j} |x_i - x_j|`` per environment (B,); inf for one robot."""
     return pairwise_distances(pos).min(axis=(-2, -1))
 
 

@@ -4,21 +4,21 @@ Each step every robot gets one float per term; the reward is ``sum(weight * term
 The names here are the names in ``info["reward_terms"]``, in ``RewardWeights``, in the
 evaluation tables and in the plots.
 
-==============  ======================================================  ==============
-term            meaning (per robot, per step)                           default weight
-==============  ======================================================  ==============
-``formation``   distance to its target slot (m); the leader's is the    -0.02
+==============  ==============================================================  ==============
+term            meaning (per robot, per step)                                   default weight
+==============  ==============================================================  ==============
+``formation``   distance to its target slot (m); the leader's is the            -0.02
                 mean of the followers' (the team's formation error)
-``progress``    decrease of its distance still to go (m): the change    1.0
+``progress``    decrease of its distance still to go (m): the change            1.0
                 of :func:`~undulating_marl.core.guidance.progress_potential`
-``tilt``        the paper's theta in [0, 1]                             -0.5
-``collision``   1 if closer than 2 body radii to another robot          -1.0
-``toppled``     1 when its stability margin falls below 0 (see below)   -10.0
-``control``     effort, (a_v^2 + a_omega^2) / 2 of the scaled action    -0.01
-``success``     1 on the step the task is completed                     10.0
-``climb``       height gained (m, 0 when descending): the work against  0.0
+``tilt``        the paper's theta in [0, 1]                                     -0.5
+``collision``   1 if closer than 2 body radii to another robot                  -1.0
+``toppled``     1 when its stability margin falls below 0 (see below)           -10.0
+``control``     effort, (a_v^2 + a_omega^2) / 2 of the scaled action            -0.01
+``success``     1 on the step the task is completed                             10.0
+``climb``       height gained (m, 0 when descending): the work against          0.0
                 gravity per unit of m g, for energy-aware rewards
-==============  ======================================================  ==============
+==============  ==============================================================  ==============
 
 ``toppled`` is paid once, on the step of toppling, with ``topple="terminate"``; with
 ``topple="penalty"`` it is paid on every step the robot is past its tipping point.

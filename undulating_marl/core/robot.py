@@ -27,7 +27,7 @@ Derived quantities (:func:`pose`)
 ---------------------------------
 * ``forward`` e = normalize(cos psi, sin psi, grad h . (cos psi, sin psi)) and
   ``right`` e_r = normalize(sin psi, -cos psi, grad h . (sin psi, -cos psi)).
-* ``theta`` = |e . (0, 0, 1)| in [0, 1], the paper's tilt measure (smaller is more
+* ``theta = |e . (0, 0, 1)|`` in [0, 1], the paper's tilt measure (smaller is more
   stable); it is the sine of the pitch magnitude.
 * ``pitch`` = asin(e_z), positive nose up; ``roll`` = -asin(l_z) with l = e x n the
   body's lateral (right) axis, orthogonal to e, positive when the right side is lower
@@ -255,7 +255,7 @@ def wheel_speeds(v: np.ndarray, omega: np.ndarray, robot: RobotConfig) -> np.nda
 
 
 def _slope_factor(grad_x: np.ndarray, grad_y: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """|e_xy|: horizontal distance per unit of surface distance along heading psi."""
+    """``|e_xy|``: horizontal distance per unit of surface distance along heading psi."""
     s = grad_x * np.cos(psi) + grad_y * np.sin(psi)
     return 1.0 / np.sqrt(1.0 + s * s)
 
@@ -315,7 +315,7 @@ def step_with_pose(
     since the topple check needs it anyway).
 
     The step runs as compiled kernels (:mod:`undulating_marl.core._step_kernels`), split
-    only at the terrain lookups so that any :class:`Terrain` plugs in; the numpy
+    only at the terrain lookups so that any :class:`~undulating_marl.core.terrain.Terrain` plugs in; the numpy
     reference it reproduces bit for bit is ``tests/reference/numpy_routes.py``."""
     shape = state.psi.shape
     two = shape if len(shape) == 2 else ((1, state.psi.size) if len(shape) < 2 else (-1, shape[-1]))
@@ -448,7 +448,7 @@ def worst_margin(grad: Any, robot: RobotConfig, headings: int = 24) -> np.ndarra
 
 
 def theta_at(grad: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """The paper's tilt theta = |e_z| for heading ``psi`` on ground of gradient ``grad``."""
+    """The paper's tilt ``theta = |e_z|`` for heading ``psi`` on ground of gradient ``grad``."""
     s = grad[..., 0] * np.cos(psi) + grad[..., 1] * np.sin(psi)
     return np.abs(s) / np.sqrt(1.0 + s * s)
 

@@ -49,6 +49,7 @@ from undulating_marl.core.terrain_bank import TerrainBank
 __all__ = ["SPLITS", "SPLITS_VERSION", "TRAIN_SEEDS", "TEST_SEEDS", "difficulty_params", "split_bank",
            "fingerprint"]
 
+#: The splits' version: a change to any field of a split bumps it.
 SPLITS_VERSION = 1
 SPLITS = ("train", "test", "real")
 #: Procedural seeds of each split: [start, stop). Disjoint.

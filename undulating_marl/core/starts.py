@@ -3,7 +3,7 @@
 :func:`sample_starts` draws, for each environment, n positions in the start square
 (``start_spread`` metres, centred on the field) at least three body radii apart, each on
 ground where the robot's stability margin is at least ``start_margin`` whatever its
-heading (:func:`robot.worst_margin`), and a uniform heading per robot. It is pure
+heading (:func:`~undulating_marl.core.robot.worst_margin`), and a uniform heading per robot. It is pure
 apart from the generator it is handed, which it advances in a fixed order: a batch's
 environment 0 starts like a single env reset from the same seed, and where every drawn
 point is stable the draws are those of the spacing rule alone.

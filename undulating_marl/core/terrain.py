@@ -169,7 +169,7 @@ class Terrain(abc.ABC):
     def shifted(self, dx: float, dy: float) -> Terrain:
         """The same ground in a frame moved by (dx, dy): ``t.shifted(dx, dy)`` at (x, y)
         is ``t`` at (x + dx, y + dy). The env simulates in the frame centred on the
-        map (see :func:`local_frame`), so that float32 positions keep millimetre
+        map (see :func:`~undulating_marl.core.terrain.local_frame`), so that float32 positions keep millimetre
         precision wherever the map lies (a DEM in UTM metres sits near (5e5, 4.5e6)).
         Kinds override this with an exact copy of themselves; the default wraps the
         terrain and evaluates it in float64."""
@@ -256,7 +256,7 @@ class SlopeTerrain(Terrain):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class GaussianHillsTerrain(Terrain):
-    """Sum of Gaussian hills: h = base + sum_k a_k exp(-|p - c_k|^2 / (2 s_k^2)).
+    """Sum of Gaussian hills: ``h = base + sum_k a_k exp(-|p - c_k|^2 / (2 s_k^2))``.
 
     ``centers`` is (K, 2) in metres, ``heights`` (K,) in metres (negative for a
     hollow), ``widths`` (K,) the standard deviations s_k in metres. Use
@@ -408,7 +408,7 @@ def bicubic(flat: np.ndarray, offsets: np.ndarray, shape: tuple[int, int], origi
             x: np.ndarray, y: np.ndarray, base: np.ndarray | int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Catmull-Rom height and gradient at (x, y) (one shape, one float dtype) from a
     padded grid ``flat`` (raveled, one cell of linear extrapolation on every side, see
-    :func:`_pad_linear`) of ``shape`` (ny, nx) samples, with ``offsets`` the 16 flat
+    ``_pad_linear``) of ``shape`` (ny, nx) samples, with ``offsets`` the 16 flat
     offsets of a cell's samples. ``base`` is added to every flat index: a grid's start
     in a bank of grids, per point (``x.shape``) or one for all."""
     shape_q = x.shape
@@ -693,7 +693,7 @@ class ProceduralTerrain(Terrain):
       field the median slope is 3.9 degrees and the steepest point of any seed 19.1
       degrees, so no start and no path topples the default robot (measured on the
       interpolated surface by ``tests/core/test_terrain.py``).
-    * ``amplitude`` (m): the field is scaled so that its largest |height| is this. Its
+    * ``amplitude`` (m): the field is scaled so that its largest ``|height|`` is this. Its
       steepness then depends on the seed and on ``feature_size``; the v0 default
       (amplitude 6 m, feature size 40 m) was steeper than 26.6 degrees over 5-24% of
       its area. Choose a steep field deliberately, e.g. ``steepness=30``.
@@ -772,7 +772,7 @@ class ProceduralTerrain(Terrain):
 
 
 def _surface_slopes(hm: HeightmapTerrain) -> np.ndarray:
-    """|grad h| (m/m) of the interpolated surface on the grid refined twice (every node
+    """``|grad h|`` (m/m) of the interpolated surface on the grid refined twice (every node
     and every cell's edge and centre midpoints): between nodes the bicubic surface can be
     steeper than the nodes' central differences."""
     ny, nx = hm.shape
@@ -864,6 +864,7 @@ class ShiftedTerrain(Terrain):
         return self.base.shifted(self.offset[0] + dx, self.offset[1] + dy)
 
 
+#: Terrain kind name -> class (``terrain="name"`` with ``terrain_params`` its fields).
 TERRAIN_KINDS: dict[str, type[Terrain]] = {
     "flat": FlatTerrain,
     "slope": SlopeTerrain,

@@ -33,7 +33,7 @@ __all__ = ["EnvConfig", "World", "DISCRETE_ACTIONS", "SHORTHANDS"]
 class World:
     """B environments of one config, stepped together. See the module docstring.
 
-    The current state is :attr:`current` (None before the first reset); ``robots``,
+    The current state is ``current`` (None before the first reset); ``robots``,
     ``task``, ``pose``, ``steps``, ``alive``, ``terminated`` and ``last_terms`` read it.
     """
 

@@ -22,7 +22,7 @@ raw_env = FormationEnv
 
 
 def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
-    """The ParallelEnv; ``settings`` are fields of ``undulating_marl.core.world.EnvConfig`` or its shorthands."""
+    """The ParallelEnv; ``settings`` are fields of ``undulating_marl.core.config.EnvConfig`` or its shorthands."""
     return FormationEnv(render_mode=render_mode, **settings)
 
 

@@ -3,7 +3,7 @@
 Agents ``robot_1`` to ``robot_{n-1}``, the followers; the leader ``robot_0`` runs the
 paper's leader law. With ``controlled="all"`` the leader is an agent too. Build it with
 ``undulating_marl.parallel_env(**settings)`` or ``formation_v2.parallel_env(...)``;
-every setting is a field of :class:`undulating_marl.core.world.EnvConfig` or one of its
+every setting is a field of :class:`undulating_marl.core.config.EnvConfig` or one of its
 shorthands (``dt=0.6`` for ``sim={"dt": 0.6}``, see ``EnvConfig.from_settings``) and
 unknown ones raise ``ValueError``. With no settings it is the default scenario, ``gathering`` (10
 robots, the paper's formation, the default hills, followers controlled, 300 steps).

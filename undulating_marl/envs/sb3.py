@@ -16,7 +16,7 @@ slot's return and length at its end (what ``VecMonitor`` would record), and
 ``infos[k]["terms"]`` its named reward terms at every step; ``final_measures`` at
 the end holds its environment's last P, Q and phase.
 
-Seeding: ``PPO(..., seed=s)`` calls :meth:`seed` and then :meth:`reset`, which seeds
+Seeding: ``PPO(..., seed=s)`` calls ``seed`` and then ``reset``, which seeds
 the batch's generator with ``s``; nothing else is random.
 
 Requires the ``training`` extra (``pip install torch==2.13.0`` first on CPU machines,

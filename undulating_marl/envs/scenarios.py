@@ -2,7 +2,7 @@
 the paper reproduction run on, so that their numbers refer to one thing.
 
 ==================  =============================================================
-name                settings (on top of :class:`~undulating_marl.core.world.EnvConfig`)
+name                settings (on top of :class:`~undulating_marl.core.config.EnvConfig`)
 ==================  =============================================================
 ``gathering``       the default scenario. The paper's Section 4 gathering: 10 robots,
                     the paper's formation, the default hills, random start poses,

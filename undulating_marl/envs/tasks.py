@@ -66,6 +66,8 @@ class Task:
     """When an episode counts as solved."""
     scripted: str
     """The scripted baseline (a controller variant) that the card reports."""
+    history: tuple[str, ...] = ("`formation_v2` (0.4.0): introduced.",)
+    """The task's version history, newest last (the docs' task pages show it)."""
 
 
 TASKS: dict[str, Task] = {t.name: t for t in (
@@ -80,7 +82,8 @@ TASKS: dict[str, Task] = {t.name: t for t in (
          "and the team's formation reward, and the nine must share the slots out themselves",
          {"task": "gathering", "controlled": "followers", "max_cycles": 300, "self_allocation": True}, GENTLE, 0.0,
          "as gather (the formation error under the env's own allocation of the robots' positions)",
-         "paper_no_tilt"),
+         "paper_no_tilt", ("`formation_v2` (0.5.0): introduced, with `TaskConfig.self_allocation`; no other "
+                           "task's observations or rewards changed.",)),
     Task("gather_lead", "medium", "all ten robots are agents; the leader must hold still while the team forms",
          {"task": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
          "as gather", "paper_no_tilt"),

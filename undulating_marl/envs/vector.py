@@ -44,7 +44,7 @@ __all__ = ["FormationVecEnv"]
 
 
 class FormationVecEnv:
-    """B environments of one :class:`EnvConfig`; see the module docstring."""
+    """B environments of one :class:`~undulating_marl.core.config.EnvConfig`; see the module docstring."""
 
     render_mode = None
 

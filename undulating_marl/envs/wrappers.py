@@ -91,7 +91,7 @@ class RewardTermsWrapper(ParallelWrapper):
         """Add this wrapper's info keys at reset (in place). Default: none."""
 
     def rewards(self, rewards: dict[str, float], infos: dict[str, dict]) -> dict[str, float]:
-        """New rewards for one step. Default: :meth:`reward` agent by agent."""
+        """New rewards for one step. Default: :meth:`~RewardTermsWrapper.reward` agent by agent."""
         return {a: float(self.reward(a, r, infos[a])) for a, r in rewards.items()}
 
     def reward(self, agent: str, reward: float, info: dict) -> float:

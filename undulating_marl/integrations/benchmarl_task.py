@@ -29,10 +29,12 @@ Every task of :mod:`undulating_marl.envs.tasks` is a member (``GATHER``, ``GATHE
 ``GATHER_LEAD``, ``GATHER_STEEP``, ``MISSION_LEAD``, ``MISSION_STEEP``); its YAML
 (``benchmarl_conf/task/undulating_marl/<task>.yaml``) has three keys:
 
+=============  ==========================================================================
 ``split``      the terrain split, ``train`` (default), ``test`` or ``real``
 ``max_steps``  the episode length (and BenchMARL's evaluation rollout length)
 ``settings``   any other :class:`~undulating_marl.core.config.EnvConfig` setting on top of
                the task's (``{n_robots: 6}``, ``{action_type: discrete}``)
+=============  ==========================================================================
 
 and one optional key, ``group_map``: ``one`` (default; one group ``robots``) or
 ``leader_followers`` (groups ``leader`` and ``followers``, one policy each; only where
@@ -58,6 +60,7 @@ the first environment keeps torchrl 0.15 and skips it.
 
 from __future__ import annotations
 
+import enum
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -221,7 +224,9 @@ def main(argv: list[str] | None = None) -> None:
 
 
 # The enum members must match the suite; a task added there without one here fails loudly.
-_missing = sorted(set(_tasks.TASKS) - {t.name.lower() for t in UndulatingMarlTask})
+# (Where benchmarl is a stand-in, as in the docs build's autodoc mocks, the class is no enum.)
+_missing = (sorted(set(_tasks.TASKS) - {t.name.lower() for t in UndulatingMarlTask})
+            if isinstance(UndulatingMarlTask, enum.EnumMeta) else [])
 if _missing:  # pragma: no cover - a guard for the next task added to the suite
     raise RuntimeError(f"UndulatingMarlTask lacks the suite's task(s) {_missing}")
 

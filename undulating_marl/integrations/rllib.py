@@ -28,8 +28,10 @@ package is tested on it).
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Mapping
+import secrets
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -45,8 +47,8 @@ except ImportError as exc:  # pragma: no cover - depends on the install
     raise ImportError("undulating_marl.integrations.rllib needs Ray RLlib: pip install torch==2.13.0 && "
                       "pip install 'undulating_marl[rllib]'") from exc
 
-__all__ = ["ENV_NAME", "MAPPINGS", "register", "init_ray", "policy_mapping", "ppo_config", "build_algo",
-           "runner_report", "RLlibPolicy"]
+__all__ = ["ENV_NAME", "MAPPINGS", "register", "init_ray", "local_cluster", "policy_mapping", "ppo_config",
+           "build_algo", "runner_report", "RLlibPolicy"]
 
 ENV_NAME = "undulating_formation"
 MAPPINGS = ("shared", "leader_followers")
@@ -105,9 +107,77 @@ def init_ray(address: str | None = None, temp_dir: str | None = None, num_cpus: 
     opts: dict[str, Any] = {"include_dashboard": False, "_node_ip_address": "127.0.0.1", "num_cpus": num_cpus,
                             "log_to_driver": False}
     if temp_dir is not None:
-        opts["_temp_dir"] = os.path.abspath(temp_dir)
+        temp_dir = os.path.abspath(temp_dir)
+        # Ray puts Unix sockets at <temp_dir>/session_<date>_<time>_<us>_<pid>/sockets/plasma_store,
+        # and a socket path has at most 107 bytes: fail here, named, not deep inside Ray.
+        longest = len(temp_dir) + len("/session_2026-12-15_01-21-26_807400_4194304/sockets/plasma_store")
+        if longest > 107:
+            raise ValueError(f"Ray's session folder {temp_dir!r} is too deep for its sockets ({longest} > 107 "
+                             "bytes): give a shorter one (train_rllib.py --temp-dir /tmp/ray, or a shorter --out)")
+        opts["_temp_dir"] = temp_dir
     opts.update(kwargs)
     return ray.init(**opts)
+
+
+@contextlib.contextmanager
+def local_cluster(root: str | os.PathLike, num_nodes: int = 2, cpus_per_node: int = 1) -> Iterator[Any]:
+    """A Ray cluster of ``num_nodes`` nodes on this machine, every port on 127.0.0.1: the
+    cluster route (``train_rllib.py --address``) tried without a cluster. Yields Ray's
+    ``ray.cluster_utils.Cluster``; its ``address`` is what a driver joins.
+
+    Token authentication is on, as Ray 2.60 makes it for a new cluster, with the token at
+    ``<root>/auth_token``. While the block runs, this process's environment points Ray's
+    processes, and drivers started from it, at that token and at ``<root>`` for session
+    files (keep ``root`` short: Ray's socket paths have at most 107 bytes); it is
+    restored, and the cluster shut down, at the end."""
+    from ray._private import ray_constants
+    from ray._raylet import AuthenticationTokenLoader, Config
+    from ray.cluster_utils import Cluster
+
+    if not isinstance(num_nodes, int) or isinstance(num_nodes, bool) or num_nodes < 1:
+        raise ValueError(f"num_nodes must be a positive int, got {num_nodes!r}")
+    if not isinstance(cpus_per_node, int) or isinstance(cpus_per_node, bool) or cpus_per_node < 1:
+        raise ValueError(f"cpus_per_node must be a positive int, got {cpus_per_node!r}")
+    root = os.path.abspath(os.fspath(root))
+    if len(root) > 40:
+        raise ValueError(f"local_cluster root {root!r} is too deep for Ray's sockets (keep it under 40 "
+                         "characters, e.g. a folder of tempfile.mkdtemp(dir='/tmp'))")
+    os.makedirs(os.path.join(root, "ray"), exist_ok=True)
+    token = os.path.join(root, "auth_token")
+    if not os.path.exists(token):
+        with open(token, "w") as f:
+            f.write(secrets.token_hex(32))
+    env = {"RAY_TMPDIR": root, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_AUTH_MODE": "token",
+           "RAY_AUTH_TOKEN_PATH": token}
+    saved = {k: os.environ.get(k) for k in (*env, "RAY_AUTH_TOKEN")}
+    saved_flag = ray_constants.ENABLE_RAY_CLUSTER
+    os.environ.update(env)
+    os.environ.pop("RAY_AUTH_TOKEN", None)
+    # Ray caches the auth mode and the token per process; reset both, as its own
+    # reset_auth_token_state does, so that an earlier ray.init here does not leak in.
+    Config.initialize("")
+    AuthenticationTokenLoader.instance().reset_cache()
+    ray_constants.ENABLE_RAY_CLUSTER = False  # loopback only, as init_ray
+    node = {"num_cpus": cpus_per_node, "node_ip_address": "127.0.0.1", "temp_dir": os.path.join(root, "ray")}
+    cluster = None
+    try:
+        cluster = Cluster(initialize_head=True, head_node_args={**node, "include_dashboard": False},
+                          shutdown_at_exit=True)
+        for _ in range(num_nodes - 1):
+            cluster.add_node(**node)
+        cluster.wait_for_nodes()
+        yield cluster
+    finally:
+        if cluster is not None:
+            cluster.shutdown()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        ray_constants.ENABLE_RAY_CLUSTER = saved_flag
+        Config.initialize("")
+        AuthenticationTokenLoader.instance().reset_cache()
 
 
 def policy_mapping(mapping: str, agents: list[str]) -> tuple[set[str], Any]:

@@ -79,7 +79,7 @@ GROUP_MAPS = ("one", "leader_followers")
 
 class FormationTorchRLEnv(EnvBase):
     """``num_envs`` formation environments as one TorchRL env with ``batch_size=[num_envs]``
-    (see the module docstring). Settings are :class:`EnvConfig`'s (``config=`` or keywords)."""
+    (see the module docstring). Settings are :class:`~undulating_marl.core.config.EnvConfig`'s (``config=`` or keywords)."""
 
     def __init__(self, num_envs: int = 64, device: Any = "cpu", seed: int | None = None,
                  config: EnvConfig | None = None, group: str = "robots", group_map: str = "one",

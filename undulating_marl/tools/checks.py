@@ -432,6 +432,7 @@ def _check_policy_topples(make_env: Callable[..., Any], steps: int) -> str:
             f"{early} steps on which agents ended while their team drove on, no action for a finished agent")
 
 
+#: Check name -> check, in the order :func:`run_checks` runs them.
 CHECKS: dict[str, Callable[[Callable[..., Any], int], str]] = {
     "parallel_api": _check_parallel_api,
     "aec_api": _check_aec_api,

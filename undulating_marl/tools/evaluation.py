@@ -3,7 +3,7 @@
 Each episode runs through the PettingZoo env (the interface a user's policy sees),
 one env per seed, so a policy's numbers do not depend on what else was evaluated.
 
-Policies by name (:func:`make_policy`): ``random``, the scripted variants
+Policies by name (:func:`~undulating_marl.tools.measures.make_policy`): ``random``, the scripted variants
 (``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``; see
 :mod:`undulating_marl.baselines.controller`),
 or the path of a saved Stable-Baselines3 model (``.zip``; PPO unless written

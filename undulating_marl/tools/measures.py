@@ -7,23 +7,23 @@ seeds; :class:`EvalResult` holds a whole evaluation.
 
 Measures of one episode (:data:`MEASURES`), then every reward term's episode sum:
 
-=========================  =========================================================
-``success``                1 if the task was completed (gathering: formation reached;
-                           mission: last waypoint passed)
-``time_to_formation_s``    first time the mean follower distance to its slot was within
-                           the tolerance (s); missing if never
-``mission_time_s``         time at which the task was completed (s); missing if never
-``mean_theta``             the paper's tilt, mean over steps and robots
-``max_theta``              its maximum
-``min_Q_m``                shortest distance between two robots over the episode (m)
-``collision_steps``        steps with two robots closer than two body radii
-``topples``                robots toppled by the end
-``final_formation_error_m`` mean follower distance to its slot at the end, P / (n - 1)
-``cross_track_m``          mission only: the leader's mean distance from the closed
-                           polyline of waypoints while path following; missing otherwise
-``return``                 sum over steps of the mean reward of the agents
-``term/<name>``            sum over steps of the mean of each named reward term
-=========================  =========================================================
+===========================  =========================================================
+``success``                  1 if the task was completed (gathering: formation reached;
+                             mission: last waypoint passed)
+``time_to_formation_s``      first time the mean follower distance to its slot was within
+                             the tolerance (s); missing if never
+``mission_time_s``           time at which the task was completed (s); missing if never
+``mean_theta``               the paper's tilt, mean over steps and robots
+``max_theta``                its maximum
+``min_Q_m``                  shortest distance between two robots over the episode (m)
+``collision_steps``          steps with two robots closer than two body radii
+``topples``                  robots toppled by the end
+``final_formation_error_m``  mean follower distance to its slot at the end, P / (n - 1)
+``cross_track_m``            mission only: the leader's mean distance from the closed
+                             polyline of waypoints while path following; missing otherwise
+``return``                   sum over steps of the mean reward of the agents
+``term/<name>``              sum over steps of the mean of each named reward term
+===========================  =========================================================
 
 Intervals are the t-distribution's 95% interval of the mean over seeds (episodes
 where a measure is missing are left out of that measure, and the count is given).
@@ -45,6 +45,7 @@ from undulating_marl.core.rewards import REWARD_TERMS
 
 __all__ = ["MEASURES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "EvalResult"]
 
+#: The measures of one episode, in the tables' order.
 MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "max_theta", "min_Q_m",
             "collision_steps", "topples", "final_formation_error_m", "cross_track_m", "return")
 
@@ -183,6 +184,7 @@ def mean_ci(values: Sequence[float | None]) -> dict[str, float | int]:
 
 
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float | int]]:
+    """:func:`mean_ci` of every measure and every reward term's episode sum over ``episodes``."""
     keys = [*MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
     return {k: mean_ci([e[k] for e in episodes]) for k in keys}
 

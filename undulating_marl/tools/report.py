@@ -30,7 +30,7 @@ TABLE = (("success", "success", "{:.2f}"), ("time_to_formation_s", "time to form
 
 
 def format_stat(stat: dict[str, Any], fmt: str, n_total: int) -> str:
-    """``mean ± ci95`` of a :func:`mean_ci` result, with ``(n=k)`` when values are missing."""
+    """``mean ± ci95`` of a :func:`~undulating_marl.tools.measures.mean_ci` result, with ``(n=k)`` when values are missing."""
     if stat["n"] == 0:
         return "-"
     text = fmt.format(stat["mean"])

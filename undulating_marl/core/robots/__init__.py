@@ -16,7 +16,7 @@ name                the two action entries
 ==================  ====================================================================
 
 A new model is one file in this folder: a frozen dataclass subclassing
-:class:`RobotModel`, registered with ``@robot_model("name")``. This package imports
+:class:`~undulating_marl.core.robots.base.RobotModel`, registered with ``@robot_model("name")``. This package imports
 every module beside it, so nothing else needs to change; ``EnvConfig(robot_model=...)``
 takes the name or an instance.
 """

@@ -7,6 +7,11 @@ repeats). Target (issue 2): >= 2 million robot-steps/s at batch 1024 on a 2-core
 machine.
 
     python benchmarks/bench_core.py [--quick]
+    python benchmarks/bench_core.py --traction   # the traction option against the kinematic step
+
+``--traction`` times the same step at batch 1024 with ``RobotConfig(traction=Traction())``
+(``undulating_marl.core.traction``) beside the kinematic one, in one run, and writes
+``results/traction.md``. Target (issue 18): at most 1.5x the kinematic step's cost.
 """
 
 from __future__ import annotations
@@ -22,16 +27,17 @@ from _common import machine, median_rate, write_results  # noqa: E402
 
 from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
 from undulating_marl.core.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
+from undulating_marl.core.traction import Traction  # noqa: E402
 
 N_ROBOTS = 10
 TARGET = 2_000_000
 
 
-def bench(batch: int, dtype: str, repeats: int) -> dict:
+def bench(batch: int, dtype: str, repeats: int, traction: bool = False) -> dict:
     terrain = HeightmapTerrain(ProceduralTerrain(seed=0, resolution=256).heightmap.heights,
                                cell_size=200 / 255, origin=(-100, -100))
     sim = SimConfig(dtype=dtype)
-    robot = RobotConfig()
+    robot = RobotConfig(traction=Traction() if traction else None)
     rng = np.random.default_rng(0)
     state = init_state(rng.uniform(-80, 80, (batch, N_ROBOTS, 2)), rng.uniform(-3, 3, (batch, N_ROBOTS)),
                        terrain, sim)
@@ -51,8 +57,11 @@ def bench(batch: int, dtype: str, repeats: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--traction", action="store_true", help="only the traction option against the kinematic step")
     args = ap.parse_args()
     repeats = 3 if args.quick else 7
+    if args.traction:
+        return traction_main(repeats)
     rows = []
     for dtype in ("float32", "float64"):
         for batch in (1, 64, 1024, 8192):
@@ -73,6 +82,34 @@ def main() -> None:
            f"{'met' if hit >= TARGET else 'MISSED'} ({hit / TARGET:.2f}x)."]
     write_results("core", {"machine": info, "n_robots": N_ROBOTS, "rows": rows, "target": TARGET},
                   "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def traction_main(repeats: int) -> None:
+    """The traction option's step against the kinematic one, interleaved, at batch 1024."""
+    rows = []
+    for dtype in ("float32", "float64"):
+        kin, tra = [], []
+        for _ in range(3):  # interleaved, so that machine noise hits both alike
+            kin.append(bench(1024, dtype, repeats)["median"])
+            tra.append(bench(1024, dtype, repeats, traction=True)["median"])
+        k, t = float(np.median(kin)), float(np.median(tra))
+        rows.append({"dtype": dtype, "kinematic": k, "traction": t, "cost_ratio": k / t})
+        print(f"{dtype}: kinematic {k:,.0f}, traction {t:,.0f} robot-steps/s: cost {k / t:.2f}x", flush=True)
+    info = machine()
+    md = ["# Traction option benchmark", "",
+          f"Machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}; "
+          f"numpy {info['versions']['numpy']}; {info['date']}.", "",
+          "Batch 1024, 10 robots per env, 256x256 heightmap, `robot.step` + `robot.pose`, the kinematic step "
+          f"and the traction option interleaved, 3 x {repeats} repeats each.", "",
+          "| dtype | kinematic (robot-steps/s) | traction (robot-steps/s) | traction's cost |", "|---|---:|---:|---:|"]
+    for r in rows:
+        md.append(f"| {r['dtype']} | {r['kinematic']:,.0f} | {r['traction']:,.0f} | {r['cost_ratio']:.2f}x |")
+    worst = max(r["cost_ratio"] for r in rows)
+    md += ["", f"Target: at most 1.5x the kinematic step: {'met' if worst <= 1.5 else 'MISSED'} ({worst:.2f}x). "
+           "The traction route is numpy, one terrain lookup per sub-step (the kinematic kernels take two: "
+           "Heun's slope factor); it takes the slope factor at each sub-step's start."]
+    write_results("traction", {"machine": info, "rows": rows, "target": 1.5}, "\n".join(md) + "\n")
     print("\n".join(md))
 
 

@@ -93,6 +93,7 @@ def step_with_pose(state: RobotState, v: Any, omega: Any, terrain: Any, robot: A
         distance=state.distance + np.abs(v) * dt.type(sim.dt),
         toppled=p.toppled,
         out_of_bounds=oob,
+        slip=state.slip,
     )
     return new, p
 

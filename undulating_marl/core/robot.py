@@ -44,6 +44,7 @@ Derived quantities (:func:`pose`)
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -109,6 +110,11 @@ class RobotConfig:
     """Largest yaw rate (rad/s)."""
     wheel_speed_max: float = 6.0
     """Largest driven-wheel angular speed (rad/s)."""
+    traction: Any = None
+    """None (the default): the kinematic robot, which never slips and turns about its
+    centre. A :class:`~undulating_marl.core.traction.Traction` (or a mapping of its
+    fields, ``{"friction": 0.9, "axle": "rear"}``): the robot turns about its driven axle
+    and slides where friction cannot hold it on a slope (:mod:`undulating_marl.core.traction`)."""
 
     def __post_init__(self) -> None:
         for name in ("r1", "r2", "track_width", "wheelbase", "cog_height", "body_radius",
@@ -120,6 +126,15 @@ class RobotConfig:
                 f"RobotConfig.cog_offset must lie inside the wheelbase "
                 f"(|cog_offset| < {0.5 * self.wheelbase}), got {self.cog_offset}"
             )
+        if self.traction is not None:
+            from undulating_marl.core._validation import from_mapping
+            from undulating_marl.core.traction import Traction
+
+            if isinstance(self.traction, Mapping):
+                set_field(self, "traction", from_mapping(Traction, self.traction))
+            elif not isinstance(self.traction, Traction):
+                raise ValueError(f"RobotConfig.traction must be None, a Traction or a mapping of its fields, "
+                                 f"got {self.traction!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +185,9 @@ class RobotState:
     distance: np.ndarray
     toppled: np.ndarray
     out_of_bounds: np.ndarray
+    slip: np.ndarray
+    """Slip speed along the heading (m/s): 0 for the kinematic robot; with
+    ``RobotConfig.traction``, how fast the robot slides beyond its commanded speed."""
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
@@ -225,6 +243,7 @@ def init_state(
         distance=zeros.copy(),
         toppled=np.zeros(psi.shape, dtype=bool),
         out_of_bounds=oob,
+        slip=zeros.copy(),
     )
 
 
@@ -326,6 +345,18 @@ def step_with_pose(
         return a if a.shape == shape and len(shape) == 2 else np.broadcast_to(a, shape).reshape(two)
 
     act = None if active is None else flat(active, bool)
+    if robot.traction is not None:
+        from undulating_marl.core import traction as _traction
+
+        out = _traction.step_arrays(
+            state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
+            state.distance.reshape(two), state.toppled.reshape(two), state.slip.reshape(two), flat(v, dt),
+            flat(omega, dtype=dt), terrain, robot, sim, act)
+        pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin, slip = (
+            a.reshape(shape + a.shape[2:]) for a in out)
+        new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
+                         out_of_bounds=oob, slip=slip)
+        return new, Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=top)
     out = _step_kernels.step_arrays(
         state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
         state.distance.reshape(two), state.toppled.reshape(two), flat(v, dt), flat(omega, dtype=dt), terrain,
@@ -333,7 +364,7 @@ def step_with_pose(
     pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin = (
         a.reshape(shape + a.shape[2:]) for a in out)
     new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
-                     out_of_bounds=oob)
+                     out_of_bounds=oob, slip=state.slip)
     return new, Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=top)
 
 

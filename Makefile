@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-slow lint docs bench benchmark reproduce train clean
+.PHONY: demo test test-slow lint docs bench benchmark fidelity reproduce train clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -56,6 +56,11 @@ bench: $(VENV)/.installed
 ## The task suite's baseline table (baselines/benchmark.py) into benchmarks/BASELINES.md.
 benchmark: $(VENV)/.installed
 	$(PY) baselines/benchmark.py --fields 40 --learned all --seeds 5 --timesteps 3000000
+
+## The kinematic robot against the same robot in MuJoCo (benchmarks/fidelity_mujoco.py) into benchmarks/results/fidelity.md.
+fidelity: $(VENV)/.installed
+	$(PY) -m pip install -q -e ".[fidelity]"
+	MPLBACKEND=Agg $(PY) benchmarks/fidelity_mujoco.py
 
 ## The paper's Section 4 experiment (baselines/reproduce_paper.py) into out/paper.
 reproduce: $(VENV)/.installed

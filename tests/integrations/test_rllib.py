@@ -3,7 +3,6 @@
 evaluation. Runs where the `rllib` extra is installed (CI's second environment)."""
 
 import os
-import subprocess
 
 import pytest
 
@@ -11,15 +10,10 @@ ray = pytest.importorskip("ray")
 pytest.importorskip("ray.rllib")
 
 import undulating_marl as um  # noqa: E402
+from tests.integrations._loopback import beyond_loopback, ray_listeners  # noqa: E402
 from undulating_marl.integrations import rllib as um_rllib  # noqa: E402
 
 REAL_HOME = os.path.expanduser("~")  # read before any test points HOME elsewhere
-
-
-def _ray_listeners() -> list[str]:
-    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, check=True).stdout.splitlines()
-    me = f"pid={os.getpid()},"
-    return [line for line in out if any(k in line for k in ("ray", "gcs_server", "raylet", me))]
 
 
 @pytest.fixture
@@ -44,10 +38,9 @@ def test_one_ppo_iteration_on_loopback_only_ray(local_ray):
     assert after == before, f"Ray wrote to {results_home}: {sorted(after - before)}"
     assert os.listdir(tmp / "logs"), "the algorithm's log folder should be under the test's folder"
     assert res["env_runners"]["num_env_steps_sampled"] >= 300
-    listeners = _ray_listeners()
+    listeners = ray_listeners(include_self=True)
     assert listeners, "expected Ray's processes to listen somewhere"
-    hosts = {line: line.split()[3].rsplit(":", 1)[0].strip("[]") for line in listeners}
-    bad = [line for line, host in hosts.items() if host not in ("127.0.0.1", "::ffff:127.0.0.1", "::1")]
+    bad = beyond_loopback(listeners)
     assert not bad, "Ray listens beyond loopback:\n" + "\n".join(bad)
     assert not os.path.exists(os.path.expanduser("~/.ray/auth_token")) or \
         os.path.expanduser("~").startswith(str(tmp))

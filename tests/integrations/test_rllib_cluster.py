@@ -15,21 +15,10 @@ import pytest
 
 pytest.importorskip("ray.rllib")
 
+from tests.integrations._loopback import beyond_loopback, ray_listeners  # noqa: E402
 from undulating_marl.integrations import rllib as um_rllib  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-RAY_PROCESSES = ("ray::", "raylet", "gcs_server", "ray_client", "dashboard")
-
-
-def _ray_listeners() -> list[str]:
-    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, check=True).stdout.splitlines()
-    return [line for line in out if any(name in line for name in RAY_PROCESSES)]
-
-
-def _local_address(line: str) -> str:
-    return line.split()[3].rsplit(":", 1)[0]
-
-
 @pytest.fixture
 def two_node_cluster(tmp_path_factory, monkeypatch):
     root = tmp_path_factory.mktemp("rc")  # short: Ray's socket paths must stay < 107 bytes
@@ -55,10 +44,9 @@ def test_train_rllib_samples_on_both_nodes_of_a_loopback_cluster(two_node_cluste
                           "--minibatch-size", "100", "--num-epochs", "1", "--env", '{"max_cycles": 30}',
                           "--out", str(out_dir)], capture_output=True, text=True, timeout=300, env=os.environ)
     assert run.returncode == 0, run.stderr[-3000:]
-    listeners = _ray_listeners()  # the cluster's servers, and the runners' agents started for the run
+    listeners = ray_listeners()  # the cluster's servers, and the runners' agents started for the run
     assert listeners, "found no Ray process listening: the check would pass vacuously"
-    for line in listeners:
-        assert _local_address(line) in ("127.0.0.1", "[::ffff:127.0.0.1]", "[::1]"), line
+    assert not beyond_loopback(listeners), listeners
     runners = json.loads((out_dir / "runners.json").read_text())
     assert len(runners) == 2
     assert {r["node_id"] for r in runners} == node_ids  # one env runner on each node ...

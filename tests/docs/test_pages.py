@@ -1,10 +1,11 @@
 """Every code block of every page of the docs site runs as written, in the page's order.
 
-A page runs in a fresh temporary folder (short, under ``/tmp``) that links the repository's ``baselines``,
-``undulating_marl``, ``Makefile`` and ``pyproject.toml`` (so nothing it writes lands in
-the checkout), in one Python process: its Python blocks share one namespace, as in a
-notebook, and its shell blocks run line by line with ``bash`` (a failing line fails the
-page). Marks, as HTML comments:
+A page runs in a fresh temporary folder (short, under ``/tmp``) that links the
+repository's ``baselines``, ``benchmarks``, ``undulating_marl``, ``Makefile`` and
+``pyproject.toml``, so that nothing it writes lands in the checkout as long as its
+commands write under ``out/`` or ``runs/``. It runs in one Python process: its Python
+blocks share one namespace, as in a notebook, and its shell blocks run line by line
+with ``bash`` (a failing line fails the page). Marks, as HTML comments:
 
 * ``<!-- docs-test: skip (why) -->`` on the line before a fence: that block does not run
   (installs, multi-machine commands, diffs);
@@ -125,7 +126,7 @@ def test_page_runs_as_written(page, workdir):
     missing = [m for m in requirements(page) if not _available(m)]
     if missing:
         pytest.skip(f"{page.name} needs {missing} (make test's .venv-rllib has them)")
-    for name in ("baselines", "undulating_marl", "Makefile", "pyproject.toml"):
+    for name in ("baselines", "benchmarks", "undulating_marl", "Makefile", "pyproject.toml"):
         os.symlink(ROOT / name, tmp_path / name)
     env = dict(os.environ)
     bindir = os.path.dirname(sys.executable)

@@ -54,7 +54,7 @@ if ROOT not in sys.path:
 from undulating_marl.core import robot as rb  # noqa: E402
 from undulating_marl.core.robot import RobotConfig, SimConfig  # noqa: E402
 from undulating_marl.core.terrain import SlopeTerrain, Terrain  # noqa: E402
-from undulating_marl.core.traction import Traction  # noqa: E402
+from undulating_marl.core.traction import AXLES, Traction, axle_load  # noqa: E402
 
 try:
     import mujoco
@@ -80,20 +80,16 @@ GRID = 257
 SAMPLE = 0.1
 
 SIM = SimConfig(dtype="float64")
-#: Where the driven axle sits: the paper does not say; ``"rear"`` (casters in front) is the default.
-AXLES = ("rear", "front")
 
 
 def robot_mjcf(robot: RobotConfig, hfield: tuple[int, int, float, float, float], centre: tuple[float, float, float],
                friction: float = FRICTION, mass: float = MASS, axle: str = "rear") -> str:
     """The MJCF of one robot on a height field ``(nrow, ncol, half_x, half_y, z_range)``
     whose lowest point is at height ``centre[2]``; the driven ``axle`` at the ``"rear"``
-    (casters in front) or the ``"front"``."""
-    if axle not in AXLES:
-        raise ValueError(f"axle must be one of {AXLES}, got {axle!r}")
+    (casters in front) or the ``"front"`` (``traction.AXLES``; the paper does not say)."""
+    ax = axle_x(robot, axle)
     nrow, ncol, hx, hy, zr = hfield
-    hl, hw = robot.wheelbase / 2, robot.track_width / 2
-    ax = -hl if axle == "rear" else hl
+    hw = robot.track_width / 2
     cz = robot.cog_height - robot.r2  # the body frame sits at the wheel axles' height
     ixx, iyy, izz = (mass * (robot.track_width ** 2 + 1.0) / 12, mass * (robot.wheelbase ** 2 + 1.0) / 12,
                      mass * (robot.wheelbase ** 2 + robot.track_width ** 2) / 12)
@@ -144,8 +140,9 @@ def ground_frame(terrain: Terrain, x: float, y: float, psi: float) -> tuple[np.n
 
 
 def axle_x(robot: RobotConfig, axle: str) -> float:
-    """Forward offset (m) of the driven axle's midpoint from the robot's centre."""
-    return -robot.wheelbase / 2 if axle == "rear" else robot.wheelbase / 2
+    """Forward offset (m) of the driven axle's midpoint from the robot's centre (the
+    traction model's, which also refuses an unknown ``axle``)."""
+    return Traction(axle=axle).axle_x(robot)
 
 
 class MujocoRobot:
@@ -379,13 +376,12 @@ def slip_onset_deg(robot: RobotConfig, axle: str, direction: str, friction: floa
     up positive; axle at ``x_a``, casters at ``x_c``, centre of gravity ``c`` ahead of the
     centre and ``h`` up), against the gravity along the slope, ``m g |sin a| <= mu N``.
     None: they hold up to 60 degrees. What a traction option would build on."""
-    xa = axle_x(robot, axle)
-    xc = -xa
+    traction = Traction(friction=friction, axle=axle)
     sign = {"uphill": 1.0, "downhill": -1.0}[direction]
     for tenth in range(0, 601):
         a = sign * math.radians(tenth / 10)
-        load = ((robot.cog_offset - xc) * math.cos(a) - robot.cog_height * math.sin(a)) / (xa - xc)
-        if abs(math.sin(a)) > friction * max(load, 0.0):
+        load = float(axle_load(np.float64(math.sin(a)), np.float64(math.cos(a)), robot, traction))
+        if abs(math.sin(a)) > friction * load:
             return tenth / 10
     return None
 

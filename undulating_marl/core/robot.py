@@ -345,26 +345,21 @@ def step_with_pose(
         return a if a.shape == shape and len(shape) == 2 else np.broadcast_to(a, shape).reshape(two)
 
     act = None if active is None else flat(active, bool)
-    if robot.traction is not None:
+    arrays = (state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
+              state.distance.reshape(two), state.toppled.reshape(two))
+    if robot.traction is None:
+        out = _step_kernels.step_arrays(*arrays, flat(v, dt), flat(omega, dtype=dt), terrain, robot, sim, act)
+        slip = state.slip  # the kinematic robot never slips
+    else:
         from undulating_marl.core import traction as _traction
 
-        out = _traction.step_arrays(
-            state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
-            state.distance.reshape(two), state.toppled.reshape(two), state.slip.reshape(two), flat(v, dt),
-            flat(omega, dtype=dt), terrain, robot, sim, act)
-        pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin, slip = (
-            a.reshape(shape + a.shape[2:]) for a in out)
-        new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
-                         out_of_bounds=oob, slip=slip)
-        return new, Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=top)
-    out = _step_kernels.step_arrays(
-        state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
-        state.distance.reshape(two), state.toppled.reshape(two), flat(v, dt), flat(omega, dtype=dt), terrain,
-        robot, sim, act)
+        *out, slip = _traction.step_arrays(*arrays, state.slip.reshape(two), flat(v, dt), flat(omega, dtype=dt),
+                                           terrain, robot, sim, act)
+        slip = slip.reshape(shape)
     pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin = (
         a.reshape(shape + a.shape[2:]) for a in out)
     new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
-                     out_of_bounds=oob, slip=state.slip)
+                     out_of_bounds=oob, slip=slip)
     return new, Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=top)
 
 

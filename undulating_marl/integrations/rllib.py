@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from undulating_marl.baselines.policies import Policy
+from undulating_marl.core._validation import check_int
 from undulating_marl.envs.formation_v2 import parallel_env
 
 try:
@@ -107,16 +108,26 @@ def init_ray(address: str | None = None, temp_dir: str | None = None, num_cpus: 
     opts: dict[str, Any] = {"include_dashboard": False, "_node_ip_address": "127.0.0.1", "num_cpus": num_cpus,
                             "log_to_driver": False}
     if temp_dir is not None:
-        temp_dir = os.path.abspath(temp_dir)
-        # Ray puts Unix sockets at <temp_dir>/session_<date>_<time>_<us>_<pid>/sockets/plasma_store,
-        # and a socket path has at most 107 bytes: fail here, named, not deep inside Ray.
-        longest = len(temp_dir) + len("/session_2026-12-15_01-21-26_807400_4194304/sockets/plasma_store")
-        if longest > 107:
-            raise ValueError(f"Ray's session folder {temp_dir!r} is too deep for its sockets ({longest} > 107 "
-                             "bytes): give a shorter one (train_rllib.py --temp-dir /tmp/ray, or a shorter --out)")
-        opts["_temp_dir"] = temp_dir
+        opts["_temp_dir"] = _check_session_folder(
+            temp_dir, "give a shorter one (train_rllib.py --temp-dir /tmp/ray, or a shorter --out)")
     opts.update(kwargs)
     return ray.init(**opts)
+
+
+#: The longest path Ray puts under its session folder, a Unix socket:
+#: ``/session_<date>_<time>_<us>_<pid>/sockets/plasma_store``. A socket path has at most 107 bytes.
+_SOCKET_TAIL = len("/session_2026-12-15_01-21-26_807400_4194304/sockets/plasma_store")
+
+
+def _check_session_folder(folder: str | os.PathLike, hint: str) -> str:
+    """``folder`` as an absolute path, refused by name if Ray's sockets under it would be
+    too long (fail here, not deep inside Ray)."""
+    folder = os.path.abspath(os.fspath(folder))
+    longest = len(folder) + _SOCKET_TAIL
+    if longest > 107:
+        raise ValueError(f"Ray's session folder {folder!r} is too deep for its sockets ({longest} > 107 bytes): "
+                         + hint)
+    return folder
 
 
 @contextlib.contextmanager
@@ -134,15 +145,12 @@ def local_cluster(root: str | os.PathLike, num_nodes: int = 2, cpus_per_node: in
     from ray._raylet import AuthenticationTokenLoader, Config
     from ray.cluster_utils import Cluster
 
-    if not isinstance(num_nodes, int) or isinstance(num_nodes, bool) or num_nodes < 1:
-        raise ValueError(f"num_nodes must be a positive int, got {num_nodes!r}")
-    if not isinstance(cpus_per_node, int) or isinstance(cpus_per_node, bool) or cpus_per_node < 1:
-        raise ValueError(f"cpus_per_node must be a positive int, got {cpus_per_node!r}")
+    check_int("local_cluster", "num_nodes", num_nodes, minimum=1)
+    check_int("local_cluster", "cpus_per_node", cpus_per_node, minimum=1)
     root = os.path.abspath(os.fspath(root))
-    if len(root) > 40:
-        raise ValueError(f"local_cluster root {root!r} is too deep for Ray's sockets (keep it under 40 "
-                         "characters, e.g. a folder of tempfile.mkdtemp(dir='/tmp'))")
-    os.makedirs(os.path.join(root, "ray"), exist_ok=True)
+    session = _check_session_folder(os.path.join(root, "ray"), "give a shorter root, e.g. a folder of "
+                                    "tempfile.mkdtemp(dir='/tmp')")
+    os.makedirs(session, exist_ok=True)
     token = os.path.join(root, "auth_token")
     if not os.path.exists(token):
         with open(token, "w") as f:
@@ -158,7 +166,7 @@ def local_cluster(root: str | os.PathLike, num_nodes: int = 2, cpus_per_node: in
     Config.initialize("")
     AuthenticationTokenLoader.instance().reset_cache()
     ray_constants.ENABLE_RAY_CLUSTER = False  # loopback only, as init_ray
-    node = {"num_cpus": cpus_per_node, "node_ip_address": "127.0.0.1", "temp_dir": os.path.join(root, "ray")}
+    node = {"num_cpus": cpus_per_node, "node_ip_address": "127.0.0.1", "temp_dir": session}
     cluster = None
     try:
         cluster = Cluster(initialize_head=True, head_node_args={**node, "include_dashboard": False},

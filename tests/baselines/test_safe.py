@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.controller import CONTROLLER_VARIANTS, ControllerConfig
+from undulating_marl.baselines.controller import CONTROLLER_VARIANTS, ControllerConfig, control
 from undulating_marl.baselines.policies import ScriptedPolicy
-from undulating_marl.baselines.safe import barrier_safe
+from undulating_marl.baselines.safe import barrier_safe, detour_goals
+from undulating_marl.core.robot import theta_at
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import World
 from undulating_marl.envs.vector import FormationVecEnv
@@ -34,10 +35,58 @@ def test_barrier_refuses_closing_in_and_allows_passing_by():
 
 @pytest.mark.parametrize("field,value", [("speed_scales", (1.0, 1.5)), ("speed_scales", ()),
                                          ("barrier_gamma", 0.0), ("barrier_gamma", 1.5), ("spacing", -1.0),
-                                         ("progress_slack", -0.1), ("stall", float("nan"))])
+                                         ("progress_slack", -0.1), ("stall", float("nan")),
+                                         ("park_radius", -0.5), ("full_speed_gathering", 1)])
 def test_bad_safe_settings_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerConfig(safe=True, **{field: value})
+
+
+def test_detour_passes_a_standing_robot_on_its_free_side():
+    # robot 0 at the origin heads for (10, 0); robot 1 stands 3 m ahead, 1 m to one side
+    d_goal = np.array([[[10.0, 0.0], [0.0, 0.0]]])
+    dist = np.array([[10.0, 0.0]])
+    for y, expect_left in ((-1.0, True), (1.0, False)):
+        pos = np.array([[[0.0, 0.0], [3.0, y]]])
+        goal, obstructed = detour_goals(pos, np.zeros((1, 2)), d_goal, dist, spacing=2.5, detour=1.5, v_max=1.0)
+        assert obstructed[0, 0]
+        assert (goal[0, 0, 1] > 0) == expect_left  # rotated to the side away from robot 1
+    # the same robot driving past does not obstruct (the barrier and its blocked test handle it)
+    _, obstructed = detour_goals(pos, np.array([[0.0, 1.0]]), d_goal, dist, spacing=2.5, detour=1.5, v_max=1.0)
+    assert not obstructed[0, 0]
+    # nor does one behind, or one beyond the goal
+    for x in (-3.0, 12.0):
+        pos = np.array([[[0.0, 0.0], [x, 0.5]]])
+        _, obstructed = detour_goals(pos, np.zeros((1, 2)), d_goal, dist, spacing=2.5, detour=1.5, v_max=1.0)
+        assert not obstructed[0, 0]
+
+
+def test_a_head_on_pair_detours_to_opposite_sides_and_so_passes():
+    # 0 goes east, 1 goes west, 1 slightly north of 0's line: each leaves the other on
+    # the side it does not turn to, so both keep right of each other
+    pos = np.array([[[0.0, 0.0], [4.0, 0.3]]])
+    d_goal = np.array([[[10.0, 0.0], [-10.0, 0.0]]])
+    goal, _ = detour_goals(pos, np.ones((1, 2)), d_goal, np.full((1, 2), 10.0), spacing=2.5, detour=1.5, v_max=1.0)
+    assert goal[0, 0, 1] < 0 < goal[0, 1, 1]  # 0 turns south (right), 1 turns north (its right)
+
+
+def test_waiting_leader_and_arrived_followers_park_on_their_flattest_heading():
+    env = um.parallel_env(controlled="all", max_cycles=300)
+    world = env.unwrapped.world
+    cfg = CONTROLLER_VARIANTS["safe"]
+    policy = ScriptedPolicy(env, "safe")
+    obs, _ = env.reset(seed=20002)
+    start = float(theta_at(world.robots.grad, world.robots.psi)[0, 0])
+    tilts, parked = [], 0
+    while world.task.phase[0] == 0 and env.agents:
+        v, _ = control(world.robots, world.task, world.terrain, world.robot_cfg, world.sim, world.task_cfg, cfg)
+        near = world.task.distances[0, 1:] < cfg.park_radius
+        assert v[0, 0] == 0.0 and (v[0, 1:][near] == 0.0).all()  # the leader and arrived followers stand
+        parked += int(near.sum())
+        obs, _, _, _, info = env.step(policy(obs))
+        tilts.append(info["robot_0"]["reward_terms"]["tilt"])
+    assert parked > 0 and len(tilts) > 5
+    assert max(tilts[3:]) < 0.01 < start  # the leader turned from its start heading to the contour
 
 
 def test_safe_keeps_every_pair_apart_while_gathering_on_its_own_seeds():

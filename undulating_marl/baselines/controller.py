@@ -23,8 +23,8 @@ Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
   - ``"safe_lookahead"``: ``lookahead`` plus collision awareness: candidates must keep
     2.5 m from the other robots, and a robot with none waits;
   - ``"safe"``: whole commands (v, omega) chosen under a discrete-time control barrier
-    function on spacing, a 3-step terrain look-ahead on tilt and a right-hand-rule
-    deadlock breaker (:mod:`undulating_marl.baselines.safe`).
+    function on spacing, a 3-step terrain look-ahead on tilt, full speed and parking
+    while gathering, and a side-aware deadlock breaker (:mod:`undulating_marl.baselines.safe`).
 """
 
 from __future__ import annotations
@@ -78,16 +78,17 @@ class ControllerConfig:
     safe: bool = False
     """Use the ``safe`` controller (:mod:`undulating_marl.baselines.safe`) instead of
     eq. (3): whole commands chosen under a discrete-time barrier on spacing, a terrain
-    look-ahead on tilt and a right-hand-rule deadlock breaker. The fields below are its."""
+    look-ahead on tilt, parking and a side-aware deadlock breaker. The fields below are its."""
     speed_scales: tuple[float, ...] = (1.0, 0.5, 0.0)
-    """``safe``: candidate speeds as fractions of the eq. (5) speed."""
+    """``safe``: candidate speeds as fractions of the nominal speed (eq. (5)'s, or
+    ``v_max`` while gathering with ``full_speed_gathering``)."""
     spacing: float = 2.5
     """``safe``: the barrier's distance D (m); collisions are counted below 2 body radii."""
     barrier_gamma: float = 0.5
     """``safe``: the barrier's decay rate gamma in (0, 1]: h(k+1) >= (1 - gamma) h(k)."""
     theta_cap: float = 0.25
     """``safe``: candidates whose worst predicted theta exceeds this are dropped while others remain."""
-    progress_slack: float = 0.7
+    progress_slack: float = 0.8
     """``safe``: candidates that gain at least (1 - this) of the best gain in utility over
     standing still (progress as a fraction of the nominal command's, less the heading
     still to turn) compete on tilt."""
@@ -98,10 +99,22 @@ class ControllerConfig:
     stall: float = 0.5
     """``safe``: a robot whose best safe utility is more than this below its best unconstrained one is blocked."""
     detour: float = 1.5
-    """``safe``: a stalled robot steers for its goal rotated this far (rad) to its right."""
+    """``safe``: a stalled robot steers for its goal rotated this far (rad), to the side
+    away from the robot that obstructs it or, where none does, its nearest one."""
+    full_speed_gathering: bool = True
+    """``safe``: while gathering, followers drive at ``v_max`` (slowing only so as not to
+    overshoot their slots) instead of eq. (5)'s share, so that near robots arrive early and
+    park instead of crawling on slopes."""
+    park_radius: float = 0.8
+    """``safe``: while gathering, a follower this close (m) to its slot, and the waiting
+    leader, stand and turn to their flattest heading (0: the leader only)."""
 
     def __post_init__(self) -> None:
         check_bool("ControllerConfig", "safe", self.safe)
+        check_bool("ControllerConfig", "full_speed_gathering", self.full_speed_gathering)
+        set_field(self, "park_radius", check_real("ControllerConfig", "park_radius", self.park_radius))
+        if self.park_radius < 0:
+            raise ValueError(f"ControllerConfig.park_radius must be >= 0, got {self.park_radius}")
         scales = tuple(float(x) for x in np.atleast_1d(np.asarray(self.speed_scales, dtype=float)))
         if not scales or not all(np.isfinite(x) and 0.0 <= x <= 1.0 for x in scales):
             raise ValueError(f"ControllerConfig.speed_scales must be fractions in [0, 1], got {self.speed_scales!r}")

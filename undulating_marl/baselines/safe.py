@@ -1,11 +1,11 @@
 """The ``safe`` scripted controller: spacing by a discrete-time control barrier function,
-tilt by a look-ahead on the terrain, and a right-hand-rule deadlock breaker.
+tilt by a look-ahead on the terrain, a side-aware deadlock breaker, and parking.
 
 It replaces the paper's per-robot choice of a yaw rate (eq. 3) by a choice of a whole
 command (v, omega) among sampled candidates, batched over every robot of every
 environment, and drives the env only through those commands:
 
-1. **Candidates.** Speeds ``speed_scales`` x the eq. (5) consensus speed, each with the
+1. **Candidates.** Speeds ``speed_scales`` x the nominal speed (eq. (5); 5 below), each with the
    eq. (1) chasing rate towards the goal, the same towards the detour point (4 below)
    and ``tilt_candidates`` yaw rates over [-omega_max, omega_max], all predicted once.
 2. **Spacing: a discrete-time control barrier function** (Agrawal & Sreenath, RSS 2017,
@@ -31,12 +31,23 @@ environment, and drives the env only through those commands:
    over a horizon and without giving up more than a set share of the progress. As in
    the paper, tilt trades progress mainly while gathering: while path following the
    slack is ``progress_slack_following`` (0 takes the most useful safe command).
-4. **Deadlock breaker: the right-hand rule** (as in Zhou et al., IEEE RA-L 2017,
-   "Fast, on-line collision avoidance for dynamic vehicles using buffered Voronoi
-   cells"). A robot that is away from its goal and blocked (the barrier takes more than
-   ``stall`` of its best utility away) steers instead for a point rotated
-   ``detour`` radians to the right of its goal, so that two robots blocking each other
-   both pass on the same side.
+4. **Deadlock breaker: a detour to the free side** (the right-hand rule of Zhou et al.,
+   IEEE RA-L 2017, "Fast, on-line collision avoidance for dynamic vehicles using
+   buffered Voronoi cells", made side-aware as in the bug algorithms' boundary
+   following). A robot that is away from its goal and blocked (the barrier takes more
+   than ``stall`` of its best utility away), or obstructed (a standing robot ahead
+   within 1.2 D of its line to the goal), steers instead for a point rotated ``detour``
+   radians from its goal, to the side away from the obstructing robot or, where none
+   obstructs it, its nearest robot (:func:`detour_goals`). A head-on pair turns to
+   opposite sides and so passes; a standing robot on the right is passed on the left,
+   where the fixed right-hand rule drove into it and deadlocked.
+5. **Speed and parking while gathering** (not the paper's eq. (5)). Tilt is paid per
+   step, so a robot that crawls on a slope pays it longest: every follower drives at
+   ``v_max`` (``full_speed_gathering``; slowing only so as not to overshoot its slot)
+   instead of eq. (5)'s share of it, and a follower within ``park_radius`` of its slot,
+   like the waiting leader, stands and turns in place to the flattest heading a safe
+   standing candidate reaches (the leader's turn rotates the slots only in the first
+   one or two steps).
 
 Everything else is the paper's: the goals and phases (eq. 4, Fig. 2), eq. (1) and
 eq. (5). The variant is ``safe`` in :data:`~undulating_marl.baselines.controller.CONTROLLER_VARIANTS`;
@@ -106,6 +117,37 @@ def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, 
     return worst >= 0.0, worst
 
 
+def detour_goals(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
+                 detour: float, v_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The deadlock breaker's goals (B, n, 2) and which robots are obstructed (B, n).
+
+    A robot is obstructed by a standing robot (speed below 0.2 ``v_max``: the waiting
+    leader, a parked follower) that is ahead of it on the way to its goal, less than 3 D
+    and the goal's distance ahead and less than 1.2 D from that line. Its detour goal
+    is its goal ``d_goal`` (B, n, 2) from it rotated ``detour`` radians about it, to the
+    side away from that robot, or where nothing obstructs it, away from its nearest
+    robot: a reciprocal pair passes on the same side (each sees the other on the side
+    it leaves), and a standing robot is passed on its free side, which a fixed
+    right-hand rule misses when the obstacle is on the right."""
+    n = pos.shape[1]
+    rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, i, j, 2): robot j seen from robot i
+    u = d_goal / np.maximum(dist, 1e-9)[..., None]
+    along = (rel * u[:, :, None, :]).sum(axis=-1)
+    side = u[:, :, None, 0] * rel[..., 1] - u[:, :, None, 1] * rel[..., 0]  # > 0: j on i's left
+    eye = np.eye(n, dtype=bool)[None]
+    ahead = ((along > 0) & (along < np.minimum(dist[..., None], 3.0 * spacing)) & (np.abs(side) < 1.2 * spacing)
+             & (np.abs(speed) < 0.2 * v_max)[:, None, :] & ~eye)
+    obstructed = ahead.any(axis=-1)
+    near = np.where(eye, np.inf, (rel * rel).sum(axis=-1))
+    j = np.where(obstructed, np.argmin(np.where(ahead, along, np.inf), axis=-1), np.argmin(near, axis=-1))
+    s_j = np.take_along_axis(side, j[..., None], axis=-1)[..., 0]
+    ang = np.where(s_j < 0, detour, -detour)  # j on the right: turn left; else right
+    c, s = np.cos(ang), np.sin(ang)
+    goal = pos + np.stack([c * d_goal[..., 0] - s * d_goal[..., 1], s * d_goal[..., 0] + c * d_goal[..., 1]],
+                          axis=-1).astype(pos.dtype)
+    return goal, obstructed
+
+
 def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
                  task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
     """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
@@ -113,20 +155,20 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
     goals, has_goal = steering_goals(robots, task, task_cfg)
     sigma = min(cfg.sigma, robot.omega_max)
-    v_nom = consensus_speeds(task.distances.astype(dt, copy=False), v_max, cfg.d0, sim.dt)
+    gathering = task.phase[:, None] == GATHERING  # (B, 1)
+    distances = task.distances.astype(dt, copy=False)
+    v_nom = consensus_speeds(distances, v_max, cfg.d0, sim.dt)
+    if cfg.full_speed_gathering:  # every follower at v_max, not eq. (5)'s share; no overshoot
+        full = np.minimum(dt.type(v_max), distances / dt.type(sim.dt))
+        v_nom[:, 1:] = np.where(gathering, full[:, 1:], v_nom[:, 1:])
     if task_cfg.kind == "mission":
         wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
         v_nom[:, 0] = np.minimum(v_nom[:, 0], wd / sim.dt)
     d_goal = goals - robots.pos
     now = np.sqrt((d_goal * d_goal).sum(axis=-1))  # (B, n)
-
-    # Deadlock breaker's goal: rotated to the right of the goal around the robot.
-    c, s = np.cos(-cfg.detour), np.sin(-cfg.detour)
-    detour_goal = robots.pos + np.stack([c * d_goal[..., 0] - s * d_goal[..., 1],
-                                         s * d_goal[..., 0] + c * d_goal[..., 1]], axis=-1).astype(dt)
+    detour_goal, obstructed = detour_goals(robots.pos, robots.v, d_goal, now, cfg.spacing, cfg.detour, v_max)
 
     # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
-    gathering = task.phase[:, None] == GATHERING
     slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
 
     # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
@@ -145,13 +187,13 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     pos = np.broadcast_to(robots.pos[..., None, :], cand_w.shape + (2,))
     psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
     grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
-    worst_theta = first = first_psi = None
+    worst_theta = first = first_psi = first_theta = None
     for k in range(cfg.lookahead):
         pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
         th = theta_at(grad, psi)
         worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
         if k == 0:
-            first, first_psi = pos, psi
+            first, first_psi, first_theta = pos, psi, th
     assert first is not None and first_psi is not None and worst_theta is not None
     vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
     safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
@@ -189,11 +231,21 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
         return v, w, blocked
 
     v, omega, blocked = choose(goals)
-    stalled = has_goal & (now > task_cfg.formation_tolerance) & blocked
+    stalled = has_goal & (now > task_cfg.formation_tolerance) & (blocked | obstructed)
     if stalled.any():
         v2, w2, _ = choose(detour_goal)
         v = np.where(stalled, v2, v)
         omega = np.where(stalled, w2, omega)
+    # Parking: while gathering, the waiting leader and a follower within park_radius of
+    # its slot stand and turn to the flattest heading a safe standing candidate reaches
+    park = gathering & (~has_goal | (now < cfg.park_radius))
+    if park.any():
+        still = (cand_v == 0) & safe
+        heading = np.argmin(np.where(still, first_theta + 1e-3 * np.abs(cand_w), np.inf), axis=-1)
+        park &= still.any(axis=-1)
+        v = np.where(park, dt.type(0.0), v)
+        omega = np.where(park, np.take_along_axis(cand_w, heading[..., None], axis=-1)[..., 0], omega)
+        has_goal = has_goal | park
     v = np.where(has_goal, v, dt.type(0.0))
     omega = np.where(has_goal, omega, dt.type(0.0))
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)

@@ -127,3 +127,22 @@ def test_without_numba_the_import_says_what_to_install():
     assert res.returncode != 0
     assert "ImportError: undulating_marl needs numba" in res.stderr
     assert "pip install 'numba>=0.59'" in res.stderr
+
+
+def test_serial_and_parallel_builds_never_share_a_disk_cache_entry():
+    """numba keys its cache by qualified name, line and signature, not by ``parallel``: a
+    shared entry made the serial dispatcher load the parallel build (threads at batch 1,
+    and in threads other than the main one). Every kernel pair must have its own files."""
+    import numba
+
+    from undulating_marl.baselines import safe
+    from undulating_marl.core import _step_kernels
+
+    pairs = [(getattr(mod, name), getattr(mod, name + "_par")) for mod in (_kernels, _step_kernels, safe)
+             for name in dir(mod) if name + "_par" in dir(mod)
+             and isinstance(getattr(mod, name), numba.core.registry.CPUDispatcher)]
+    assert len(pairs) >= 5
+    for serial, parallel in pairs:
+        assert not serial.targetoptions.get("parallel") and parallel.targetoptions.get("parallel")
+        if serial._cache is not None and hasattr(serial._cache, "_cache_file"):
+            assert serial._cache._cache_file._index_name != parallel._cache._cache_file._index_name

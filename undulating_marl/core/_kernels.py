@@ -31,6 +31,7 @@ machine pays the compile time (about 2 s).
 from __future__ import annotations
 
 import threading
+import types
 from typing import Any
 
 import numpy as np
@@ -72,11 +73,23 @@ def _jit(func: Any) -> Any:
         return _numba.njit(cache=False, nogil=True, fastmath=False)(func)
 
 def _jit_parallel(func: Any) -> Any:
-    """The same function compiled with ``parallel=True``, for large batches."""
+    """The same function compiled with ``parallel=True``, for large batches.
+
+    It is compiled from a twin of ``func`` named ``<name>_parallel``: numba keys its disk
+    cache by the function's qualified name, line and signature but not by ``parallel``,
+    so the two builds of one function would share cache entries, and a process that
+    found the parallel build cached would run it from the serial dispatcher too (threads
+    at batch 1, in other threads than the main one, and oversubscribed cores when
+    several processes run)."""
+    twin = types.FunctionType(func.__code__, func.__globals__, func.__name__ + "_parallel", func.__defaults__,
+                              func.__closure__)
+    twin.__qualname__ = func.__qualname__ + "_parallel"
+    twin.__module__ = func.__module__
+    twin.__doc__ = func.__doc__
     try:
-        return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True)(func)
+        return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True)(twin)
     except Exception:
-        return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True)(func)
+        return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True)(twin)
 
 @_jit
 def _swap_env(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, d: np.ndarray) -> None:  # pragma: no cover

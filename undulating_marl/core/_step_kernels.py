@@ -189,28 +189,30 @@ def _k_hills_arg(x: Any, y: Any, cx: Any, cy: Any, neg_inv: Any, arg: Any) -> No
 @_jit
 def _k_hills_sum(x: Any, y: Any, cx: Any, cy: Any, amp: Any, k_mul: Any, base: Any, e: Any,
                  h: Any, hx: Any, hy: Any) -> None:  # pragma: no cover
-    for i in range(x.size):
-        sh = base[1]  # 0 in the dtype (no hills)
-        sx = sh
-        sy = sh
-        for k in range(cx.size):
-            dx = x[i] - cx[k]
-            dy = y[i] - cy[k]
+    # Hill by hill over all points (contiguous, so the inner loops vectorise); each point
+    # sums its hills in the same order and with the same roundings as one loop per point.
+    n = x.size
+    if cx.size == 0:
+        for i in range(n):
+            h[i] = base[1] + base[0]
+            hx[i] = base[1]
+            hy[i] = base[1]
+        return
+    for i in range(n):
+        g = e[0, i] * amp[0]
+        h[i] = g
+        g = g * k_mul[0]
+        hx[i] = g * (x[i] - cx[0])
+        hy[i] = g * (y[i] - cy[0])
+    for k in range(1, cx.size):
+        for i in range(n):
             g = e[k, i] * amp[k]
-            if k == 0:
-                sh = g
-            else:
-                sh = sh + g
+            h[i] = h[i] + g
             g = g * k_mul[k]
-            if k == 0:
-                sx = g * dx
-                sy = g * dy
-            else:
-                sx = sx + g * dx
-                sy = sy + g * dy
-        h[i] = sh + base[0]
-        hx[i] = sx
-        hy[i] = sy
+            hx[i] = hx[i] + g * (x[i] - cx[k])
+            hy[i] = hy[i] + g * (y[i] - cy[k])
+    for i in range(n):
+        h[i] = h[i] + base[0]
 
 
 @_jit

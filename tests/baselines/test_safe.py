@@ -116,3 +116,48 @@ def test_safe_drives_the_pettingzoo_env_through_its_actions_only():
     assert all(env.action_space(a).contains(actions[a]) for a in actions)
     np.testing.assert_array_equal(env.unwrapped.world.robots.pos, before.pos)  # acting moved nothing
     assert CONTROLLER_VARIANTS["safe"].safe
+
+
+@pytest.mark.parametrize("terrain", ["hills", "procedural", "heightmap"])
+def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
+    """The compiled route against tests/reference/safe_numpy.py on the states of a mission
+    (gathering, parking, path following), batched over 8 environments."""
+    from tests.reference.safe_numpy import detour_goals_numpy, safe_control_numpy
+    from undulating_marl.baselines.controller import controller_variant
+    from undulating_marl.baselines.safe import safe_control
+
+    if terrain == "heightmap":  # crop 10 of the real DEM, as in the reproduction's comparison
+        from undulating_marl.core.splits import split_bank
+        from undulating_marl.core.terrain import HeightmapTerrain
+
+        bank = split_bank("real")
+        kwargs = {"terrain": HeightmapTerrain(heights=bank.heights[10], cell_size=bank.cell_size, origin=bank.origin)}
+    else:
+        kwargs = {"hills": {}, "procedural": {"terrain": "procedural",
+                                              "terrain_params": {"seed": 7, "steepness": 14.0}}}[terrain]
+    venv = FormationVecEnv(8, controlled="all", task="mission", max_cycles=400, **kwargs)
+    policy = ScriptedPolicy(venv, "safe")
+    world = World(venv.config, batch=8)
+    world.reset(seed=20003)
+    cfg = controller_variant("safe")
+    same = total = detour_same = detour_total = 0
+    for k in range(400):
+        w = world
+        args = (w.robots, w.task, w.terrain, w.robot_cfg, w.sim, w.task_cfg, cfg)
+        v, om = safe_control(*args)
+        v_ref, om_ref = safe_control_numpy(*args)
+        if k % 20 == 0:  # the deadlock breaker (float64 here, float32 there: a robot on the
+            # line or two at one distance may fall to the other side)
+            d_goal = w.task.targets - w.robots.pos
+            dist = np.sqrt((d_goal ** 2).sum(-1))
+            goal, obs = detour_goals(w.robots.pos, w.robots.v, d_goal, dist, 2.5, 1.5, 1.0)
+            goal_ref, obs_ref = detour_goals_numpy(w.robots.pos, w.robots.v, d_goal, dist, 2.5, 1.5, 1.0)
+            detour_same += int((np.isclose(goal, goal_ref, atol=1e-4).all(-1) & (obs == obs_ref)).sum())
+            detour_total += obs.size
+        agree = np.isclose(v, v_ref, atol=1e-5) & np.isclose(om, om_ref, atol=1e-5)
+        same += int(agree.sum())
+        total += agree.size
+        world.advance(policy.act_batch(world))
+    assert same / total >= 0.995, f"{same} of {total} commands agree"
+    assert detour_same / detour_total >= 0.98, f"{detour_same} of {detour_total} detours agree"
+    assert (world.task.phase >= 1).any()  # the states included path following

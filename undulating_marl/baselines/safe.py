@@ -49,6 +49,14 @@ environment, and drives the env only through those commands:
    standing candidate reaches (the leader's turn rotates the slots only in the first
    one or two steps).
 
+The route is compiled (numba): one kernel per look-ahead step for the moving candidates'
+arcs (:func:`~undulating_marl.core.robot.predict`'s model, with headings carried as cos
+and sin), one for the standing candidates (they keep their place and gradient, so they
+query no terrain), the barrier, the choice and the deadlock breaker; the terrain is
+queried through its own ``evaluate``, so any terrain works. ``tests/reference/safe_numpy.py``
+states the same controller in numpy, and the tests check that both take the same
+commands.
+
 Everything else is the paper's: the goals and phases (eq. 4, Fig. 2), eq. (1) and
 eq. (5). The variant is ``safe`` in :data:`~undulating_marl.baselines.controller.CONTROLLER_VARIANTS`;
 ``baselines/reproduce_paper.py`` compares it with the others on its own seeds and on
@@ -64,7 +72,7 @@ import numpy as np
 
 from undulating_marl.core import _kernels
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
-from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
+from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.core.task import GATHERING, TaskConfig, TaskState
 from undulating_marl.core.terrain import Terrain
 
@@ -74,13 +82,13 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["safe_control", "barrier_safe"]
 
 
-def _barrier_worst_py(pred: np.ndarray, pos: np.ndarray, others: np.ndarray, d2: float, keep: float,
-                      out: np.ndarray) -> None:  # pragma: no cover - compiled below
-    nb, n, nc = pred.shape[0], pred.shape[1], pred.shape[2]
+def _barrier_worst_py(pred_x: np.ndarray, pred_y: np.ndarray, pos: np.ndarray, others: np.ndarray, d2: float,
+                      keep: float, out: np.ndarray) -> None:  # pragma: no cover - compiled below
+    nb, n, nc = pred_x.shape[0], pred_x.shape[1], pred_x.shape[2]
     for b in numba.prange(nb):
         for i in range(n):
             for c in range(nc):
-                px, py = pred[b, i, c, 0], pred[b, i, c, 1]
+                px, py = pred_x[b, i, c], pred_y[b, i, c]
                 worst = np.inf
                 for j in range(n):
                     if j == i:
@@ -99,6 +107,149 @@ _barrier_worst = _kernels._jit(_barrier_worst_py)  # prange runs as range here
 _barrier_worst_par = _kernels._jit_parallel(_barrier_worst_py)
 
 
+def _move_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx0: np.ndarray, gy0: np.ndarray,
+             v: np.ndarray, n_rates: int, duration: float, ch: np.ndarray, sh: np.ndarray, sinc: np.ndarray,
+             bounds: np.ndarray, ox: np.ndarray, oy: np.ndarray, oc: np.ndarray, os_: np.ndarray,
+             worst: np.ndarray) -> None:  # pragma: no cover
+    """:func:`~undulating_marl.core.robot.predict`'s arc for the moving candidates
+    (M, Cm), candidate c = s * n_rates + r turning at rate r: from the start (M, 1) (every
+    candidate from the robot) or (M, Cm) (each from its last prediction), given as
+    position, cos and sin of the heading and gradient, with the slope factor at the
+    start, clipped to ``bounds`` (xmin, xmax, ymin, ymax). ``ch``/``sh``/``sinc`` (M, R)
+    are cos h, sin h and sin(h) / h of each rate's half turn h; the new heading's cos and sin come out by
+    rotation, so no step after the first needs a trigonometric function. From a
+    per-candidate start, the start's theta (its slope along the heading is the slope
+    factor's) raises the running maximum ``worst`` (M, Cm)."""
+    m_all, cm = v.shape[0], ox.shape[1]
+    per_cand = x0.shape[1] > 1
+    for m in numba.prange(m_all):
+        for c in range(cm):
+            j = c if per_cand else 0
+            r = c % n_rates
+            cp, sp = c0[m, j], s0[m, j]
+            sl = gx0[m, j] * cp + gy0[m, j] * sp
+            root = np.sqrt(1.0 + sl * sl)
+            length = v[m, c] * duration / root
+            if per_cand:
+                th = abs(sl) / root
+                if th > worst[m, c]:
+                    worst[m, c] = th
+            h_c, h_s = ch[m, r], sh[m, r]
+            chord = length * sinc[m, r]  # the chord of an arc of that length turning by 2 h
+            cm_ = cp * h_c - sp * h_s  # cos and sin of the mid heading (psi + h)
+            sm_ = sp * h_c + cp * h_s
+            x = x0[m, j] + chord * cm_
+            y = y0[m, j] + chord * sm_
+            ox[m, c] = min(max(x, bounds[0]), bounds[1])
+            oy[m, c] = min(max(y, bounds[2]), bounds[3])
+            oc[m, c] = cm_ * h_c - sm_ * h_s  # psi + 2 h
+            os_[m, c] = sm_ * h_c + cm_ * h_s
+
+
+_move = _kernels._jit(_move_py)
+_move_par = _kernels._jit_parallel(_move_py)
+
+
+def _tilt_py(gx: np.ndarray, gy: np.ndarray, c: np.ndarray, s: np.ndarray, out: np.ndarray,
+             worst: np.ndarray) -> None:  # pragma: no cover - compiled below
+    """theta (:func:`~undulating_marl.core.robot.theta_at`) of every candidate, from its
+    gradient (M, 1) or (M, C) and the cos and sin of its heading (M, C), into ``out``,
+    and the running maximum into ``worst``."""
+    m_all, nc = c.shape
+    per_cand = gx.shape[1] > 1
+    for m in numba.prange(m_all):
+        for k in range(nc):
+            j = k if per_cand else 0
+            sl = gx[m, j] * c[m, k] + gy[m, j] * s[m, k]
+            th = abs(sl) / np.sqrt(1.0 + sl * sl)
+            out[m, k] = th
+            if th > worst[m, k]:
+                worst[m, k] = th
+
+
+_tilt = _kernels._jit(_tilt_py)
+_tilt_par = _kernels._jit_parallel(_tilt_py)
+
+
+def _still_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx0: np.ndarray, gy0: np.ndarray,
+              c2: np.ndarray, s2: np.ndarray, n_rates: int, n_move: int, steps: int, fx: np.ndarray, fy: np.ndarray,
+              fc: np.ndarray, fs: np.ndarray, first_theta: np.ndarray, worst: np.ndarray) -> None:  # pragma: no cover
+    """The standing candidates (columns ``n_move`` on): they keep the robot's place and
+    gradient and turn by (``c2``, ``s2``) (M, R) per step, for ``steps`` steps: the first
+    step's place, heading and theta, and the worst theta."""
+    m_all, nc = fx.shape
+    for m in numba.prange(m_all):
+        for c in range(n_move, nc):
+            r = (c - n_move) % n_rates
+            cp, sp = c0[m, 0], s0[m, 0]
+            w = 0.0
+            for k in range(steps):
+                cp, sp = cp * c2[m, r] - sp * s2[m, r], sp * c2[m, r] + cp * s2[m, r]
+                sl = gx0[m, 0] * cp + gy0[m, 0] * sp
+                th = abs(sl) / np.sqrt(1.0 + sl * sl)
+                if k == 0:
+                    fx[m, c], fy[m, c], fc[m, c], fs[m, c] = x0[m, 0], y0[m, 0], cp, sp
+                    first_theta[m, c] = th
+                if th > w:
+                    w = th
+            worst[m, c] = w
+
+
+_still = _kernels._jit(_still_py)
+_still_par = _kernels._jit_parallel(_still_py)
+
+
+def _choose_py(fx: np.ndarray, fy: np.ndarray, fc: np.ndarray, fs: np.ndarray, worst: np.ndarray, safe: np.ndarray,
+               slack: np.ndarray, tx: np.ndarray, ty: np.ndarray, px: np.ndarray, py: np.ndarray, psi: np.ndarray,
+               nominal: np.ndarray, slack_u: np.ndarray, active: np.ndarray, heading_weight: float, cap: float,
+               stall: float, pick: np.ndarray, blocked: np.ndarray) -> None:  # pragma: no cover - compiled below
+    """The choice of step 3 (module docstring) for every ``active`` robot (M) among its
+    candidates (M, C): the index taken, and whether the barrier blocks it."""
+    m_all, nc = fx.shape
+    for m in numba.prange(m_all):
+        if not active[m]:
+            continue
+        util = np.empty(nc)
+        t_now = np.sqrt((px[m] - tx[m]) ** 2 + (py[m] - ty[m]) ** 2)
+        best = -np.inf
+        umax = -np.inf
+        for c in range(nc):
+            rx, ry = fx[m, c] - tx[m], fy[m, c] - ty[m]
+            d1 = np.sqrt(rx * rx + ry * ry)
+            # cos of the bearing to the target less the heading, (-r . e) / |r| (1 on it)
+            cos_err = (-rx * fc[m, c] - ry * fs[m, c]) / d1 if d1 > 0 else 1.0
+            u = (t_now - d1) / nominal[m] - heading_weight * 0.5 * (1.0 - cos_err)
+            util[c] = u
+            if u > umax:
+                umax = u
+            if safe[m, c] and u > best:
+                best = u
+        cos_now = ((tx[m] - px[m]) * np.cos(psi[m]) + (ty[m] - py[m]) * np.sin(psi[m])) / t_now if t_now > 0 else 1.0
+        stay = -heading_weight * 0.5 * (1.0 - cos_now)
+        need = (1.0 - slack_u[m]) * max(best - stay, 0.0)
+        flat = False
+        for c in range(nc):
+            if safe[m, c] and util[c] - stay >= need and worst[m, c] <= cap:
+                flat = True
+                break
+        k = -1
+        kw = np.inf
+        for c in range(nc):
+            if safe[m, c] and util[c] - stay >= need and (worst[m, c] <= cap or not flat) and worst[m, c] < kw:
+                k, kw = c, worst[m, c]
+        if k < 0:  # nothing safe: keep the barrier as high as possible
+            k = 0
+            for c in range(1, nc):
+                if slack[m, c] > slack[m, k]:
+                    k = c
+        pick[m] = k
+        blocked[m] = umax - best > stall
+
+
+_choose = _kernels._jit(_choose_py)
+_choose_par = _kernels._jit_parallel(_choose_py)
+
+
 def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, spacing: float,
                  gamma: float) -> tuple[np.ndarray, np.ndarray]:
     """The discrete-time barrier test of candidates ``pred`` (B, n, C, 2) against the
@@ -107,14 +258,54 @@ def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, 
     Returns (safe (B, n, C): h_ij(k+1) >= (1 - gamma) h_ij(k) for every j != i,
     worst (B, n, C) float64: the smallest h_ij(k+1) - (1 - gamma) h_ij(k) over j). One
     compiled pass over the pairs, O(B n^2 C) without the (B, n, C, n) intermediates."""
-    pred64 = np.ascontiguousarray(pred, dtype=np.float64)
+    pred = np.asarray(pred)
+    return _barrier(pred[..., 0], pred[..., 1], pos, vel, dt, spacing, gamma)
+
+
+def _barrier(pred_x: np.ndarray, pred_y: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, spacing: float,
+             gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`barrier_safe` on the candidates' x and y (B, n, C) apart, in any float dtype."""
     pos64 = np.ascontiguousarray(pos, dtype=np.float64)
     others = pos64 + np.asarray(vel, dtype=np.float64) * dt  # each robot where it goes at its velocity
-    worst = np.empty(pred.shape[:3], dtype=np.float64)
+    worst = np.empty(pred_x.shape, dtype=np.float64)
     # the parallel build for large batches on the main thread only, as the core's kernels
-    kernel = _barrier_worst_par if _kernels._parallel(pred.shape[0]) else _barrier_worst
-    kernel(pred64, pos64, others, float(spacing) ** 2, 1.0 - float(gamma), worst)
+    kernel = _barrier_worst_par if _kernels._parallel(pred_x.shape[0]) else _barrier_worst
+    kernel(pred_x, pred_y, pos64, others, float(spacing) ** 2, 1.0 - float(gamma), worst)
     return worst >= 0.0, worst
+
+
+def _detour_py(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
+               detour: float, v_max: float, goal: np.ndarray, obstructed: np.ndarray) -> None:  # pragma: no cover
+    nb, n = dist.shape
+    reach, width, still = 3.0 * spacing, 1.2 * spacing, 0.2 * v_max
+    cd, sd = np.cos(detour), np.sin(detour)
+    for b in numba.prange(nb):
+        for i in range(n):
+            d = max(dist[b, i], 1e-9)
+            ux, uy = d_goal[b, i, 0] / d, d_goal[b, i, 1] / d
+            lim = min(dist[b, i], reach)
+            best_along, side_ahead, near, side_near = np.inf, 0.0, np.inf, 0.0
+            for j in range(n):
+                if j == i:
+                    continue
+                rx, ry = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
+                along = rx * ux + ry * uy
+                side = ux * ry - uy * rx  # > 0: j on i's left
+                if 0 < along < lim and abs(side) < width and abs(speed[b, j]) < still and along < best_along:
+                    best_along, side_ahead = along, side
+                r2 = rx * rx + ry * ry
+                if r2 < near:
+                    near, side_near = r2, side
+            obstructed[b, i] = best_along < np.inf
+            s_j = side_ahead if best_along < np.inf else side_near
+            sgn = 1.0 if s_j < 0 else -1.0  # j on the right: turn left; else right
+            gx, gy = d_goal[b, i, 0], d_goal[b, i, 1]
+            goal[b, i, 0] = pos[b, i, 0] + (cd * gx - sgn * sd * gy)
+            goal[b, i, 1] = pos[b, i, 1] + (sgn * sd * gx + cd * gy)
+
+
+_detour = _kernels._jit(_detour_py)
+_detour_par = _kernels._jit_parallel(_detour_py)
 
 
 def detour_goals(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
@@ -129,22 +320,12 @@ def detour_goals(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: n
     robot: a reciprocal pair passes on the same side (each sees the other on the side
     it leaves), and a standing robot is passed on its free side, which a fixed
     right-hand rule misses when the obstacle is on the right."""
-    n = pos.shape[1]
-    rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, i, j, 2): robot j seen from robot i
-    u = d_goal / np.maximum(dist, 1e-9)[..., None]
-    along = (rel * u[:, :, None, :]).sum(axis=-1)
-    side = u[:, :, None, 0] * rel[..., 1] - u[:, :, None, 1] * rel[..., 0]  # > 0: j on i's left
-    eye = np.eye(n, dtype=bool)[None]
-    ahead = ((along > 0) & (along < np.minimum(dist[..., None], 3.0 * spacing)) & (np.abs(side) < 1.2 * spacing)
-             & (np.abs(speed) < 0.2 * v_max)[:, None, :] & ~eye)
-    obstructed = ahead.any(axis=-1)
-    near = np.where(eye, np.inf, (rel * rel).sum(axis=-1))
-    j = np.where(obstructed, np.argmin(np.where(ahead, along, np.inf), axis=-1), np.argmin(near, axis=-1))
-    s_j = np.take_along_axis(side, j[..., None], axis=-1)[..., 0]
-    ang = np.where(s_j < 0, detour, -detour)  # j on the right: turn left; else right
-    c, s = np.cos(ang), np.sin(ang)
-    goal = pos + np.stack([c * d_goal[..., 0] - s * d_goal[..., 1], s * d_goal[..., 0] + c * d_goal[..., 1]],
-                          axis=-1).astype(pos.dtype)
+    nb = pos.shape[0]
+    goal = np.empty(pos.shape, dtype=pos.dtype)
+    obstructed = np.empty(dist.shape, dtype=np.bool_)
+    kernel = _detour_par if _kernels._parallel(nb) else _detour
+    kernel(np.asarray(pos, dtype=np.float64), np.asarray(speed, dtype=np.float64), np.asarray(d_goal, dtype=np.float64),
+           np.asarray(dist, dtype=np.float64), float(spacing), float(detour), float(v_max), goal, obstructed)
     return goal, obstructed
 
 
@@ -172,80 +353,112 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
 
     # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
-    # detour point, and a grid of yaw rates, each at every speed scale.
+    # detour point, and a grid of yaw rates, each at every speed scale (standing ones last).
     chase_goal = np.clip(chase_rate(robots.pos, robots.psi, goals, sigma), -robot.omega_max, robot.omega_max)
     chase_detour = np.clip(chase_rate(robots.pos, robots.psi, detour_goal, sigma), -robot.omega_max,
                            robot.omega_max)
     grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
-    rates = np.concatenate([chase_goal[..., None], chase_detour[..., None],
-                            np.broadcast_to(grid, chase_goal.shape + (cfg.tilt_candidates,))], axis=-1)
-    scales = np.asarray(cfg.speed_scales, dtype=dt)
-    cand_w = np.broadcast_to(rates[..., None, :], rates.shape[:-1] + (len(scales), rates.shape[-1]))
-    cand_v = np.broadcast_to((v_nom[..., None] * scales)[..., None], cand_w.shape)
-    cand_w = cand_w.reshape(rates.shape[:-1] + (-1,))  # (B, n, C), eq. (1) towards the goal first
-    cand_v = cand_v.reshape(cand_w.shape)
-    pos = np.broadcast_to(robots.pos[..., None, :], cand_w.shape + (2,))
-    psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
-    grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
-    worst_theta = first = first_psi = first_theta = None
+    nb, n = robots.psi.shape
+    m_all = nb * n
+    rates = np.empty((m_all, cfg.tilt_candidates + 2), dtype=dt)
+    rates[:, 0] = chase_goal.reshape(m_all)
+    rates[:, 1] = chase_detour.reshape(m_all)
+    rates[:, 2:] = grid
+    n_rates = rates.shape[1]
+    moving = np.asarray([x for x in cfg.speed_scales if x > 0], dtype=dt)
+    n_move = moving.size * n_rates
+    n_cand = len(cfg.speed_scales) * n_rates
+    cand_w = np.tile(rates, len(cfg.speed_scales))  # (M, C): candidate s * R + r has rate r, speed s
+    cand_v = np.zeros((m_all, n_cand), dtype=dt)
+    cand_v[:, :n_move] = np.repeat(v_nom.reshape(m_all, 1) * moving, n_rates, axis=1)
+
+    # The look-ahead: predict()'s arcs in one compiled pass per step; a standing candidate
+    # keeps its place and gradient, so only the moving ones query the terrain. Headings
+    # are carried as cos and sin, turned by each rate's half-turn rotation.
+    par = _kernels._parallel(nb)
+    move, tilt = (_move_par, _tilt_par) if par else (_move, _tilt)
+    half = np.empty_like(rates)
+    half[:, :2] = rates[:, :2] * dt.type(0.5 * sim.dt)
+    grid_half = grid * dt.type(0.5 * sim.dt)
+    ch, sh = np.empty_like(half), np.empty_like(half)
+    ch[:, :2], sh[:, :2] = np.cos(half[:, :2]), np.sin(half[:, :2])
+    ch[:, 2:], sh[:, 2:] = np.cos(grid_half), np.sin(grid_half)
+    half[:, 2:] = grid_half
+    sinc = np.where(half == 0, dt.type(1.0), sh / np.where(half == 0, dt.type(1.0), half))
+    b = terrain.bounds
+    bounds = np.array([b.xmin, b.xmax, b.ymin, b.ymax], dtype=np.float64)
+    x0 = robots.pos[..., 0].reshape(m_all, 1)
+    y0 = robots.pos[..., 1].reshape(m_all, 1)
+    c0 = np.cos(robots.psi).reshape(m_all, 1)
+    s0 = np.sin(robots.psi).reshape(m_all, 1)
+    gx0 = np.ascontiguousarray(robots.grad[..., 0]).reshape(m_all, 1)
+    gy0 = np.ascontiguousarray(robots.grad[..., 1]).reshape(m_all, 1)
+    vm = cand_v[:, :n_move]
+    c2, s2 = ch * ch - sh * sh, 2.0 * sh * ch  # one whole step's turn
+    worst = np.zeros((m_all, n_cand), dtype=dt)
+    first_theta = np.empty((m_all, n_cand), dtype=dt)  # read for the standing candidates only
+    fx, fy, fc, fs = (np.empty((m_all, n_cand), dtype=dt) for _ in range(4))  # the first step's
+    (_still_par if par else _still)(x0, y0, c0, s0, gx0, gy0, c2, s2, n_rates, n_move, cfg.lookahead, fx, fy,
+                                    fc, fs, first_theta, worst)
+    worst_move = np.zeros((m_all, n_move), dtype=dt)
+    sx, sy, sc, ss, sgx, sgy = x0, y0, c0, s0, gx0, gy0
     for k in range(cfg.lookahead):
-        pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
-        th = theta_at(grad, psi)
-        worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
         if k == 0:
-            first, first_psi, first_theta = pos, psi, th
-    assert first is not None and first_psi is not None and worst_theta is not None
+            ox, oy, oc, os_ = fx[:, :n_move], fy[:, :n_move], fc[:, :n_move], fs[:, :n_move]
+        else:
+            ox = np.empty((m_all, n_move), dtype=dt)
+            oy, oc, os_ = np.empty_like(ox), np.empty_like(ox), np.empty_like(ox)
+        move(sx, sy, sc, ss, sgx, sgy, vm, n_rates, float(sim.dt), ch, sh, sinc, bounds, ox, oy, oc, os_,
+             worst_move)
+        _, gx, gy = terrain.evaluate(ox, oy)
+        sx, sy, sc, ss = ox, oy, oc, os_
+        sgx, sgy = np.ascontiguousarray(gx, dtype=dt), np.ascontiguousarray(gy, dtype=dt)
+    # the last step's theta of the moving candidates (the earlier ones came with each move)
+    tilt(sgx, sgy, sc, ss, np.empty_like(worst_move), worst_move)
+    worst[:, :n_move] = worst_move
     vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
-    safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
-    nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
+    safe3, slack3 = _barrier(fx.reshape(nb, n, n_cand), fy.reshape(nb, n, n_cand), robots.pos, vel, sim.dt,
+                             cfg.spacing, cfg.barrier_gamma)
+    safe, slack = safe3.reshape(m_all, n_cand), slack3.reshape(m_all, n_cand)
+    nominal = np.maximum(v_nom * sim.dt, 1e-6).reshape(m_all).astype(np.float64)
+    slack_u = np.broadcast_to(slack_u[..., 0], (nb, n)).reshape(m_all).astype(np.float64)
+    px = robots.pos[..., 0].reshape(m_all).astype(np.float64)
+    py = robots.pos[..., 1].reshape(m_all).astype(np.float64)
+    psi_f = robots.psi.reshape(m_all).astype(np.float64)
+    choose_kernel = _choose_par if par else _choose
+    rows = np.arange(m_all)
 
-    def choose(target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        # utility: the first step's progress as a fraction of the nominal command's (1: full,
-        # 0: none) less the heading still to turn after it, (1 - cos err) / 2 (so that a
-        # robot facing away turns in place rather than waits); the horizon is for tilt only
-        rel = first - target[..., None, :]
-        dist1 = np.sqrt((rel * rel).sum(axis=-1))
-        t_now = np.sqrt(((robots.pos - target) ** 2).sum(axis=-1))[..., None]
-        bearing = np.arctan2(-rel[..., 1], -rel[..., 0])
-        turn = 0.5 * (1.0 - np.cos(bearing - first_psi))
-        util = (t_now - dist1) / nominal - cfg.heading_weight * turn
-        best_util = np.where(safe, util, -np.inf).max(axis=-1, keepdims=True)
-        # eligible: safe, and gaining at least (1 - progress_slack) of the best gain over
-        # standing still (no progress, the heading error of now); among them the flattest,
-        # one within theta_cap where there is one
-        d_now = target - robots.pos
-        err_now = np.arctan2(d_now[..., 1], d_now[..., 0]) - robots.psi
-        stay = (-cfg.heading_weight * 0.5 * (1.0 - np.cos(err_now)))[..., None]
-        gain_best = np.maximum(best_util - stay, 0.0)
-        pool = safe & (util - stay >= (1.0 - slack_u) * gain_best)
-        flat = pool & (worst_theta <= cfg.theta_cap)
-        pool = np.where(flat.any(axis=-1, keepdims=True), flat, pool)
-        score = np.where(pool, worst_theta, np.inf)
-        best = np.argmin(score, axis=-1)
-        fallback = np.argmax(slack, axis=-1)  # nothing safe: keep the barrier as high as possible
-        pick = np.where(pool.any(axis=-1), best, fallback)[..., None]
-        v = np.take_along_axis(cand_v, pick, axis=-1)[..., 0]
-        w = np.take_along_axis(cand_w, pick, axis=-1)[..., 0]
-        # blocked: the barrier costs it most of its utility (what the others take away)
-        blocked = (util.max(axis=-1) - best_util[..., 0]) > cfg.stall
-        return v, w, blocked
+    def choose(target: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pick = np.zeros(m_all, dtype=np.int64)
+        blocked = np.zeros(m_all, dtype=np.bool_)
+        choose_kernel(fx, fy, fc, fs, worst, safe, slack, target[..., 0].reshape(m_all).astype(np.float64),
+                      target[..., 1].reshape(m_all).astype(np.float64), px, py, psi_f, nominal, slack_u,
+                      active.reshape(m_all), float(cfg.heading_weight), float(cfg.theta_cap), float(cfg.stall),
+                      pick, blocked)
+        return (cand_v[rows, pick].reshape(nb, n), cand_w[rows, pick].reshape(nb, n), blocked.reshape(nb, n))
 
-    v, omega, blocked = choose(goals)
+    v, omega, blocked = choose(goals, np.ones((nb, n), dtype=np.bool_))
     stalled = has_goal & (now > task_cfg.formation_tolerance) & (blocked | obstructed)
     if stalled.any():
-        v2, w2, _ = choose(detour_goal)
+        v2, w2, _ = choose(detour_goal, stalled)
         v = np.where(stalled, v2, v)
         omega = np.where(stalled, w2, omega)
     # Parking: while gathering, the waiting leader and a follower within park_radius of
     # its slot stand and turn to the flattest heading a safe standing candidate reaches
-    park = gathering & (~has_goal | (now < cfg.park_radius))
-    if park.any():
-        still = (cand_v == 0) & safe
-        heading = np.argmin(np.where(still, first_theta + 1e-3 * np.abs(cand_w), np.inf), axis=-1)
-        park &= still.any(axis=-1)
-        v = np.where(park, dt.type(0.0), v)
-        omega = np.where(park, np.take_along_axis(cand_w, heading[..., None], axis=-1)[..., 0], omega)
-        has_goal = has_goal | park
+    park = (gathering & (~has_goal | (now < cfg.park_radius))).reshape(m_all)
+    if park.any() and n_move < n_cand:
+        idx = np.nonzero(park)[0]
+        ok = safe[idx, n_move:]
+        score = np.where(ok, first_theta[idx, n_move:] + 1e-3 * np.abs(cand_w[idx, n_move:]), np.inf)
+        heading = np.argmin(score, axis=-1)
+        idx = idx[ok.any(axis=-1)]
+        heading = heading[ok.any(axis=-1)]
+        v = v.reshape(m_all).copy()
+        omega = omega.reshape(m_all).copy()
+        v[idx] = 0.0
+        omega[idx] = cand_w[idx, n_move + heading]
+        v, omega = v.reshape(nb, n), omega.reshape(nb, n)
+        has_goal = has_goal | park.reshape(nb, n) & np.isin(np.arange(m_all), idx).reshape(nb, n)
     v = np.where(has_goal, v, dt.type(0.0))
     omega = np.where(has_goal, omega, dt.type(0.0))
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)

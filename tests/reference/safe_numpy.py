@@ -1,0 +1,152 @@
+"""The numpy statement of the ``safe`` controller (``undulating_marl.baselines.safe``),
+kept for the tests only: the package's route is compiled (one kernel per look-ahead
+step, the choice and the deadlock breaker), and ``tests/baselines/test_safe.py`` checks
+that it takes the same commands as this one. The compiled route carries headings as
+cos and sin and takes its functions from numba rather than numpy, so the two may
+round the last bit apart; the test allows a choice between near-equal candidates to
+differ for a few robots in a thousand."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from undulating_marl.baselines.safe import barrier_safe
+from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
+from undulating_marl.core.robot import predict, theta_at
+from undulating_marl.core.task import GATHERING
+
+
+def detour_goals_numpy(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
+                 detour: float, v_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The deadlock breaker's goals (B, n, 2) and which robots are obstructed (B, n).
+
+    A robot is obstructed by a standing robot (speed below 0.2 ``v_max``: the waiting
+    leader, a parked follower) that is ahead of it on the way to its goal, less than 3 D
+    and the goal's distance ahead and less than 1.2 D from that line. Its detour goal
+    is its goal ``d_goal`` (B, n, 2) from it rotated ``detour`` radians about it, to the
+    side away from that robot, or where nothing obstructs it, away from its nearest
+    robot: a reciprocal pair passes on the same side (each sees the other on the side
+    it leaves), and a standing robot is passed on its free side, which a fixed
+    right-hand rule misses when the obstacle is on the right."""
+    n = pos.shape[1]
+    rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, i, j, 2): robot j seen from robot i
+    u = d_goal / np.maximum(dist, 1e-9)[..., None]
+    along = (rel * u[:, :, None, :]).sum(axis=-1)
+    side = u[:, :, None, 0] * rel[..., 1] - u[:, :, None, 1] * rel[..., 0]  # > 0: j on i's left
+    eye = np.eye(n, dtype=bool)[None]
+    ahead = ((along > 0) & (along < np.minimum(dist[..., None], 3.0 * spacing)) & (np.abs(side) < 1.2 * spacing)
+             & (np.abs(speed) < 0.2 * v_max)[:, None, :] & ~eye)
+    obstructed = ahead.any(axis=-1)
+    near = np.where(eye, np.inf, (rel * rel).sum(axis=-1))
+    j = np.where(obstructed, np.argmin(np.where(ahead, along, np.inf), axis=-1), np.argmin(near, axis=-1))
+    s_j = np.take_along_axis(side, j[..., None], axis=-1)[..., 0]
+    ang = np.where(s_j < 0, detour, -detour)  # j on the right: turn left; else right
+    c, s = np.cos(ang), np.sin(ang)
+    goal = pos + np.stack([c * d_goal[..., 0] - s * d_goal[..., 1], s * d_goal[..., 0] + c * d_goal[..., 1]],
+                          axis=-1).astype(pos.dtype)
+    return goal, obstructed
+
+
+def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: Any,
+                       task_cfg: Any, cfg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
+    dt = robots.psi.dtype
+    v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
+    goals, has_goal = steering_goals(robots, task, task_cfg)
+    sigma = min(cfg.sigma, robot.omega_max)
+    gathering = task.phase[:, None] == GATHERING  # (B, 1)
+    distances = task.distances.astype(dt, copy=False)
+    v_nom = consensus_speeds(distances, v_max, cfg.d0, sim.dt)
+    if cfg.full_speed_gathering:  # every follower at v_max, not eq. (5)'s share; no overshoot
+        full = np.minimum(dt.type(v_max), distances / dt.type(sim.dt))
+        v_nom[:, 1:] = np.where(gathering, full[:, 1:], v_nom[:, 1:])
+    if task_cfg.kind == "mission":
+        wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
+        v_nom[:, 0] = np.minimum(v_nom[:, 0], wd / sim.dt)
+    d_goal = goals - robots.pos
+    now = np.sqrt((d_goal * d_goal).sum(axis=-1))  # (B, n)
+    detour_goal, obstructed = detour_goals_numpy(robots.pos, robots.v, d_goal, now, cfg.spacing, cfg.detour, v_max)
+
+    # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
+    slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
+
+    # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
+    # detour point, and a grid of yaw rates, each at every speed scale.
+    chase_goal = np.clip(chase_rate(robots.pos, robots.psi, goals, sigma), -robot.omega_max, robot.omega_max)
+    chase_detour = np.clip(chase_rate(robots.pos, robots.psi, detour_goal, sigma), -robot.omega_max,
+                           robot.omega_max)
+    grid = np.linspace(-robot.omega_max, robot.omega_max, cfg.tilt_candidates, dtype=dt)
+    rates = np.concatenate([chase_goal[..., None], chase_detour[..., None],
+                            np.broadcast_to(grid, chase_goal.shape + (cfg.tilt_candidates,))], axis=-1)
+    scales = np.asarray(cfg.speed_scales, dtype=dt)
+    cand_w = np.broadcast_to(rates[..., None, :], rates.shape[:-1] + (len(scales), rates.shape[-1]))
+    cand_v = np.broadcast_to((v_nom[..., None] * scales)[..., None], cand_w.shape)
+    cand_w = cand_w.reshape(rates.shape[:-1] + (-1,))  # (B, n, C), eq. (1) towards the goal first
+    cand_v = cand_v.reshape(cand_w.shape)
+    pos = np.broadcast_to(robots.pos[..., None, :], cand_w.shape + (2,))
+    psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
+    grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
+    worst_theta = first = first_psi = first_theta = None
+    for k in range(cfg.lookahead):
+        pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
+        th = theta_at(grad, psi)
+        worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
+        if k == 0:
+            first, first_psi, first_theta = pos, psi, th
+    assert first is not None and first_psi is not None and worst_theta is not None
+    vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
+    safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
+    nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
+
+    def choose(target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # utility: the first step's progress as a fraction of the nominal command's (1: full,
+        # 0: none) less the heading still to turn after it, (1 - cos err) / 2 (so that a
+        # robot facing away turns in place rather than waits); the horizon is for tilt only
+        rel = first - target[..., None, :]
+        dist1 = np.sqrt((rel * rel).sum(axis=-1))
+        t_now = np.sqrt(((robots.pos - target) ** 2).sum(axis=-1))[..., None]
+        bearing = np.arctan2(-rel[..., 1], -rel[..., 0])
+        turn = 0.5 * (1.0 - np.cos(bearing - first_psi))
+        util = (t_now - dist1) / nominal - cfg.heading_weight * turn
+        best_util = np.where(safe, util, -np.inf).max(axis=-1, keepdims=True)
+        # eligible: safe, and gaining at least (1 - progress_slack) of the best gain over
+        # standing still (no progress, the heading error of now); among them the flattest,
+        # one within theta_cap where there is one
+        d_now = target - robots.pos
+        err_now = np.arctan2(d_now[..., 1], d_now[..., 0]) - robots.psi
+        stay = (-cfg.heading_weight * 0.5 * (1.0 - np.cos(err_now)))[..., None]
+        gain_best = np.maximum(best_util - stay, 0.0)
+        pool = safe & (util - stay >= (1.0 - slack_u) * gain_best)
+        flat = pool & (worst_theta <= cfg.theta_cap)
+        pool = np.where(flat.any(axis=-1, keepdims=True), flat, pool)
+        score = np.where(pool, worst_theta, np.inf)
+        best = np.argmin(score, axis=-1)
+        fallback = np.argmax(slack, axis=-1)  # nothing safe: keep the barrier as high as possible
+        pick = np.where(pool.any(axis=-1), best, fallback)[..., None]
+        v = np.take_along_axis(cand_v, pick, axis=-1)[..., 0]
+        w = np.take_along_axis(cand_w, pick, axis=-1)[..., 0]
+        # blocked: the barrier costs it most of its utility (what the others take away)
+        blocked = (util.max(axis=-1) - best_util[..., 0]) > cfg.stall
+        return v, w, blocked
+
+    v, omega, blocked = choose(goals)
+    stalled = has_goal & (now > task_cfg.formation_tolerance) & (blocked | obstructed)
+    if stalled.any():
+        v2, w2, _ = choose(detour_goal)
+        v = np.where(stalled, v2, v)
+        omega = np.where(stalled, w2, omega)
+    # Parking: while gathering, the waiting leader and a follower within park_radius of
+    # its slot stand and turn to the flattest heading a safe standing candidate reaches
+    park = gathering & (~has_goal | (now < cfg.park_radius))
+    if park.any():
+        still = (cand_v == 0) & safe
+        heading = np.argmin(np.where(still, first_theta + 1e-3 * np.abs(cand_w), np.inf), axis=-1)
+        park &= still.any(axis=-1)
+        v = np.where(park, dt.type(0.0), v)
+        omega = np.where(park, np.take_along_axis(cand_w, heading[..., None], axis=-1)[..., 0], omega)
+        has_goal = has_goal | park
+    v = np.where(has_goal, v, dt.type(0.0))
+    omega = np.where(has_goal, omega, dt.type(0.0))
+    return v.astype(dt, copy=False), omega.astype(dt, copy=False)

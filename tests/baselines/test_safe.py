@@ -36,7 +36,8 @@ def test_barrier_refuses_closing_in_and_allows_passing_by():
 @pytest.mark.parametrize("field,value", [("speed_scales", (1.0, 1.5)), ("speed_scales", ()),
                                          ("barrier_gamma", 0.0), ("barrier_gamma", 1.5), ("spacing", -1.0),
                                          ("progress_slack", -0.1), ("stall", float("nan")),
-                                         ("park_radius", -0.5), ("full_speed_gathering", 1)])
+                                         ("park_radius", -0.5), ("full_speed_gathering", 1),
+                                         ("margin_floor", 1.0), ("margin_floor", float("nan"))])
 def test_bad_safe_settings_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerConfig(safe=True, **{field: value})
@@ -161,3 +162,48 @@ def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
     assert same / total >= 0.995, f"{same} of {total} commands agree"
     assert detour_same / detour_total >= 0.98, f"{detour_same} of {detour_total} detours agree"
     assert (world.task.phase >= 1).any()  # the states included path following
+
+
+def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them():
+    """mission_steep's train fields (tuning is allowed there; test and real are held out)
+    where paper and paper_no_tilt topple robots: safe keeps every robot on its wheels,
+    and the same controller without the floor does not."""
+    from baselines.benchmark import _fields, run_cell
+    from undulating_marl.baselines import controller as controller_mod
+    from undulating_marl.envs.tasks import TASKS
+
+    fields = _fields("train", TASKS["mission_steep"], 80)[[35, 41, 44, 49]]
+    with_floor = run_cell("mission_steep", "train", "safe", fields)
+    assert with_floor["topples"].sum() == 0 and with_floor["success"].all()
+    no_floor = dataclasses.replace(CONTROLLER_VARIANTS["safe"], margin_floor=None)
+    controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"] = no_floor
+    try:
+        without = run_cell("mission_steep", "train", "_safe_no_floor", fields)
+    finally:
+        del controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"]
+    assert without["topples"].sum() >= 1
+
+
+def test_the_look_aheads_margin_is_the_cores():
+    from undulating_marl.baselines.safe import _margin
+    from undulating_marl.core.robot import RobotConfig, _pose
+
+    robot = RobotConfig()
+    half_l = 0.5 * robot.wheelbase
+    rc = np.array([robot.cog_height, robot.cog_offset, half_l, 1 / (half_l - robot.cog_offset),
+                   1 / (half_l + robot.cog_offset), 2 / robot.track_width, -1.0])  # -1: never skip
+    rng = np.random.default_rng(0)
+    grad, psi = rng.normal(0, 0.6, (500, 2)), rng.uniform(-np.pi, np.pi, 500)
+    core = _pose(psi, grad[:, 0], grad[:, 1], np.zeros(500, bool), robot).margin  # clipped to [-1, 1]
+    mine = [_margin(g[0], g[1], np.cos(p), np.sin(p), rc) for g, p in zip(grad, psi, strict=True)]
+    np.testing.assert_allclose(np.clip(mine, -1, 1), core, atol=1e-12)
+    # where it skips the margin (ground flatter than _flat_enough's bound), no heading is
+    # below the floor: checked on 72 headings x slopes up to the bound
+    from undulating_marl.baselines.safe import _flat_enough
+
+    g_max = np.sqrt(_flat_enough(robot, 0.2))
+    psi = np.linspace(-np.pi, np.pi, 720)
+    for g in np.linspace(0.0, g_max, 25):
+        for direction in (0.0, 0.7, 2.0):
+            gx, gy = g * np.cos(direction), g * np.sin(direction)
+            assert _pose(psi, np.full(720, gx), np.full(720, gy), np.zeros(720, bool), robot).margin.min() >= 0.2

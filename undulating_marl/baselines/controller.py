@@ -105,6 +105,9 @@ class ControllerConfig:
     """``safe``: while gathering, followers drive at ``v_max`` (slowing only so as not to
     overshoot their slots) instead of eq. (5)'s share, so that near robots arrive early and
     park instead of crawling on slopes."""
+    margin_floor: float | None = 0.2
+    """``safe``: candidates whose lowest predicted stability margin (1 flat, 0 tipping)
+    falls below this are unsafe while others remain; None turns the floor off."""
     park_radius: float = 0.8
     """``safe``: while gathering, a follower this close (m) to its slot, and the waiting
     leader, stand and turn to their flattest heading (0: the leader only)."""
@@ -112,6 +115,10 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         check_bool("ControllerConfig", "safe", self.safe)
         check_bool("ControllerConfig", "full_speed_gathering", self.full_speed_gathering)
+        if self.margin_floor is not None:
+            set_field(self, "margin_floor", check_real("ControllerConfig", "margin_floor", self.margin_floor))
+            if not -1.0 <= self.margin_floor < 1.0:
+                raise ValueError(f"ControllerConfig.margin_floor must be in [-1, 1) or None, got {self.margin_floor}")
         set_field(self, "park_radius", check_real("ControllerConfig", "park_radius", self.park_radius))
         if self.park_radius < 0:
             raise ValueError(f"ControllerConfig.park_radius must be >= 0, got {self.park_radius}")

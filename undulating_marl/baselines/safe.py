@@ -1,11 +1,12 @@
 """The ``safe`` scripted controller: spacing by a discrete-time control barrier function,
-tilt by a look-ahead on the terrain, a side-aware deadlock breaker, and parking.
+tilt by a look-ahead on the terrain, a floor on the stability margin, a side-aware
+deadlock breaker, and parking.
 
 It replaces the paper's per-robot choice of a yaw rate (eq. 3) by a choice of a whole
 command (v, omega) among sampled candidates, batched over every robot of every
 environment, and drives the env only through those commands:
 
-1. **Candidates.** Speeds ``speed_scales`` x the nominal speed (eq. (5); 5 below), each with the
+1. **Candidates.** Speeds ``speed_scales`` x the nominal speed (eq. (5); 6 below), each with the
    eq. (1) chasing rate towards the goal, the same towards the detour point (4 below)
    and ``tilt_candidates`` yaw rates over [-omega_max, omega_max], all predicted once.
 2. **Spacing: a discrete-time control barrier function** (Agrawal & Sreenath, RSS 2017,
@@ -41,7 +42,14 @@ environment, and drives the env only through those commands:
    obstructs it, its nearest robot (:func:`detour_goals`). A head-on pair turns to
    opposite sides and so passes; a standing robot on the right is passed on the left,
    where the fixed right-hand rule drove into it and deadlocked.
-5. **Speed and parking while gathering** (not the paper's eq. (5)). Tilt is paid per
+5. **Tipping: a floor on the stability margin.** The look-ahead also gives each
+   candidate its lowest static stability margin (the core's
+   :func:`~undulating_marl.core.robot.stability_margin`: 1 on flat ground, 0 at the
+   tipping point, from pitch and roll together). Candidates below ``margin_floor`` are
+   dropped from the safe set while any remain; where none does, only those with the
+   highest margin stay. Least tilt alone (eq. (3)) turns a robot across the slope, where
+   the roll, which theta does not see, tips it sideways.
+6. **Speed and parking while gathering** (not the paper's eq. (5)). Tilt is paid per
    step, so a robot that crawls on a slope pays it longest: every follower drives at
    ``v_max`` (``full_speed_gathering``; slowing only so as not to overshoot its slot)
    instead of eq. (5)'s share of it, and a follower within ``park_radius`` of its slot,
@@ -65,14 +73,14 @@ the held-out seeds, over four terrains.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
 
 from undulating_marl.core import _kernels
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
-from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
+from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, worst_margin
 from undulating_marl.core.task import GATHERING, TaskConfig, TaskState
 from undulating_marl.core.terrain import Terrain
 
@@ -86,18 +94,19 @@ def _barrier_worst_py(pred_x: np.ndarray, pred_y: np.ndarray, pos: np.ndarray, o
                       keep: float, out: np.ndarray) -> None:  # pragma: no cover - compiled below
     nb, n, nc = pred_x.shape[0], pred_x.shape[1], pred_x.shape[2]
     for b in numba.prange(nb):
+        kept = np.empty(n)  # (1 - gamma) h_ij(k) of robot i's pairs
         for i in range(n):
+            for j in range(n):
+                ax, ay = pos[b, i, 0] - pos[b, j, 0], pos[b, i, 1] - pos[b, j, 1]
+                kept[j] = keep * (ax * ax + ay * ay - d2)
             for c in range(nc):
                 px, py = pred_x[b, i, c], pred_y[b, i, c]
                 worst = np.inf
                 for j in range(n):
                     if j == i:
                         continue
-                    ax, ay = pos[b, i, 0] - pos[b, j, 0], pos[b, i, 1] - pos[b, j, 1]
-                    h0 = ax * ax + ay * ay - d2
                     bx, by = px - others[b, j, 0], py - others[b, j, 1]
-                    h1 = bx * bx + by * by - d2
-                    slack = h1 - keep * h0
+                    slack = (bx * bx + by * by - d2) - kept[j]
                     if slack < worst:
                         worst = slack
                 out[b, i, c] = worst
@@ -107,10 +116,63 @@ _barrier_worst = _kernels._jit(_barrier_worst_py)  # prange runs as range here
 _barrier_worst_par = _kernels._jit_parallel(_barrier_worst_py)
 
 
+def _margin_py(gx: float, gy: float, c: float, s: float, rc: np.ndarray) -> float:  # pragma: no cover
+    """The static stability margin (:func:`~undulating_marl.core.robot.stability_margin`)
+    of heading (cos c, sin s) on gradient (gx, gy); ``rc`` = (cog_height, cog_offset,
+    wheelbase / 2, 1 / (wheelbase / 2 - cog_offset), 1 / (wheelbase / 2 + cog_offset),
+    2 / track_width, g2): where |grad|^2 <= g2 no heading has a margin below the floor
+    in use, and 1 is returned without computing it."""
+    sf = gx * c + gy * s
+    return _margin_sf(gx, gy, c, s, sf, 1.0 / np.sqrt(1.0 + sf * sf), rc)
+
+
+def _margin_sf_py(gx: float, gy: float, c: float, s: float, sf: float, inv_f: float,
+                  rc: np.ndarray) -> float:  # pragma: no cover
+    """:func:`_margin_py` given the slope along the heading ``sf`` and 1 / sqrt(1 + sf^2).
+    The core's formula with the normal's z component cancelled where it divides out:
+    k = cog_height / n_z, forward offset f = cog_offset - k e_z, sideways |k (e x n)_z|
+    = cog_height |s_r| / sqrt(1 + s_f^2)."""
+    g2 = gx * gx + gy * gy
+    if g2 <= rc[6]:  # no heading tips below the floor this flat: skip the margin
+        return 1.0
+    k = rc[0] * np.sqrt(1.0 + g2)
+    f = rc[1] - k * sf * inv_f
+    front = (rc[2] - f) * rc[3]
+    rear = (rc[2] + f) * rc[4]
+    side = 1.0 - abs(rc[0] * (gx * s - gy * c) * inv_f) * rc[5]
+    return min(front, rear, side)
+
+
+_margin_sf = _kernels._jit(_margin_sf_py)
+_margin = _kernels._jit(_margin_py)
+
+
+def _stable_py(safe: np.ndarray, low: np.ndarray, floor: float) -> None:  # pragma: no cover - compiled below
+    """In place: a robot's safe candidates are those that also keep the stability margin
+    ``low`` (M, C) at or above ``floor`` where it has any, else those of highest margin."""
+    m_all, nc = safe.shape
+    for m in numba.prange(m_all):
+        best = -np.inf
+        any_stable = False
+        for c in range(nc):
+            if safe[m, c]:
+                if low[m, c] >= floor:
+                    any_stable = True
+                if low[m, c] > best:
+                    best = low[m, c]
+        for c in range(nc):
+            if safe[m, c]:
+                safe[m, c] = low[m, c] >= (floor if any_stable else best)
+
+
+_stable = _kernels._jit(_stable_py)
+_stable_par = _kernels._jit_parallel(_stable_py)
+
+
 def _move_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx0: np.ndarray, gy0: np.ndarray,
              v: np.ndarray, n_rates: int, duration: float, ch: np.ndarray, sh: np.ndarray, sinc: np.ndarray,
              bounds: np.ndarray, ox: np.ndarray, oy: np.ndarray, oc: np.ndarray, os_: np.ndarray,
-             worst: np.ndarray) -> None:  # pragma: no cover
+             worst: np.ndarray, rc: np.ndarray, low: np.ndarray) -> None:  # pragma: no cover
     """:func:`~undulating_marl.core.robot.predict`'s arc for the moving candidates
     (M, Cm), candidate c = s * n_rates + r turning at rate r: from the start (M, 1) (every
     candidate from the robot) or (M, Cm) (each from its last prediction), given as
@@ -119,7 +181,8 @@ def _move_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx0
     are cos h, sin h and sin(h) / h of each rate's half turn h; the new heading's cos and sin come out by
     rotation, so no step after the first needs a trigonometric function. From a
     per-candidate start, the start's theta (its slope along the heading is the slope
-    factor's) raises the running maximum ``worst`` (M, Cm)."""
+    factor's) raises the running maximum ``worst`` (M, Cm), and its stability margin
+    (:func:`_margin_py`) lowers the running minimum ``low``."""
     m_all, cm = v.shape[0], ox.shape[1]
     per_cand = x0.shape[1] > 1
     for m in numba.prange(m_all):
@@ -134,6 +197,9 @@ def _move_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx0
                 th = abs(sl) / root
                 if th > worst[m, c]:
                     worst[m, c] = th
+                mg = _margin_sf(gx0[m, j], gy0[m, j], cp, sp, sl, 1.0 / root, rc)
+                if mg < low[m, c]:
+                    low[m, c] = mg
             h_c, h_s = ch[m, r], sh[m, r]
             chord = length * sinc[m, r]  # the chord of an arc of that length turning by 2 h
             cm_ = cp * h_c - sp * h_s  # cos and sin of the mid heading (psi + h)
@@ -150,11 +216,11 @@ _move = _kernels._jit(_move_py)
 _move_par = _kernels._jit_parallel(_move_py)
 
 
-def _tilt_py(gx: np.ndarray, gy: np.ndarray, c: np.ndarray, s: np.ndarray, out: np.ndarray,
-             worst: np.ndarray) -> None:  # pragma: no cover - compiled below
+def _tilt_py(gx: np.ndarray, gy: np.ndarray, c: np.ndarray, s: np.ndarray, worst: np.ndarray, rc: np.ndarray,
+             low: np.ndarray) -> None:  # pragma: no cover - compiled below
     """theta (:func:`~undulating_marl.core.robot.theta_at`) of every candidate, from its
-    gradient (M, 1) or (M, C) and the cos and sin of its heading (M, C), into ``out``,
-    and the running maximum into ``worst``."""
+    gradient (M, 1) or (M, C) and the cos and sin of its heading (M, C), into the running
+    maximum ``worst``, and its stability margin into the running minimum ``low``."""
     m_all, nc = c.shape
     per_cand = gx.shape[1] > 1
     for m in numba.prange(m_all):
@@ -162,9 +228,11 @@ def _tilt_py(gx: np.ndarray, gy: np.ndarray, c: np.ndarray, s: np.ndarray, out: 
             j = k if per_cand else 0
             sl = gx[m, j] * c[m, k] + gy[m, j] * s[m, k]
             th = abs(sl) / np.sqrt(1.0 + sl * sl)
-            out[m, k] = th
             if th > worst[m, k]:
                 worst[m, k] = th
+            mg = _margin(gx[m, j], gy[m, j], c[m, k], s[m, k], rc)
+            if mg < low[m, k]:
+                low[m, k] = mg
 
 
 _tilt = _kernels._jit(_tilt_py)
@@ -173,16 +241,18 @@ _tilt_par = _kernels._jit_parallel(_tilt_py)
 
 def _still_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx0: np.ndarray, gy0: np.ndarray,
               c2: np.ndarray, s2: np.ndarray, n_rates: int, n_move: int, steps: int, fx: np.ndarray, fy: np.ndarray,
-              fc: np.ndarray, fs: np.ndarray, first_theta: np.ndarray, worst: np.ndarray) -> None:  # pragma: no cover
+              fc: np.ndarray, fs: np.ndarray, first_theta: np.ndarray, worst: np.ndarray, rc: np.ndarray,
+              low: np.ndarray) -> None:  # pragma: no cover
     """The standing candidates (columns ``n_move`` on): they keep the robot's place and
     gradient and turn by (``c2``, ``s2``) (M, R) per step, for ``steps`` steps: the first
-    step's place, heading and theta, and the worst theta."""
+    step's place, heading and theta, the worst theta and the lowest stability margin."""
     m_all, nc = fx.shape
     for m in numba.prange(m_all):
         for c in range(n_move, nc):
             r = (c - n_move) % n_rates
             cp, sp = c0[m, 0], s0[m, 0]
             w = 0.0
+            lo = np.inf
             for k in range(steps):
                 cp, sp = cp * c2[m, r] - sp * s2[m, r], sp * c2[m, r] + cp * s2[m, r]
                 sl = gx0[m, 0] * cp + gy0[m, 0] * sp
@@ -192,7 +262,11 @@ def _still_py(x0: np.ndarray, y0: np.ndarray, c0: np.ndarray, s0: np.ndarray, gx
                     first_theta[m, c] = th
                 if th > w:
                     w = th
+                mg = _margin(gx0[m, 0], gy0[m, 0], cp, sp, rc)
+                if mg < lo:
+                    lo = mg
             worst[m, c] = w
+            low[m, c] = lo
 
 
 _still = _kernels._jit(_still_py)
@@ -329,6 +403,24 @@ def detour_goals(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: n
     return goal, obstructed
 
 
+_FLAT_ENOUGH: dict[tuple[Any, float], float] = {}
+
+
+def _flat_enough(robot: RobotConfig, floor: float) -> float:
+    """The largest |grad|^2 at which every heading keeps a stability margin above
+    ``floor`` + 0.02 (72 headings, bisection; cached): below it the look-ahead skips the
+    margin."""
+    key = (robot, floor)
+    if key not in _FLAT_ENOUGH:
+        lo, hi = 0.0, 4.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            ok = float(worst_margin(np.array([mid, 0.0]), robot, headings=72)) >= floor + 0.02
+            lo, hi = (mid, hi) if ok else (lo, mid)
+        _FLAT_ENOUGH[key] = lo * lo
+    return _FLAT_ENOUGH[key]
+
+
 def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
                  task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
     """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
@@ -398,9 +490,15 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     worst = np.zeros((m_all, n_cand), dtype=dt)
     first_theta = np.empty((m_all, n_cand), dtype=dt)  # read for the standing candidates only
     fx, fy, fc, fs = (np.empty((m_all, n_cand), dtype=dt) for _ in range(4))  # the first step's
+    half_l = 0.5 * robot.wheelbase
+    rc = np.array([robot.cog_height, robot.cog_offset, half_l, 1.0 / (half_l - robot.cog_offset),
+                   1.0 / (half_l + robot.cog_offset), 2.0 / robot.track_width,
+                   np.inf if cfg.margin_floor is None else _flat_enough(robot, cfg.margin_floor)])
+    low = np.full((m_all, n_cand), np.inf, dtype=dt)  # the lowest stability margin over the look-ahead
     (_still_par if par else _still)(x0, y0, c0, s0, gx0, gy0, c2, s2, n_rates, n_move, cfg.lookahead, fx, fy,
-                                    fc, fs, first_theta, worst)
+                                    fc, fs, first_theta, worst, rc, low)
     worst_move = np.zeros((m_all, n_move), dtype=dt)
+    low_move = np.full((m_all, n_move), np.inf, dtype=dt)
     sx, sy, sc, ss, sgx, sgy = x0, y0, c0, s0, gx0, gy0
     for k in range(cfg.lookahead):
         if k == 0:
@@ -409,17 +507,22 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
             ox = np.empty((m_all, n_move), dtype=dt)
             oy, oc, os_ = np.empty_like(ox), np.empty_like(ox), np.empty_like(ox)
         move(sx, sy, sc, ss, sgx, sgy, vm, n_rates, float(sim.dt), ch, sh, sinc, bounds, ox, oy, oc, os_,
-             worst_move)
-        _, gx, gy = terrain.evaluate(ox, oy)
+             worst_move, rc, low_move)
+        # queried as (B, n, Cm): a terrain bank gives each environment its own field by axis 0
+        _, gx, gy = terrain.evaluate(ox.reshape(nb, n, n_move), oy.reshape(nb, n, n_move))
         sx, sy, sc, ss = ox, oy, oc, os_
-        sgx, sgy = np.ascontiguousarray(gx, dtype=dt), np.ascontiguousarray(gy, dtype=dt)
+        sgx = np.ascontiguousarray(np.reshape(gx, (m_all, n_move)), dtype=dt)
+        sgy = np.ascontiguousarray(np.reshape(gy, (m_all, n_move)), dtype=dt)
     # the last step's theta of the moving candidates (the earlier ones came with each move)
-    tilt(sgx, sgy, sc, ss, np.empty_like(worst_move), worst_move)
+    tilt(sgx, sgy, sc, ss, worst_move, rc, low_move)
     worst[:, :n_move] = worst_move
+    low[:, :n_move] = low_move
     vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
     safe3, slack3 = _barrier(fx.reshape(nb, n, n_cand), fy.reshape(nb, n, n_cand), robots.pos, vel, sim.dt,
                              cfg.spacing, cfg.barrier_gamma)
     safe, slack = safe3.reshape(m_all, n_cand), slack3.reshape(m_all, n_cand)
+    if cfg.margin_floor is not None:  # tipping: keep the stability margin above the floor
+        (_stable_par if par else _stable)(safe, low, float(cfg.margin_floor))
     nominal = np.maximum(v_nom * sim.dt, 1e-6).reshape(m_all).astype(np.float64)
     slack_u = np.broadcast_to(slack_u[..., 0], (nb, n)).reshape(m_all).astype(np.float64)
     px = robots.pos[..., 0].reshape(m_all).astype(np.float64)

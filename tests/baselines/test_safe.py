@@ -207,3 +207,12 @@ def test_the_look_aheads_margin_is_the_cores():
         for direction in (0.0, 0.7, 2.0):
             gx, gy = g * np.cos(direction), g * np.sin(direction)
             assert _pose(psi, np.full(720, gx), np.full(720, gy), np.zeros(720, bool), robot).margin.min() >= 0.2
+
+
+def test_a_pair_already_too_close_may_turn_away_but_not_close_in():
+    pos = np.array([[[0.0, 0.0], [2.4, 0.0]]])  # closer than D = 2.5: h0 < 0
+    vel = np.zeros_like(pos)
+    # robot 0: stand (turn in place), 0.5 m further in, 0.5 m away
+    pred = np.array([[[[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]], [[2.4, 0.0]] * 3]])
+    safe, _ = barrier_safe(pred, pos, vel, 1.0, spacing=2.5, gamma=0.5)
+    assert safe[0, 0].tolist() == [True, False, True]

@@ -13,8 +13,11 @@ environment, and drives the env only through those commands:
    "Discrete control barrier functions for safety-critical control of discrete
    systems"; for robot teams, Wang, Ames & Egerstedt, IEEE T-RO 2017, "Safety barrier
    certificates for collisions-free multirobot systems"). For every pair,
-   ``h_ij = |p_i - p_j|^2 - D^2`` with D = 2 body radii + ``spacing_margin``; a candidate is
-   safe if h_ij(k+1) >= (1 - gamma) h_ij(k) for every other robot j, where robot j is
+   ``h_ij = |p_i - p_j|^2 - D^2`` with D = ``spacing`` (2.5 m; collisions count below
+   2 body radii, 2 m); a candidate is safe if h_ij(k+1) >= (1 - gamma) h_ij(k) for every
+   other robot j, or h_ij(k+1) >= h_ij(k) where the pair is already closer than D (no
+   candidate of a robot that cannot reverse restores the barrier in one step; without
+   this a pair that came too close stood still for ever), where robot j is
    predicted to hold its current velocity over the step (the velocity-obstacle
    assumption). Each robot assumes the others do not yield, so the constraint is
    conservative for both of an approaching pair. A robot with no safe candidate takes
@@ -98,7 +101,10 @@ def _barrier_worst_py(pred_x: np.ndarray, pred_y: np.ndarray, pos: np.ndarray, o
         for i in range(n):
             for j in range(n):
                 ax, ay = pos[b, i, 0] - pos[b, j, 0], pos[b, i, 1] - pos[b, j, 1]
-                kept[j] = keep * (ax * ax + ay * ay - d2)
+                h0 = ax * ax + ay * ay - d2
+                # inside D already (h0 < 0): not closing in further is enough, so that a pair
+                # that ends up too close (no candidate backs away) may turn and leave
+                kept[j] = keep * h0 if h0 >= 0 else h0
             for c in range(nc):
                 px, py = pred_x[b, i, c], pred_y[b, i, c]
                 worst = np.inf
@@ -329,9 +335,11 @@ def barrier_safe(pred: np.ndarray, pos: np.ndarray, vel: np.ndarray, dt: float, 
     """The discrete-time barrier test of candidates ``pred`` (B, n, C, 2) against the
     other robots at ``pos`` (B, n, 2) moving at ``vel`` (B, n, 2) m/s for ``dt`` s.
 
-    Returns (safe (B, n, C): h_ij(k+1) >= (1 - gamma) h_ij(k) for every j != i,
-    worst (B, n, C) float64: the smallest h_ij(k+1) - (1 - gamma) h_ij(k) over j). One
-    compiled pass over the pairs, O(B n^2 C) without the (B, n, C, n) intermediates."""
+    Returns (safe (B, n, C): h_ij(k+1) >= (1 - gamma) h_ij(k) for every j != i, or
+    h_ij(k+1) >= h_ij(k) for a pair already closer than D (h_ij(k) < 0: no candidate of a
+    robot that cannot reverse restores the barrier in one step, so it may stand or turn
+    but not close in), worst (B, n, C) float64: the smallest slack over j). One compiled
+    pass over the pairs, O(B n^2 C) without the (B, n, C, n) intermediates."""
     pred = np.asarray(pred)
     return _barrier(pred[..., 0], pred[..., 1], pos, vel, dt, spacing, gamma)
 

@@ -119,7 +119,7 @@ def test_safe_drives_the_pettingzoo_env_through_its_actions_only():
     assert CONTROLLER_VARIANTS["safe"].safe
 
 
-@pytest.mark.parametrize("terrain", ["hills", "procedural", "heightmap"])
+@pytest.mark.parametrize("terrain", ["hills", "procedural", "heightmap", "steep"])
 def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
     """The compiled route against tests/reference/safe_numpy.py on the states of a mission
     (gathering, parking, path following), batched over 8 environments."""
@@ -135,13 +135,16 @@ def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
         kwargs = {"terrain": HeightmapTerrain(heights=bank.heights[10], cell_size=bank.cell_size, origin=bank.origin)}
     else:
         kwargs = {"hills": {}, "procedural": {"terrain": "procedural",
-                                              "terrain_params": {"seed": 7, "steepness": 14.0}}}[terrain]
+                                              "terrain_params": {"seed": 7, "steepness": 14.0}},
+                  # steep enough that the margin floor acts
+                  "steep": {"terrain": "procedural", "terrain_params": {"seed": 11, "steepness": 26.0}}}[terrain]
     venv = FormationVecEnv(8, controlled="all", task="mission", max_cycles=400, **kwargs)
     policy = ScriptedPolicy(venv, "safe")
     world = World(venv.config, batch=8)
     world.reset(seed=20003)
     cfg = controller_variant("safe")
-    same = total = detour_same = detour_total = 0
+    same = total = detour_same = detour_total = floor_acts = 0
+    no_floor = dataclasses.replace(cfg, margin_floor=None)
     for k in range(400):
         w = world
         args = (w.robots, w.task, w.terrain, w.robot_cfg, w.sim, w.task_cfg, cfg)
@@ -155,11 +158,16 @@ def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
             goal_ref, obs_ref = detour_goals_numpy(w.robots.pos, w.robots.v, d_goal, dist, 2.5, 1.5, 1.0)
             detour_same += int((np.isclose(goal, goal_ref, atol=1e-4).all(-1) & (obs == obs_ref)).sum())
             detour_total += obs.size
+        if terrain == "steep" and k % 10 == 0:
+            v_nf, om_nf = safe_control(*args[:-1], no_floor)
+            floor_acts += int((~np.isclose(v, v_nf, atol=1e-5) | ~np.isclose(om, om_nf, atol=1e-5)).sum())
         agree = np.isclose(v, v_ref, atol=1e-5) & np.isclose(om, om_ref, atol=1e-5)
         same += int(agree.sum())
         total += agree.size
         world.advance(policy.act_batch(world))
-    assert same / total >= 0.995, f"{same} of {total} commands agree"
+    # float64 margins here, float32 there: near the floor a candidate may fall either side
+    assert same / total >= (0.99 if terrain == "steep" else 0.995), f"{same} of {total} commands agree"
+    assert terrain != "steep" or floor_acts > 0  # the margin floor changed some commands there
     assert detour_same / detour_total >= 0.98, f"{detour_same} of {detour_total} detours agree"
     assert (world.task.phase >= 1).any()  # the states included path following
 

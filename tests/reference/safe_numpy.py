@@ -14,7 +14,7 @@ import numpy as np
 
 from undulating_marl.baselines.safe import barrier_safe
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
-from undulating_marl.core.robot import predict, theta_at
+from undulating_marl.core.robot import _pose, predict, theta_at
 from undulating_marl.core.task import GATHERING
 
 
@@ -89,8 +89,11 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
     psi = np.broadcast_to(robots.psi[..., None], cand_w.shape)
     grad = np.broadcast_to(robots.grad[..., None, :], cand_w.shape + (2,))
     worst_theta = first = first_psi = first_theta = None
+    low = None  # the lowest stability margin over the look-ahead
     for k in range(cfg.lookahead):
         pos, psi, grad = predict(pos, psi, grad, cand_v, cand_w, terrain, sim.dt)
+        margin = _pose(psi, grad[..., 0], grad[..., 1], np.zeros(psi.shape, bool), robot).margin
+        low = margin if low is None else np.minimum(low, margin)
         th = theta_at(grad, psi)
         worst_theta = th if worst_theta is None else np.maximum(worst_theta, th)
         if k == 0:
@@ -98,6 +101,10 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
     assert first is not None and first_psi is not None and worst_theta is not None
     vel = np.stack([robots.v * np.cos(robots.psi), robots.v * np.sin(robots.psi)], axis=-1)
     safe, slack = barrier_safe(first, robots.pos, vel, sim.dt, cfg.spacing, cfg.barrier_gamma)
+    if cfg.margin_floor is not None:  # tipping: the margin floor, else the highest margin
+        stable = safe & (low >= cfg.margin_floor)
+        best_low = np.where(safe, low, -np.inf).max(axis=-1, keepdims=True)
+        safe = np.where(stable.any(axis=-1, keepdims=True), stable, safe & (low >= best_low))
     nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
 
     def choose(target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

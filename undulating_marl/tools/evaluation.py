@@ -4,7 +4,7 @@ Each episode runs through the PettingZoo env (the interface a user's policy sees
 one env per seed, so a policy's numbers do not depend on what else was evaluated.
 
 Policies by name (:func:`~undulating_marl.tools.measures.make_policy`): ``random``, the scripted variants
-(``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``; see
+(``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``, ``safe``; see
 :mod:`undulating_marl.baselines.controller`),
 or the path of a saved Stable-Baselines3 model (``.zip``; PPO unless written
 ``a2c:path.zip`` and so on), or ``rllib:<checkpoint folder>`` for an RLlib checkpoint
@@ -107,8 +107,8 @@ def evaluate(settings: dict[str, Any], policies: Sequence[str] | dict[str, str],
 
 def default_policies() -> list[str]:
     """random, the paper's controller with and without tilt stabilisation, the
-    ``lookahead`` and ``safe_lookahead`` variants, and the shipped PPO model when present."""
-    pols = ["random", "paper_no_tilt", "paper", "lookahead", "safe_lookahead"]
+    ``lookahead``, ``safe_lookahead`` and ``safe`` variants, and the shipped PPO model when present."""
+    pols = ["random", "paper_no_tilt", "paper", "lookahead", "safe_lookahead", "safe"]
     if os.path.exists(SHIPPED_MODEL):
         try:
             import stable_baselines3  # noqa: F401
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default=DEFAULT_SCENARIO, choices=sorted(SCENARIOS))
     ap.add_argument("--policies", default=None,
                     help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead, "
-                         "safe_lookahead and the shipped PPO model); a .zip path is an SB3 model, "
+                         "safe_lookahead, safe and the shipped PPO model); a .zip path is an SB3 model, "
                          "rllib:<folder> an RLlib checkpoint, label=spec names a row")
     ap.add_argument("--model", action="append", default=[],
                     help="add a saved SB3 model (.zip, or label=path.zip), repeatable; load only models you trust")

@@ -12,10 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.baselines.safe import barrier_safe
-from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
+from undulating_marl.baselines.safe import barrier_safe, goals_and_speeds
+from undulating_marl.core.guidance import chase_rate
 from undulating_marl.core.robot import _pose, predict, theta_at
-from undulating_marl.core.task import GATHERING
 
 
 def detour_goals_numpy(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
@@ -53,20 +52,9 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
                        task_cfg: Any, cfg: Any) -> tuple[np.ndarray, np.ndarray]:
     """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
     dt = robots.psi.dtype
-    v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
-    goals, has_goal = steering_goals(robots, task, task_cfg)
+    goals, has_goal, gathering, v_nom, d_goal, now, v_max = goals_and_speeds(robots, task, robot, sim, task_cfg,
+                                                                             cfg)
     sigma = min(cfg.sigma, robot.omega_max)
-    gathering = task.phase[:, None] == GATHERING  # (B, 1)
-    distances = task.distances.astype(dt, copy=False)
-    v_nom = consensus_speeds(distances, v_max, cfg.d0, sim.dt)
-    if cfg.full_speed_gathering:  # every follower at v_max, not eq. (5)'s share; no overshoot
-        full = np.minimum(dt.type(v_max), distances / dt.type(sim.dt))
-        v_nom[:, 1:] = np.where(gathering, full[:, 1:], v_nom[:, 1:])
-    if task_cfg.kind == "mission":
-        wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
-        v_nom[:, 0] = np.minimum(v_nom[:, 0], wd / sim.dt)
-    d_goal = goals - robots.pos
-    now = np.sqrt((d_goal * d_goal).sum(axis=-1))  # (B, n)
     detour_goal, obstructed = detour_goals_numpy(robots.pos, robots.v, d_goal, now, cfg.spacing, cfg.detour, v_max)
 
     # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)

@@ -76,7 +76,7 @@ the held-out seeds, over four terrains.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numba
 import numpy as np
@@ -90,7 +90,7 @@ from undulating_marl.core.terrain import Terrain
 if TYPE_CHECKING:  # pragma: no cover
     from undulating_marl.baselines.controller import ControllerConfig
 
-__all__ = ["safe_control", "barrier_safe"]
+__all__ = ["safe_control", "barrier_safe", "detour_goals", "goals_and_speeds", "GoalsAndSpeeds"]
 
 
 def _barrier_worst_py(pred_x: np.ndarray, pred_y: np.ndarray, pos: np.ndarray, others: np.ndarray, d2: float,
@@ -429,13 +429,26 @@ def _flat_enough(robot: RobotConfig, floor: float) -> float:
     return _FLAT_ENOUGH[key]
 
 
-def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
-                 task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
+class GoalsAndSpeeds(NamedTuple):
+    """What the ``safe`` controller's choice starts from (:func:`goals_and_speeds`)."""
+
+    goals: np.ndarray  #: (B, n, 2) steering goals (eq. 4 slots; the waypoint for the leader)
+    has_goal: np.ndarray  #: (B, n) whether a robot has one (not the waiting leader)
+    gathering: np.ndarray  #: (B, 1) environments still gathering
+    v_nom: np.ndarray  #: (B, n) nominal speeds (step 6 of the module docstring)
+    d_goal: np.ndarray  #: (B, n, 2) goal less position
+    now: np.ndarray  #: (B, n) distance to the goal
+    v_max: float
+
+
+def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, sim: SimConfig,
+                     task_cfg: TaskConfig, cfg: ControllerConfig) -> GoalsAndSpeeds:
+    """The goals, phases and nominal speeds of the ``safe`` controller: eq. (5)'s speeds,
+    every follower at ``v_max`` while gathering with ``full_speed_gathering`` (no
+    overshoot), the leader slowed so as not to overshoot its waypoint."""
     dt = robots.psi.dtype
     v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
     goals, has_goal = steering_goals(robots, task, task_cfg)
-    sigma = min(cfg.sigma, robot.omega_max)
     gathering = task.phase[:, None] == GATHERING  # (B, 1)
     distances = task.distances.astype(dt, copy=False)
     v_nom = consensus_speeds(distances, v_max, cfg.d0, sim.dt)
@@ -446,7 +459,17 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
         wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
         v_nom[:, 0] = np.minimum(v_nom[:, 0], wd / sim.dt)
     d_goal = goals - robots.pos
-    now = np.sqrt((d_goal * d_goal).sum(axis=-1))  # (B, n)
+    now = np.sqrt((d_goal * d_goal).sum(axis=-1))
+    return GoalsAndSpeeds(goals, has_goal, gathering, v_nom, d_goal, now, v_max)
+
+
+def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
+                 task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
+    dt = robots.psi.dtype
+    goals, has_goal, gathering, v_nom, d_goal, now, v_max = goals_and_speeds(robots, task, robot, sim, task_cfg,
+                                                                             cfg)
+    sigma = min(cfg.sigma, robot.omega_max)
     detour_goal, obstructed = detour_goals(robots.pos, robots.v, d_goal, now, cfg.spacing, cfg.detour, v_max)
 
     # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
@@ -562,14 +585,13 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
         ok = safe[idx, n_move:]
         score = np.where(ok, first_theta[idx, n_move:] + 1e-3 * np.abs(cand_w[idx, n_move:]), np.inf)
         heading = np.argmin(score, axis=-1)
-        idx = idx[ok.any(axis=-1)]
-        heading = heading[ok.any(axis=-1)]
-        v = v.reshape(m_all).copy()
-        omega = omega.reshape(m_all).copy()
+        keep = ok.any(axis=-1)  # a robot with no safe standing candidate keeps its choice
+        idx, heading = idx[keep], heading[keep]
+        v, omega, has_goal = (a.reshape(m_all).copy() for a in (v, omega, has_goal))
         v[idx] = 0.0
         omega[idx] = cand_w[idx, n_move + heading]
-        v, omega = v.reshape(nb, n), omega.reshape(nb, n)
-        has_goal = has_goal | park.reshape(nb, n) & np.isin(np.arange(m_all), idx).reshape(nb, n)
+        has_goal[idx] = True
+        v, omega, has_goal = (a.reshape(nb, n) for a in (v, omega, has_goal))
     v = np.where(has_goal, v, dt.type(0.0))
     omega = np.where(has_goal, omega, dt.type(0.0))
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)

@@ -11,7 +11,7 @@ import pytest
 import undulating_marl as um
 from undulating_marl.baselines.controller import CONTROLLER_VARIANTS, ControllerConfig, control
 from undulating_marl.baselines.policies import ScriptedPolicy
-from undulating_marl.baselines.safe import barrier_safe, detour_goals
+from undulating_marl.baselines.safe import _choose, barrier_safe, detour_goals, switchback_goals, tilt_triggers
 from undulating_marl.core.robot import theta_at
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import World
@@ -37,7 +37,10 @@ def test_barrier_refuses_closing_in_and_allows_passing_by():
                                          ("barrier_gamma", 0.0), ("barrier_gamma", 1.5), ("spacing", -1.0),
                                          ("progress_slack", -0.1), ("stall", float("nan")),
                                          ("park_radius", -0.5), ("full_speed_gathering", 1),
-                                         ("margin_floor", 1.0), ("margin_floor", float("nan"))])
+                                         ("margin_floor", 1.0), ("margin_floor", float("nan")),
+                                         ("full_speed_following", "yes"), ("tilt_trigger", 1.0),
+                                         ("leader_tilt_trigger", -0.1), ("trigger_slack", 1.5),
+                                         ("leader_trigger_slack", float("nan")), ("switchback", 0.0)])
 def test_bad_safe_settings_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerConfig(safe=True, **{field: value})
@@ -224,3 +227,55 @@ def test_a_pair_already_too_close_may_turn_away_but_not_close_in():
     pred = np.array([[[[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]], [[2.4, 0.0]] * 3]])
     safe, _ = barrier_safe(pred, pos, vel, 1.0, spacing=2.5, gamma=0.5)
     assert safe[0, 0].tolist() == [True, False, True]
+
+
+def test_switchback_turns_a_goal_up_a_steep_slope_to_the_cap_and_leaves_the_rest():
+    cap = 0.22
+    g = np.array([0.5, 0.0])  # theta straight up: 0.447 > cap
+    pos = np.zeros((1, 6, 2))
+    grad = np.broadcast_to(g, (1, 6, 2)).copy()
+    grad[0, 5] = [0.1, 0.0]  # flatter than the cap: any bearing tilts less
+    d_goal = np.array([[[10.0, 1.0], [10.0, -1.0], [-10.0, 0.5], [0.0, 10.0], [10.0, 0.1], [10.0, 0.0]]])
+    psi = np.array([[0.3, -0.3, np.pi, 0.0, -1.0, 0.0]])
+    out = switchback_goals(pos, psi, grad, d_goal, cap)
+    d = out - pos
+    np.testing.assert_allclose(np.hypot(d[..., 0], d[..., 1]), np.hypot(d_goal[..., 0], d_goal[..., 1]))
+    th = theta_at(grad, np.arctan2(d[..., 1], d[..., 0]))
+    np.testing.assert_allclose(th[0, :3], cap, rtol=1e-9)  # up (either side) and down: on the cone's edge
+    assert d[0, 0, 1] > 0 and d[0, 1, 1] < 0  # the side of the goal (and heading)
+    np.testing.assert_allclose(d[0, 3], d_goal[0, 3])  # across the slope: unchanged
+    assert d[0, 4, 1] < 0  # goal just left of the axis, heading on the right leg: holds the right leg
+    assert th[0, 4] == pytest.approx(cap)
+    np.testing.assert_allclose(d[0, 5], d_goal[0, 5])  # flat enough: unchanged
+
+
+def test_tilt_triggers_give_the_leader_its_own_trigger_and_slack():
+    cfg = CONTROLLER_VARIANTS["safe"]
+    trig, slack = tilt_triggers(cfg, 2, 3)
+    assert trig.tolist() == [cfg.leader_tilt_trigger, cfg.tilt_trigger, cfg.tilt_trigger] * 2
+    assert slack.tolist() == [cfg.leader_trigger_slack, cfg.trigger_slack, cfg.trigger_slack] * 2
+    off, _ = tilt_triggers(dataclasses.replace(cfg, tilt_trigger=None, leader_tilt_trigger=None), 1, 2)
+    assert np.isinf(off).all()
+
+
+def test_a_robot_over_its_tilt_trigger_gives_up_progress_for_a_flatter_command():
+    """One robot at the origin facing its goal 10 m ahead (+x); candidates: straight on
+    (full progress, worst theta 0.3), a slight turn (0.8 of the progress, 0.1), standing."""
+    fx = np.array([[1.0, 0.8, 0.0]])
+    fy = np.array([[0.0, 0.05, 0.0]])
+    fc, fs = np.ones((1, 3)), np.zeros((1, 3))
+    worst = np.array([[0.3, 0.1, 0.05]])
+    safe = np.ones((1, 3), dtype=bool)
+    args = (fx, fy, fc, fs, worst, safe, np.zeros((1, 3)), np.array([10.0]), np.array([0.0]), np.array([0.0]),
+            np.array([0.0]), np.array([0.0]), np.array([1.0]), np.array([0.0]))
+
+    def pick(trigger: float, hot: float) -> int:
+        out, blocked = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_)
+        _choose(*args, np.array([trigger]), np.array([hot]), np.ones(1, dtype=np.bool_), 1.0, 0.25, 0.5, out,
+                blocked)
+        return int(out[0])
+
+    assert pick(np.inf, 0.7) == 0  # no slack while following: the most useful
+    assert pick(0.2, 0.7) == 1  # over the trigger: the flatter one within 0.7 of the gain
+    assert pick(0.35, 0.7) == 0  # under it: unchanged
+    assert pick(0.2, 0.1) == 0  # too little slack to reach the flatter one

@@ -59,6 +59,12 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
 
     # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
     slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
+    # the tilt triggers (step 7): the leader's and the followers'
+    trigger = np.full(now.shape, np.inf if cfg.tilt_trigger is None else cfg.tilt_trigger)
+    trigger[:, 0] = np.inf if cfg.leader_tilt_trigger is None else cfg.leader_tilt_trigger
+    hot_slack = np.full(now.shape, cfg.trigger_slack)
+    hot_slack[:, 0] = cfg.leader_trigger_slack
+    trigger, hot_slack = trigger[..., None], hot_slack[..., None]
 
     # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
     # detour point, and a grid of yaw rates, each at every speed scale.
@@ -103,7 +109,7 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
         dist1 = np.sqrt((rel * rel).sum(axis=-1))
         t_now = np.sqrt(((robots.pos - target) ** 2).sum(axis=-1))[..., None]
         bearing = np.arctan2(-rel[..., 1], -rel[..., 0])
-        turn = 0.5 * (1.0 - np.cos(bearing - first_psi))
+        turn = np.where(dist1 > 0, 0.5 * (1.0 - np.cos(bearing - first_psi)), 0.0)  # on the target: none
         util = (t_now - dist1) / nominal - cfg.heading_weight * turn
         best_util = np.where(safe, util, -np.inf).max(axis=-1, keepdims=True)
         # eligible: safe, and gaining at least (1 - progress_slack) of the best gain over
@@ -111,9 +117,15 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
         # one within theta_cap where there is one
         d_now = target - robots.pos
         err_now = np.arctan2(d_now[..., 1], d_now[..., 0]) - robots.psi
-        stay = (-cfg.heading_weight * 0.5 * (1.0 - np.cos(err_now)))[..., None]
+        on = (d_now * d_now).sum(axis=-1) == 0
+        stay = np.where(on, 0.0, -cfg.heading_weight * 0.5 * (1.0 - np.cos(err_now)))[..., None]
         gain_best = np.maximum(best_util - stay, 0.0)
-        pool = safe & (util - stay >= (1.0 - slack_u) * gain_best)
+        # the tilt trigger: a robot whose most useful safe candidate tilts above its trigger
+        # over the horizon has at least the trigger's slack
+        useful = np.argmax(np.where(safe, util, -np.inf), axis=-1)[..., None]
+        hot = safe.any(axis=-1, keepdims=True) & (np.take_along_axis(worst_theta, useful, axis=-1) > trigger)
+        slack_m = np.where(hot, np.maximum(slack_u, hot_slack), slack_u)
+        pool = safe & (util - stay >= (1.0 - slack_m) * gain_best)
         flat = pool & (worst_theta <= cfg.theta_cap)
         pool = np.where(flat.any(axis=-1, keepdims=True), flat, pool)
         score = np.where(pool, worst_theta, np.inf)

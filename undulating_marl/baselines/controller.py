@@ -23,8 +23,9 @@ Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
   - ``"safe_lookahead"``: ``lookahead`` plus collision awareness: candidates must keep
     2.5 m from the other robots, and a robot with none waits;
   - ``"safe"``: whole commands (v, omega) chosen under a discrete-time control barrier
-    function on spacing, a 3-step terrain look-ahead on tilt, full speed and parking
-    while gathering, and a side-aware deadlock breaker (:mod:`undulating_marl.baselines.safe`).
+    function on spacing, a 3-step terrain look-ahead on tilt with switchbacks and a
+    trigger on its peaks, full-speed followers, parking while gathering, and a
+    side-aware deadlock breaker (:mod:`undulating_marl.baselines.safe`).
 """
 
 from __future__ import annotations
@@ -111,6 +112,25 @@ class ControllerConfig:
     park_radius: float = 0.8
     """``safe``: while gathering, a follower this close (m) to its slot, and the waiting
     leader, stand and turn to their flattest heading (0: the leader only)."""
+    full_speed_following: bool = True
+    """``safe``: while path following too, followers drive at ``v_max`` (no overshoot)
+    instead of eq. (5)'s share, so that one that fell behind (a slot that swung at a
+    waypoint, a detour for tilt) catches up at once and eq. (5) slows the leader less."""
+    tilt_trigger: float | None = 0.2
+    """``safe``: a follower whose most useful safe command has a worst predicted theta
+    above this trades progress for tilt with at least ``trigger_slack`` (while path
+    following too, where ``progress_slack_following`` is 0); None turns it off."""
+    trigger_slack: float = 0.7
+    """``safe``: the progress slack of a follower over ``tilt_trigger``."""
+    leader_tilt_trigger: float | None = 0.24
+    """``safe``: ``tilt_trigger`` for the leader (higher: its detours swing every slot); None: off."""
+    leader_trigger_slack: float = 0.3
+    """``safe``: the progress slack of the leader over ``leader_tilt_trigger``."""
+    switchback: float | None = 0.22
+    """``safe``: while gathering, a follower whose bearing to its slot would tilt it above
+    this theta on the local slope steers instead along the nearest bearing that does not,
+    as a mountain road's switchback (:func:`~undulating_marl.baselines.safe.switchback_goals`);
+    None turns it off."""
 
     def __post_init__(self) -> None:
         check_bool("ControllerConfig", "safe", self.safe)
@@ -119,6 +139,19 @@ class ControllerConfig:
             set_field(self, "margin_floor", check_real("ControllerConfig", "margin_floor", self.margin_floor))
             if not -1.0 <= self.margin_floor < 1.0:
                 raise ValueError(f"ControllerConfig.margin_floor must be in [-1, 1) or None, got {self.margin_floor}")
+        check_bool("ControllerConfig", "full_speed_following", self.full_speed_following)
+        for name in ("tilt_trigger", "leader_tilt_trigger", "switchback"):
+            if getattr(self, name) is not None:
+                set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
+                low = 0.0 if name != "switchback" else np.nextafter(0.0, 1.0)  # 0 would allow only contours
+                if not low <= getattr(self, name) < 1.0:
+                    lo_txt = "[0" if name != "switchback" else "(0"
+                    raise ValueError(f"ControllerConfig.{name} must be a theta in {lo_txt}, 1) or None, "
+                                     f"got {getattr(self, name)}")
+        for name in ("trigger_slack", "leader_trigger_slack"):
+            set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"ControllerConfig.{name} must be in [0, 1], got {getattr(self, name)}")
         set_field(self, "park_radius", check_real("ControllerConfig", "park_radius", self.park_radius))
         if self.park_radius < 0:
             raise ValueError(f"ControllerConfig.park_radius must be >= 0, got {self.park_radius}")

@@ -1,6 +1,6 @@
 """The ``safe`` scripted controller: spacing by a discrete-time control barrier function,
-tilt by a look-ahead on the terrain, a floor on the stability margin, a side-aware
-deadlock breaker, and parking.
+tilt by a look-ahead on the terrain with switchbacks and a trigger on its peaks, a floor
+on the stability margin, a side-aware deadlock breaker, and parking.
 
 It replaces the paper's per-robot choice of a yaw rate (eq. 3) by a choice of a whole
 command (v, omega) among sampled candidates, batched over every robot of every
@@ -34,7 +34,8 @@ environment, and drives the env only through those commands:
    theta is taken: the paper's eq. (3) idea (least tilt among approaching commands), but
    over a horizon and without giving up more than a set share of the progress. As in
    the paper, tilt trades progress mainly while gathering: while path following the
-   slack is ``progress_slack_following`` (0 takes the most useful safe command).
+   slack is ``progress_slack_following`` (0 takes the most useful safe command), except
+   over the tilt trigger (7 below).
 4. **Deadlock breaker: a detour to the free side** (the right-hand rule of Zhou et al.,
    IEEE RA-L 2017, "Fast, on-line collision avoidance for dynamic vehicles using
    buffered Voronoi cells", made side-aware as in the bug algorithms' boundary
@@ -52,13 +53,26 @@ environment, and drives the env only through those commands:
    dropped from the safe set while any remain; where none does, only those with the
    highest margin stay. Least tilt alone (eq. (3)) turns a robot across the slope, where
    the roll, which theta does not see, tips it sideways.
-6. **Speed and parking while gathering** (not the paper's eq. (5)). Tilt is paid per
+6. **Speed, switchbacks and parking** (not the paper's eq. (5)). Tilt is paid per
    step, so a robot that crawls on a slope pays it longest: every follower drives at
-   ``v_max`` (``full_speed_gathering``; slowing only so as not to overshoot its slot)
-   instead of eq. (5)'s share of it, and a follower within ``park_radius`` of its slot,
-   like the waiting leader, stands and turns in place to the flattest heading a safe
-   standing candidate reaches (the leader's turn rotates the slots only in the first
-   one or two steps).
+   ``v_max`` (``full_speed_gathering``, ``full_speed_following``; slowing only so as not
+   to overshoot its slot) instead of eq. (5)'s share of it, which also lets one that
+   fell behind catch up, so that eq. (5) slows the leader less. While gathering, a
+   follower whose slot lies up or down a slope steeper than ``switchback`` (in theta)
+   steers for the nearest bearing that is not, and holds that leg until the slot is
+   well past the slope's axis: the switchback of mountain roads, a slope-cost path in
+   its simplest form (:func:`switchback_goals`). A follower within ``park_radius`` of
+   its slot, like the waiting leader, stands and turns in place to the flattest
+   heading a safe standing candidate reaches (the leader's turn rotates the slots only
+   in the first one or two steps).
+7. **Tilt trigger: peaks, not the mean.** A robot whose most useful safe command would
+   tilt beyond ``tilt_trigger`` (the leader: ``leader_tilt_trigger``) over the horizon
+   has a progress slack of at least ``trigger_slack`` (``leader_trigger_slack``), in
+   every phase, and so takes the flattest command that keeps that share of the
+   progress. While path following (slack 0 otherwise) this lowers the peak tilt where
+   a slot's way crosses a steep flank; the follower then falls behind and catches up
+   at ``v_max``. The leader's trigger is higher and its slack smaller, since its
+   detours swing every slot.
 
 The route is compiled (numba): one kernel per look-ahead step for the moving candidates'
 arcs (:func:`~undulating_marl.core.robot.predict`'s model, with headings carried as cos
@@ -90,7 +104,8 @@ from undulating_marl.core.terrain import Terrain
 if TYPE_CHECKING:  # pragma: no cover
     from undulating_marl.baselines.controller import ControllerConfig
 
-__all__ = ["safe_control", "barrier_safe", "detour_goals", "goals_and_speeds", "GoalsAndSpeeds"]
+__all__ = ["safe_control", "barrier_safe", "detour_goals", "switchback_goals", "tilt_triggers", "goals_and_speeds",
+           "GoalsAndSpeeds"]
 
 
 def _barrier_worst_py(pred_x: np.ndarray, pred_y: np.ndarray, pos: np.ndarray, others: np.ndarray, d2: float,
@@ -281,10 +296,13 @@ _still_par = _kernels._jit_parallel(_still_py)
 
 def _choose_py(fx: np.ndarray, fy: np.ndarray, fc: np.ndarray, fs: np.ndarray, worst: np.ndarray, safe: np.ndarray,
                slack: np.ndarray, tx: np.ndarray, ty: np.ndarray, px: np.ndarray, py: np.ndarray, psi: np.ndarray,
-               nominal: np.ndarray, slack_u: np.ndarray, active: np.ndarray, heading_weight: float, cap: float,
-               stall: float, pick: np.ndarray, blocked: np.ndarray) -> None:  # pragma: no cover - compiled below
+               nominal: np.ndarray, slack_u: np.ndarray, trigger: np.ndarray, hot_slack: np.ndarray,
+               active: np.ndarray, heading_weight: float, cap: float, stall: float, pick: np.ndarray,
+               blocked: np.ndarray) -> None:  # pragma: no cover - compiled below
     """The choice of step 3 (module docstring) for every ``active`` robot (M) among its
-    candidates (M, C): the index taken, and whether the barrier blocks it."""
+    candidates (M, C): the index taken, and whether the barrier blocks it. A robot whose
+    most useful safe candidate's worst theta exceeds ``trigger`` (M) has a slack of at
+    least ``hot_slack`` (M) (step 7)."""
     m_all, nc = fx.shape
     for m in numba.prange(m_all):
         if not active[m]:
@@ -293,6 +311,7 @@ def _choose_py(fx: np.ndarray, fy: np.ndarray, fc: np.ndarray, fs: np.ndarray, w
         t_now = np.sqrt((px[m] - tx[m]) ** 2 + (py[m] - ty[m]) ** 2)
         best = -np.inf
         umax = -np.inf
+        kb = -1  # the most useful safe candidate
         for c in range(nc):
             rx, ry = fx[m, c] - tx[m], fy[m, c] - ty[m]
             d1 = np.sqrt(rx * rx + ry * ry)
@@ -303,10 +322,13 @@ def _choose_py(fx: np.ndarray, fy: np.ndarray, fc: np.ndarray, fs: np.ndarray, w
             if u > umax:
                 umax = u
             if safe[m, c] and u > best:
-                best = u
+                best, kb = u, c
         cos_now = ((tx[m] - px[m]) * np.cos(psi[m]) + (ty[m] - py[m]) * np.sin(psi[m])) / t_now if t_now > 0 else 1.0
         stay = -heading_weight * 0.5 * (1.0 - cos_now)
-        need = (1.0 - slack_u[m]) * max(best - stay, 0.0)
+        slack_m = slack_u[m]
+        if kb >= 0 and worst[m, kb] > trigger[m] and hot_slack[m] > slack_m:  # tilt trigger (step 7)
+            slack_m = hot_slack[m]
+        need = (1.0 - slack_m) * max(best - stay, 0.0)
         flat = False
         for c in range(nc):
             if safe[m, c] and util[c] - stay >= need and worst[m, c] <= cap:
@@ -429,6 +451,55 @@ def _flat_enough(robot: RobotConfig, floor: float) -> float:
     return _FLAT_ENOUGH[key]
 
 
+def tilt_triggers(cfg: ControllerConfig, nb: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's tilt trigger and the slack it then has (step 7 of the module
+    docstring), flat (nb * n,) float64: robot 0 (the leader) has ``leader_tilt_trigger``
+    and ``leader_trigger_slack``, the followers ``tilt_trigger`` and ``trigger_slack``;
+    a trigger that is off is inf."""
+    off = np.inf
+    trig = np.full((nb, n), off if cfg.tilt_trigger is None else cfg.tilt_trigger, dtype=np.float64)
+    slack = np.full((nb, n), cfg.trigger_slack, dtype=np.float64)
+    trig[:, 0] = off if cfg.leader_tilt_trigger is None else cfg.leader_tilt_trigger
+    slack[:, 0] = cfg.leader_trigger_slack
+    return trig.reshape(nb * n), slack.reshape(nb * n)
+
+
+def switchback_goals(pos: np.ndarray, psi: np.ndarray, grad: np.ndarray, d_goal: np.ndarray, cap: float) -> np.ndarray:
+    """Goals (B, n, 2) at the same distance as ``d_goal`` (goal less position, (B, n, 2))
+    along the bearing nearest the goal's that keeps theta (:func:`~undulating_marl.core.robot.theta_at`)
+    within ``cap`` on the local slope ``grad`` (B, n, 2): the switchback of a mountain road.
+
+    On a plane of slope |g| > s = cap / sqrt(1 - cap^2), headings within a = arccos(s / |g|)
+    of straight up or down the slope tilt more than ``cap``; a goal whose bearing lies in
+    one of those cones is moved to the cone's nearer edge (a bearing outside them, or
+    ground flatter than that, keeps its goal). The side is that of the goal, except that
+    a robot keeps the side its heading is on while the goal is within half the cone of
+    its axis, so that it holds one leg of the zigzag instead of dithering between them."""
+    s_cap = cap / np.sqrt(1.0 - cap * cap)
+    g = np.asarray(grad, dtype=np.float64)
+    d = np.asarray(d_goal, dtype=np.float64)
+    gm = np.sqrt((g * g).sum(axis=-1))
+    up_dir = np.arctan2(g[..., 1], g[..., 0])
+    half = np.arccos(np.clip(s_cap / np.maximum(gm, 1e-12), 0.0, 1.0))  # the cone's half-angle a
+
+    def wrap(x: np.ndarray) -> np.ndarray:
+        return (x + np.pi) % (2.0 * np.pi) - np.pi
+
+    bearing = np.arctan2(d[..., 1], d[..., 0])
+    rel = wrap(bearing - up_dir)  # the goal's bearing from straight up the slope
+    up = np.abs(rel) < half
+    down = np.abs(rel) > np.pi - half
+    side = np.where(rel >= 0, 1.0, -1.0)
+    heading_side = np.where(wrap(np.asarray(psi, dtype=np.float64) - up_dir) >= 0, 1.0, -1.0)
+    hold = (up & (np.abs(rel) < 0.5 * half)) | (down & (np.pi - np.abs(rel) < 0.5 * half))
+    side = np.where(hold, heading_side, side)
+    phi = np.where(up, up_dir + side * half, up_dir + side * (np.pi - half))
+    dist = np.sqrt((d * d).sum(axis=-1))
+    turned = dist[..., None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    out = np.asarray(pos, dtype=np.float64) + np.where((up | down)[..., None], turned, d)
+    return out.astype(np.asarray(pos).dtype, copy=False)
+
+
 class GoalsAndSpeeds(NamedTuple):
     """What the ``safe`` controller's choice starts from (:func:`goals_and_speeds`)."""
 
@@ -444,21 +515,32 @@ class GoalsAndSpeeds(NamedTuple):
 def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, sim: SimConfig,
                      task_cfg: TaskConfig, cfg: ControllerConfig) -> GoalsAndSpeeds:
     """The goals, phases and nominal speeds of the ``safe`` controller: eq. (5)'s speeds,
-    every follower at ``v_max`` while gathering with ``full_speed_gathering`` (no
-    overshoot), the leader slowed so as not to overshoot its waypoint."""
+    every follower at ``v_max`` while gathering with ``full_speed_gathering`` and while
+    path following with ``full_speed_following`` (no overshoot), the leader slowed so as
+    not to overshoot its waypoint; while gathering, each follower's goal turned to its
+    switchback (:func:`switchback_goals`, with ``switchback``)."""
     dt = robots.psi.dtype
     v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
     goals, has_goal = steering_goals(robots, task, task_cfg)
     gathering = task.phase[:, None] == GATHERING  # (B, 1)
     distances = task.distances.astype(dt, copy=False)
     v_nom = consensus_speeds(distances, v_max, cfg.d0, sim.dt)
-    if cfg.full_speed_gathering:  # every follower at v_max, not eq. (5)'s share; no overshoot
+    full_when = (gathering if cfg.full_speed_gathering else np.zeros_like(gathering)) | (
+        ~gathering if cfg.full_speed_following else np.zeros_like(gathering))
+    if full_when.any():  # every follower at v_max, not eq. (5)'s share; no overshoot
         full = np.minimum(dt.type(v_max), distances / dt.type(sim.dt))
-        v_nom[:, 1:] = np.where(gathering, full[:, 1:], v_nom[:, 1:])
+        v_nom[:, 1:] = np.where(full_when, full[:, 1:], v_nom[:, 1:])
     if task_cfg.kind == "mission":
         wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
         v_nom[:, 0] = np.minimum(v_nom[:, 0], wd / sim.dt)
     d_goal = goals - robots.pos
+    if cfg.switchback is not None:  # followers still gathering steer for their switchbacks
+        turn = gathering & has_goal
+        turn[:, 0] = False
+        if turn.any():
+            goals = np.where(turn[..., None], switchback_goals(robots.pos, robots.psi, robots.grad, d_goal,
+                                                               cfg.switchback), goals)
+            d_goal = goals - robots.pos
     now = np.sqrt((d_goal * d_goal).sum(axis=-1))
     return GoalsAndSpeeds(goals, has_goal, gathering, v_nom, d_goal, now, v_max)
 
@@ -556,6 +638,7 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
         (_stable_par if par else _stable)(safe, low, float(cfg.margin_floor))
     nominal = np.maximum(v_nom * sim.dt, 1e-6).reshape(m_all).astype(np.float64)
     slack_u = np.broadcast_to(slack_u[..., 0], (nb, n)).reshape(m_all).astype(np.float64)
+    trigger, hot_slack = tilt_triggers(cfg, nb, n)
     px = robots.pos[..., 0].reshape(m_all).astype(np.float64)
     py = robots.pos[..., 1].reshape(m_all).astype(np.float64)
     psi_f = robots.psi.reshape(m_all).astype(np.float64)
@@ -567,7 +650,7 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
         blocked = np.zeros(m_all, dtype=np.bool_)
         choose_kernel(fx, fy, fc, fs, worst, safe, slack, target[..., 0].reshape(m_all).astype(np.float64),
                       target[..., 1].reshape(m_all).astype(np.float64), px, py, psi_f, nominal, slack_u,
-                      active.reshape(m_all), float(cfg.heading_weight), float(cfg.theta_cap), float(cfg.stall),
+                      trigger, hot_slack, active.reshape(m_all), float(cfg.heading_weight), float(cfg.theta_cap), float(cfg.stall),
                       pick, blocked)
         return (cand_v[rows, pick].reshape(nb, n), cand_w[rows, pick].reshape(nb, n), blocked.reshape(nb, n))
 

@@ -11,7 +11,14 @@ import pytest
 import undulating_marl as um
 from undulating_marl.baselines.controller import CONTROLLER_VARIANTS, ControllerConfig, control
 from undulating_marl.baselines.policies import ScriptedPolicy
-from undulating_marl.baselines.safe import _choose, barrier_safe, detour_goals, switchback_goals, tilt_triggers
+from undulating_marl.baselines.safe import (
+    _choose,
+    _stable,
+    barrier_safe,
+    detour_goals,
+    switchback_goals,
+    tilt_triggers,
+)
 from undulating_marl.core.robot import theta_at
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import World
@@ -279,3 +286,17 @@ def test_a_robot_over_its_tilt_trigger_gives_up_progress_for_a_flatter_command()
     assert pick(0.2, 0.7) == 1  # over the trigger: the flatter one within 0.7 of the gain
     assert pick(0.35, 0.7) == 0  # under it: unchanged
     assert pick(0.2, 0.1) == 0  # too little slack to reach the flatter one
+
+
+def test_a_robot_with_nothing_safe_keeps_the_barrier_high_only_among_upright_candidates():
+    """The fallback of the barrier (no candidate safe) must not tip the robot over: the
+    candidate of largest barrier value below the margin floor is not taken (found on a
+    mission_steep train field, where a robot hemmed in by the waiting leader toppled
+    turning in place)."""
+    safe = np.zeros((2, 3), dtype=bool)
+    low = np.array([[0.5, -0.1, 0.3], [0.1, -0.1, 0.05]])
+    slack = np.array([[1.0, 5.0, 2.0], [1.0, 5.0, 2.0]])
+    _stable(safe, low, 0.2, slack)
+    assert not safe.any()
+    assert slack[0].tolist() == [1.0, -np.inf, 2.0]  # the tipping one is out; argmax is now upright
+    assert slack[1].tolist() == [1.0, -np.inf, -np.inf]  # none above the floor: the highest margin only

@@ -99,6 +99,10 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
         stable = safe & (low >= cfg.margin_floor)
         best_low = np.where(safe, low, -np.inf).max(axis=-1, keepdims=True)
         safe = np.where(stable.any(axis=-1, keepdims=True), stable, safe & (low >= best_low))
+        # with nothing safe, the barrier is kept as high as possible among the upright candidates
+        upright = low >= cfg.margin_floor
+        upright = np.where(upright.any(axis=-1, keepdims=True), upright, low >= low.max(axis=-1, keepdims=True))
+        slack = np.where(upright, slack, -np.inf)
     nominal = np.maximum(v_nom * sim.dt, 1e-6)[..., None]
 
     def choose(target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

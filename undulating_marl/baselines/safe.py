@@ -21,7 +21,9 @@ environment, and drives the env only through those commands:
    predicted to hold its current velocity over the step (the velocity-obstacle
    assumption). Each robot assumes the others do not yield, so the constraint is
    conservative for both of an approaching pair. A robot with no safe candidate takes
-   the one that keeps the largest barrier value (usually stopping or backing off).
+   the one that keeps the largest barrier value (usually stopping or backing off) among
+   those that keep it upright (5 below): a collision step is counted, a topple ends
+   the robot.
 3. **Tilt: a look-ahead on the terrain.** Each candidate's utility is its first step's
    progress towards the goal as a fraction of the nominal command's (1 full, 0 none),
    less ``heading_weight`` times the heading still to turn after it, (1 - cos error) / 2
@@ -168,14 +170,23 @@ _margin_sf = _kernels._jit(_margin_sf_py)
 _margin = _kernels._jit(_margin_py)
 
 
-def _stable_py(safe: np.ndarray, low: np.ndarray, floor: float) -> None:  # pragma: no cover - compiled below
+def _stable_py(safe: np.ndarray, low: np.ndarray, floor: float, slack: np.ndarray) -> None:  # pragma: no cover
     """In place: a robot's safe candidates are those that also keep the stability margin
-    ``low`` (M, C) at or above ``floor`` where it has any, else those of highest margin."""
+    ``low`` (M, C) at or above ``floor`` where it has any, else those of highest margin.
+    The barrier values ``slack`` of the candidates that are not upright in the same sense
+    over all candidates become -inf, so that a robot with no safe candidate, which keeps
+    the barrier as high as it can, does not tip over doing so."""
     m_all, nc = safe.shape
     for m in numba.prange(m_all):
         best = -np.inf
+        best_all = -np.inf
         any_stable = False
+        any_upright = False
         for c in range(nc):
+            if low[m, c] >= floor:
+                any_upright = True
+            if low[m, c] > best_all:
+                best_all = low[m, c]
             if safe[m, c]:
                 if low[m, c] >= floor:
                     any_stable = True
@@ -184,6 +195,8 @@ def _stable_py(safe: np.ndarray, low: np.ndarray, floor: float) -> None:  # prag
         for c in range(nc):
             if safe[m, c]:
                 safe[m, c] = low[m, c] >= (floor if any_stable else best)
+            if low[m, c] < (floor if any_upright else best_all):
+                slack[m, c] = -np.inf
 
 
 _stable = _kernels._jit(_stable_py)
@@ -635,7 +648,7 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
                              cfg.spacing, cfg.barrier_gamma)
     safe, slack = safe3.reshape(m_all, n_cand), slack3.reshape(m_all, n_cand)
     if cfg.margin_floor is not None:  # tipping: keep the stability margin above the floor
-        (_stable_par if par else _stable)(safe, low, float(cfg.margin_floor))
+        (_stable_par if par else _stable)(safe, low, float(cfg.margin_floor), slack)
     nominal = np.maximum(v_nom * sim.dt, 1e-6).reshape(m_all).astype(np.float64)
     slack_u = np.broadcast_to(slack_u[..., 0], (nb, n)).reshape(m_all).astype(np.float64)
     trigger, hot_slack = tilt_triggers(cfg, nb, n)

@@ -158,7 +158,7 @@ def comparison_tables(runs: dict[str, dict[str, dict[str, list[dict[str, Any]]]]
           "most 1500 steps). Mean ± 95% t-interval over seeds; then `safe - other`, paired by seed, with its "
           "95% t-interval: **better** / *worse* where the interval excludes 0 (- where neither). The "
           "`heldout` seeds (900000...) are never tuned on: `safe`'s parameters were set on the `paper` seeds "
-          "(20000...) of these four terrains, and its margin floor on `mission_steep`'s train fields.", ""]
+          "(20000...) of these four terrains, and its margin floor and fallbacks on the task suite's train fields.", ""]
     summary: dict[str, Any] = {}
     for set_name, by_terrain in runs.items():
         for terrain, by_variant in by_terrain.items():

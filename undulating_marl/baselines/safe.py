@@ -482,10 +482,11 @@ def switchback_goals(pos: np.ndarray, psi: np.ndarray, grad: np.ndarray, d_goal:
     along the bearing nearest the goal's that keeps theta (:func:`~undulating_marl.core.robot.theta_at`)
     within ``cap`` on the local slope ``grad`` (B, n, 2): the switchback of a mountain road.
 
-    On a plane of slope |g| > s = cap / sqrt(1 - cap^2), headings within a = arccos(s / |g|)
-    of straight up or down the slope tilt more than ``cap``; a goal whose bearing lies in
-    one of those cones is moved to the cone's nearer edge (a bearing outside them, or
-    ground flatter than that, keeps its goal). The side is that of the goal, except that
+    On a plane whose slope (the gradient's norm) g exceeds s = cap / sqrt(1 - cap^2),
+    headings within a = arccos(s / g) of straight up or down the slope tilt more than
+    ``cap``; a goal whose bearing lies in one of those cones is moved to the cone's nearer
+    edge (a bearing outside them, or ground flatter than that, keeps its goal, as
+    position + ``d_goal`` in float64). The side is that of the goal, except that
     a robot keeps the side its heading is on while the goal is within half the cone of
     its axis, so that it holds one leg of the zigzag instead of dithering between them."""
     s_cap = cap / np.sqrt(1.0 - cap * cap)
@@ -551,8 +552,16 @@ def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, si
         turn = gathering & has_goal
         turn[:, 0] = False
         if turn.any():
-            goals = np.where(turn[..., None], switchback_goals(robots.pos, robots.psi, robots.grad, d_goal,
-                                                               cfg.switchback), goals)
+            # off the cones switchback_goals gives position + d_goal (in float64): that here for
+            # all, and the function itself only where the ground is steeper than the cap
+            goals = np.where(turn[..., None], (robots.pos.astype(np.float64) + d_goal.astype(np.float64))
+                             .astype(goals.dtype), goals)
+            s_cap = cfg.switchback / np.sqrt(1.0 - cfg.switchback * cfg.switchback)
+            g64 = robots.grad.astype(np.float64)
+            idx = np.nonzero(turn & (np.sqrt((g64 * g64).sum(axis=-1)) > s_cap))
+            if idx[0].size:
+                goals[idx] = switchback_goals(robots.pos[idx], robots.psi[idx], robots.grad[idx], d_goal[idx],
+                                              cfg.switchback)
             d_goal = goals - robots.pos
     now = np.sqrt((d_goal * d_goal).sum(axis=-1))
     return GoalsAndSpeeds(goals, has_goal, gathering, v_nom, d_goal, now, v_max)

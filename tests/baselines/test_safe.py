@@ -300,3 +300,30 @@ def test_a_robot_with_nothing_safe_keeps_the_barrier_high_only_among_upright_can
     assert not safe.any()
     assert slack[0].tolist() == [1.0, -np.inf, 2.0]  # the tipping one is out; argmax is now upright
     assert slack[1].tolist() == [1.0, -np.inf, -np.inf]  # none above the floor: the highest margin only
+
+
+def test_goals_and_speeds_turn_every_gathering_follower_to_its_switchback():
+    """goals_and_speeds applies switchback_goals to the gathering followers only where the
+    ground is steeper than the cap; the result is the function's on all of them."""
+    from undulating_marl.baselines.safe import goals_and_speeds
+    from undulating_marl.core.guidance import steering_goals
+
+    venv = FormationVecEnv(8, controlled="all", terrain="procedural",
+                           terrain_params={"seed": 11, "steepness": 26.0})
+    world = World(venv.config, batch=8)
+    world.reset(seed=3)
+    cfg = CONTROLLER_VARIANTS["safe"]
+    w = world
+    for _ in range(5):
+        out = goals_and_speeds(w.robots, w.task, w.robot_cfg, w.sim, w.task_cfg, cfg)
+        goals, has = steering_goals(w.robots, w.task, w.task_cfg)
+        want = switchback_goals(w.robots.pos, w.robots.psi, w.robots.grad, goals - w.robots.pos, cfg.switchback)
+        turn = has.copy()
+        turn[:, 0] = False
+        expect = np.where(turn[..., None], want, goals)
+        assert np.array_equal(out.goals, expect)
+        assert (out.goals != goals).any()  # some follower is on a steep flank here
+        off = goals_and_speeds(w.robots, w.task, w.robot_cfg, w.sim, w.task_cfg,
+                               dataclasses.replace(cfg, switchback=None))
+        assert np.array_equal(off.goals, goals)
+        world.advance(ScriptedPolicy(venv, "safe").act_batch(world))

@@ -12,23 +12,15 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.baselines.safe import barrier_safe, goals_and_speeds
+from undulating_marl.baselines.safe import barrier_safe, goals_and_speeds, tilt_triggers
 from undulating_marl.core.guidance import chase_rate
 from undulating_marl.core.robot import _pose, predict, theta_at
 
 
 def detour_goals_numpy(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
                  detour: float, v_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """The deadlock breaker's goals (B, n, 2) and which robots are obstructed (B, n).
-
-    A robot is obstructed by a standing robot (speed below 0.2 ``v_max``: the waiting
-    leader, a parked follower) that is ahead of it on the way to its goal, less than 3 D
-    and the goal's distance ahead and less than 1.2 D from that line. Its detour goal
-    is its goal ``d_goal`` (B, n, 2) from it rotated ``detour`` radians about it, to the
-    side away from that robot, or where nothing obstructs it, away from its nearest
-    robot: a reciprocal pair passes on the same side (each sees the other on the side
-    it leaves), and a standing robot is passed on its free side, which a fixed
-    right-hand rule misses when the obstacle is on the right."""
+    """:func:`undulating_marl.baselines.safe.detour_goals` (its docstring says what it
+    does) over (B, i, j) arrays instead of a loop per robot."""
     n = pos.shape[1]
     rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, i, j, 2): robot j seen from robot i
     u = d_goal / np.maximum(dist, 1e-9)[..., None]
@@ -60,11 +52,7 @@ def safe_control_numpy(robots: Any, task: Any, terrain: Any, robot: Any, sim: An
     # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
     slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
     # the tilt triggers (step 7): the leader's and the followers'
-    trigger = np.full(now.shape, np.inf if cfg.tilt_trigger is None else cfg.tilt_trigger)
-    trigger[:, 0] = np.inf if cfg.leader_tilt_trigger is None else cfg.leader_tilt_trigger
-    hot_slack = np.full(now.shape, cfg.trigger_slack)
-    hot_slack[:, 0] = cfg.leader_trigger_slack
-    trigger, hot_slack = trigger[..., None], hot_slack[..., None]
+    trigger, hot_slack = (a.reshape(now.shape + (1,)) for a in tilt_triggers(cfg, *now.shape))
 
     # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
     # detour point, and a grid of yaw rates, each at every speed scale.

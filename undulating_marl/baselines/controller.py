@@ -140,14 +140,15 @@ class ControllerConfig:
             if not -1.0 <= self.margin_floor < 1.0:
                 raise ValueError(f"ControllerConfig.margin_floor must be in [-1, 1) or None, got {self.margin_floor}")
         check_bool("ControllerConfig", "full_speed_following", self.full_speed_following)
-        for name in ("tilt_trigger", "leader_tilt_trigger", "switchback"):
+        # thetas in [0, 1), the switchback's above 0 (a cap of 0 would leave only the contours)
+        for name, open_low in (("tilt_trigger", False), ("leader_tilt_trigger", False), ("switchback", True)):
             if getattr(self, name) is not None:
-                set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
-                low = 0.0 if name != "switchback" else np.nextafter(0.0, 1.0)  # 0 would allow only contours
-                if not low <= getattr(self, name) < 1.0:
-                    lo_txt = "[0" if name != "switchback" else "(0"
-                    raise ValueError(f"ControllerConfig.{name} must be a theta in {lo_txt}, 1) or None, "
-                                     f"got {getattr(self, name)}")
+                value = check_real("ControllerConfig", name, getattr(self, name))
+                set_field(self, name, value)
+                low_ok = value > 0.0 if open_low else value >= 0.0
+                if not (low_ok and value < 1.0):
+                    raise ValueError(f"ControllerConfig.{name} must be a theta in {'(' if open_low else '['}0, 1) "
+                                     f"or None, got {value}")
         for name in ("trigger_slack", "leader_trigger_slack"):
             set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
             if not 0.0 <= getattr(self, name) <= 1.0:

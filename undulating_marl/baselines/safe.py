@@ -492,25 +492,30 @@ def switchback_goals(pos: np.ndarray, psi: np.ndarray, grad: np.ndarray, d_goal:
     s_cap = cap / np.sqrt(1.0 - cap * cap)
     g = np.asarray(grad, dtype=np.float64)
     d = np.asarray(d_goal, dtype=np.float64)
+    p64 = np.asarray(pos, dtype=np.float64)
+    out = p64 + d
     gm = np.sqrt((g * g).sum(axis=-1))
-    up_dir = np.arctan2(g[..., 1], g[..., 0])
-    half = np.arccos(np.clip(s_cap / np.maximum(gm, 1e-12), 0.0, 1.0))  # the cone's half-angle a
+    steep = np.nonzero(gm > s_cap)  # flatter ground has no cone: the trigonometry only here
+    if steep[0].size:
+        g, d, gm, psi = g[steep], d[steep], gm[steep], np.asarray(psi, dtype=np.float64)[steep]
+        up_dir = np.arctan2(g[..., 1], g[..., 0])
+        half = np.arccos(np.clip(s_cap / np.maximum(gm, 1e-12), 0.0, 1.0))  # the cone's half-angle a
 
-    def wrap(x: np.ndarray) -> np.ndarray:
-        return (x + np.pi) % (2.0 * np.pi) - np.pi
+        def wrap(x: np.ndarray) -> np.ndarray:
+            return (x + np.pi) % (2.0 * np.pi) - np.pi
 
-    bearing = np.arctan2(d[..., 1], d[..., 0])
-    rel = wrap(bearing - up_dir)  # the goal's bearing from straight up the slope
-    up = np.abs(rel) < half
-    down = np.abs(rel) > np.pi - half
-    side = np.where(rel >= 0, 1.0, -1.0)
-    heading_side = np.where(wrap(np.asarray(psi, dtype=np.float64) - up_dir) >= 0, 1.0, -1.0)
-    hold = (up & (np.abs(rel) < 0.5 * half)) | (down & (np.pi - np.abs(rel) < 0.5 * half))
-    side = np.where(hold, heading_side, side)
-    phi = np.where(up, up_dir + side * half, up_dir + side * (np.pi - half))
-    dist = np.sqrt((d * d).sum(axis=-1))
-    turned = dist[..., None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    out = np.asarray(pos, dtype=np.float64) + np.where((up | down)[..., None], turned, d)
+        bearing = np.arctan2(d[..., 1], d[..., 0])
+        rel = wrap(bearing - up_dir)  # the goal's bearing from straight up the slope
+        up = np.abs(rel) < half
+        down = np.abs(rel) > np.pi - half
+        side = np.where(rel >= 0, 1.0, -1.0)
+        heading_side = np.where(wrap(psi - up_dir) >= 0, 1.0, -1.0)
+        hold = (up & (np.abs(rel) < 0.5 * half)) | (down & (np.pi - np.abs(rel) < 0.5 * half))
+        side = np.where(hold, heading_side, side)
+        phi = np.where(up, up_dir + side * half, up_dir + side * (np.pi - half))
+        dist = np.sqrt((d * d).sum(axis=-1))
+        turned = dist[..., None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        out[steep] = np.where((up | down)[..., None], p64[steep] + turned, out[steep])
     return out.astype(np.asarray(pos).dtype, copy=False)
 
 
@@ -539,8 +544,7 @@ def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, si
     gathering = task.phase[:, None] == GATHERING  # (B, 1)
     distances = task.distances.astype(dt, copy=False)
     v_nom = consensus_speeds(distances, v_max, cfg.d0, sim.dt)
-    full_when = (gathering if cfg.full_speed_gathering else np.zeros_like(gathering)) | (
-        ~gathering if cfg.full_speed_following else np.zeros_like(gathering))
+    full_when = (gathering & cfg.full_speed_gathering) | (~gathering & cfg.full_speed_following)
     if full_when.any():  # every follower at v_max, not eq. (5)'s share; no overshoot
         full = np.minimum(dt.type(v_max), distances / dt.type(sim.dt))
         v_nom[:, 1:] = np.where(full_when, full[:, 1:], v_nom[:, 1:])
@@ -552,16 +556,8 @@ def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, si
         turn = gathering & has_goal
         turn[:, 0] = False
         if turn.any():
-            # off the cones switchback_goals gives position + d_goal (in float64): that here for
-            # all, and the function itself only where the ground is steeper than the cap
-            goals = np.where(turn[..., None], (robots.pos.astype(np.float64) + d_goal.astype(np.float64))
-                             .astype(goals.dtype), goals)
-            s_cap = cfg.switchback / np.sqrt(1.0 - cfg.switchback * cfg.switchback)
-            g64 = robots.grad.astype(np.float64)
-            idx = np.nonzero(turn & (np.sqrt((g64 * g64).sum(axis=-1)) > s_cap))
-            if idx[0].size:
-                goals[idx] = switchback_goals(robots.pos[idx], robots.psi[idx], robots.grad[idx], d_goal[idx],
-                                              cfg.switchback)
+            goals = np.where(turn[..., None], switchback_goals(robots.pos, robots.psi, robots.grad, d_goal,
+                                                               cfg.switchback), goals)
             d_goal = goals - robots.pos
     now = np.sqrt((d_goal * d_goal).sum(axis=-1))
     return GoalsAndSpeeds(goals, has_goal, gathering, v_nom, d_goal, now, v_max)
@@ -575,9 +571,6 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
                                                                              cfg)
     sigma = min(cfg.sigma, robot.omega_max)
     detour_goal, obstructed = detour_goals(robots.pos, robots.v, d_goal, now, cfg.spacing, cfg.detour, v_max)
-
-    # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
-    slack_u = np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following))[..., None]
 
     # Candidates, predicted once: the eq. (1) rate towards the goal, the same towards the
     # detour point, and a grid of yaw rates, each at every speed scale (standing ones last).
@@ -659,7 +652,9 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     if cfg.margin_floor is not None:  # tipping: keep the stability margin above the floor
         (_stable_par if par else _stable)(safe, low, float(cfg.margin_floor), slack)
     nominal = np.maximum(v_nom * sim.dt, 1e-6).reshape(m_all).astype(np.float64)
-    slack_u = np.broadcast_to(slack_u[..., 0], (nb, n)).reshape(m_all).astype(np.float64)
+    # tilt trades progress mainly while gathering (as the paper's eq. (3) does only then)
+    slack_u = np.broadcast_to(np.where(gathering, dt.type(cfg.progress_slack), dt.type(cfg.progress_slack_following)),
+                              (nb, n)).reshape(m_all).astype(np.float64)
     trigger, hot_slack = tilt_triggers(cfg, nb, n)
     px = robots.pos[..., 0].reshape(m_all).astype(np.float64)
     py = robots.pos[..., 1].reshape(m_all).astype(np.float64)
@@ -672,8 +667,8 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
         blocked = np.zeros(m_all, dtype=np.bool_)
         choose_kernel(fx, fy, fc, fs, worst, safe, slack, target[..., 0].reshape(m_all).astype(np.float64),
                       target[..., 1].reshape(m_all).astype(np.float64), px, py, psi_f, nominal, slack_u,
-                      trigger, hot_slack, active.reshape(m_all), float(cfg.heading_weight), float(cfg.theta_cap), float(cfg.stall),
-                      pick, blocked)
+                      trigger, hot_slack, active.reshape(m_all), float(cfg.heading_weight), float(cfg.theta_cap),
+                      float(cfg.stall), pick, blocked)
         return (cand_v[rows, pick].reshape(nb, n), cand_w[rows, pick].reshape(nb, n), blocked.reshape(nb, n))
 
     v, omega, blocked = choose(goals, np.ones((nb, n), dtype=np.bool_))

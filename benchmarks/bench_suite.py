@@ -5,7 +5,9 @@
 
 Each figure is the median of several timed repeats after a warm-up (see
 ``_common.median_rate``); ratios ours/peer are measured in the same run. Writes
-``benchmarks/RESULTS.md`` and ``benchmarks/results/suite.json``.
+``benchmarks/RESULTS.md`` and ``benchmarks/results/suite.json``; a partial run (``--only``)
+writes ``benchmarks/results/<sections>.md`` and its ``.json`` instead, so that it never
+replaces the whole suite's report (``--out`` names another file).
 
 Sections
     single      one environment, 10 robots/agents, random actions: our ParallelEnv,
@@ -502,19 +504,26 @@ def kept_history(path: str) -> str:
     return text[text.index(HISTORY_MARKER):] if HISTORY_MARKER in text else HISTORY_MARKER + "\n"
 
 
+SECTIONS = ("single", "batched", "training", "controller", "growth", "bank")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, smaller sizes")
-    ap.add_argument("--only", default="single,batched,training,controller,growth,bank")
+    ap.add_argument("--only", default=",".join(SECTIONS))
     ap.add_argument("--out", default=None,
-                    help="Markdown report (default benchmarks/RESULTS.md, with results/suite.json); give another "
-                         "path for a partial run (--only) so that RESULTS.md keeps the full suite")
+                    help="Markdown report, with its .json beside it (default: benchmarks/RESULTS.md with "
+                         "results/suite.json for the whole suite; results/<sections>.md for a partial run (--only), "
+                         "so that a partial run never overwrites the whole suite's report)")
     args = ap.parse_args(argv)
     sections = args.only.split(",")
-    unknown = set(sections) - {"single", "batched", "training", "controller", "growth", "bank"}
+    unknown = set(sections) - set(SECTIONS)
     if unknown:
         print(f"unknown sections {sorted(unknown)}", file=sys.stderr)
         return 2
+    whole = set(sections) == set(SECTIONS)
+    if args.out is None and not whole:
+        args.out = os.path.join(HERE, "results", "_".join(s for s in SECTIONS if s in sections) + ".md")
     rep = 3 if args.quick else 5
     res: dict[str, Any] = {"machine": machine(), "versions": _versions(), "quick": args.quick}
     t0 = time.perf_counter()

@@ -327,3 +327,125 @@ def test_goals_and_speeds_turn_every_gathering_follower_to_its_switchback():
                                dataclasses.replace(cfg, switchback=None))
         assert np.array_equal(off.goals, goals)
         world.advance(ScriptedPolicy(venv, "safe").act_batch(world))
+
+
+# ------------------------------------------------------------------ threads
+def _safe_args(venv):
+    w = venv.world
+    return (w.robots, w.task, w.terrain, w.robot_cfg, w.sim, w.task_cfg, CONTROLLER_VARIANTS["safe"])
+
+
+@pytest.mark.parametrize("terrain", ["hills", "bank"])
+def test_a_batch_split_over_threads_takes_the_same_commands_to_the_bit(terrain):
+    """Parts of consecutive environments on the pool's threads against the whole batch on
+    this one, over a mission (gathering, parking, path following); on a bank each part
+    must query its own environments' fields (a wrong view raises on the first axis)."""
+    from undulating_marl.baselines.policies import commands_to_actions
+    from undulating_marl.baselines.safe import safe_control
+
+    kwargs = {"terrain": "train", "terrain_params": {"size": 8}} if terrain == "bank" else {}
+    venv = FormationVecEnv(12, controlled="all", task="mission", max_cycles=400, **kwargs)
+    venv.reset(seed=20007)
+    if terrain == "bank":
+        assert len(set(venv.world.current.field.tolist())) > 2
+    following = False
+    for k in range(400):
+        following |= bool((venv.world.task.phase >= 1).any())
+        whole = safe_control(*_safe_args(venv), threads=1)
+        for threads in (2, 5, 40) if k % 4 == 0 else ():  # 40: more than environments, one each
+            split = safe_control(*_safe_args(venv), threads=threads)
+            for a, b in zip(whole, split, strict=True):
+                assert a.dtype == b.dtype and a.shape == b.shape == (12, 10)
+                np.testing.assert_array_equal(a, b)
+        venv.step(commands_to_actions(venv.world, *whole))
+    assert following
+
+
+def test_large_batches_split_by_default_and_the_rest_stay_whole(monkeypatch):
+    import numba
+
+    from undulating_marl.baselines import safe
+
+    calls = []
+    real_pool = safe._pool
+
+    def spy(workers):
+        calls.append(workers)
+        return real_pool(workers)
+
+    monkeypatch.setattr(safe, "_pool", spy)
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
+    venv = FormationVecEnv(4, controlled="all", max_cycles=5)
+    venv.reset(seed=1)
+    args = _safe_args(venv)
+    monkeypatch.setattr(safe, "SPLIT_MIN_ROBOTS", 21)  # 40 robots: one part
+    safe.safe_control(*args)
+    assert calls == []
+    monkeypatch.setattr(safe, "SPLIT_MIN_ROBOTS", 20)  # two parts of 20 robots
+    split = safe.safe_control(*args)
+    assert calls == [2]
+    for a, b in zip(split, safe.safe_control(*args, threads=1), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+    # from another thread the batch stays whole (the pool is the main thread's)
+    import threading
+
+    out = []
+    t = threading.Thread(target=lambda: out.append(safe.safe_control(*args, threads=2)))
+    t.start()
+    t.join()
+    assert calls == [2] and len(out) == 1
+    np.testing.assert_array_equal(out[0][1], split[1])
+
+
+def test_a_terrain_that_cannot_be_cut_by_environment_keeps_the_batch_whole(monkeypatch):
+    from undulating_marl.baselines import safe
+    from undulating_marl.core.terrain import Terrain
+
+    class PerEnvSlope(Terrain):  # a field per environment that overrides for_env only
+        def __init__(self, slopes):
+            self.slopes = np.asarray(slopes)
+            self.bounds = um.core.terrain.FlatTerrain().bounds
+
+        def evaluate(self, x, y):
+            x, y = np.asarray(x), np.asarray(y)
+            s = self.slopes.reshape((-1,) + (1,) * (x.ndim - 1)).astype(x.dtype)
+            return s * x, np.broadcast_to(s, x.shape).copy(), np.zeros_like(y)
+
+        def for_env(self, b):
+            return PerEnvSlope(self.slopes[b:b + 1])
+
+    venv = FormationVecEnv(4, controlled="all", max_cycles=5)
+    venv.reset(seed=2)
+    terrain = PerEnvSlope([0.0, 0.1, 0.2, 0.3])
+    with pytest.raises(NotImplementedError, match="overrides for_env but not for_envs"):
+        terrain.for_envs(0, 2)
+    monkeypatch.setattr(safe, "_pool", lambda workers: pytest.fail("split a terrain it cannot cut"))
+    w = venv.world
+    v, om = safe.safe_control(w.robots, w.task, terrain, w.robot_cfg, w.sim, w.task_cfg,
+                              CONTROLLER_VARIANTS["safe"], threads=2)
+    assert v.shape == om.shape == (4, 10) and np.isfinite(v).all() and np.isfinite(om).all()
+
+
+@pytest.mark.parametrize("threads", [0, -2, 1.5, True, "2"])
+def test_bad_thread_counts_are_refused_by_name(threads):
+    from undulating_marl.baselines.safe import safe_control
+
+    venv = FormationVecEnv(2, controlled="all", max_cycles=5)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="threads must be a positive integer or None"):
+        safe_control(*_safe_args(venv), threads=threads)
+
+
+def test_the_thread_pool_is_made_anew_in_a_forked_child_and_grows_on_demand(monkeypatch):
+    from undulating_marl.baselines import safe
+
+    monkeypatch.setattr(safe, "_POOL", {})
+    first = safe._pool(2)
+    assert safe._pool(2) is first and safe._pool(1) is first
+    bigger = safe._pool(3)
+    assert bigger is not first and safe._pool(2) is bigger
+    monkeypatch.setattr(safe.os, "getpid", lambda: -1)  # as in a child after fork
+    child = safe._pool(2)
+    assert child is not bigger
+    assert child.submit(lambda: 7).result() == 7

@@ -41,6 +41,32 @@ def test_a_view_answers_each_environments_own_field_like_its_heightmap(dtype):
         bank.select([5])
 
 
+def test_a_range_of_environments_gets_the_view_of_their_fields():
+    """for_envs: a bank's view cut to environments [start, stop) answers their fields, a
+    shifted one keeps its shift; a terrain with one field for all is itself."""
+    from undulating_marl.core.terrain import GaussianHillsTerrain, ShiftedTerrain
+
+    bank = _bank()
+    view = bank.select([3, 0, 4, 1, 2])
+    part = view.for_envs(1, 4)
+    assert part.index.tolist() == [0, 4, 1]
+    rng = np.random.default_rng(2)
+    x, y = rng.uniform(-90, 90, (2, 3, 6))
+    for g, w in zip(part.evaluate(x, y), bank.select([0, 4, 1]).evaluate(x, y), strict=True):
+        np.testing.assert_array_equal(g, w)
+    for start, stop in ((2, 2), (-1, 3), (3, 6)):
+        with pytest.raises(ValueError, match=r"a bank view of 5 environments has no range"):
+            view.for_envs(start, stop)
+    shifted = ShiftedTerrain(view, (5.0, -3.0))
+    cut = shifted.for_envs(1, 4)
+    assert isinstance(cut, ShiftedTerrain) and cut.base.index.tolist() == [0, 4, 1]
+    np.testing.assert_array_equal(cut.evaluate(x, y)[1], shifted.evaluate(
+        np.concatenate([x[:1], x, x[:1]])[:5], np.concatenate([y[:1], y, y[:1]])[:5])[1][1:4])
+    assert shifted.for_env(2).base.index.tolist() == [4]
+    hills = GaussianHillsTerrain.random(np.random.default_rng(0))
+    assert hills.for_envs(0, 3) is hills and ShiftedTerrain(hills, (1.0, 1.0)).for_envs(0, 3).base is hills
+
+
 def test_bad_banks_are_named():
     with pytest.raises(ValueError, match=r"\(K, ny, nx\)"):
         TerrainBank(heights=np.zeros((4, 4)))

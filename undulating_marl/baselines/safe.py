@@ -92,6 +92,9 @@ the held-out seeds, over four terrains.
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numba
@@ -563,9 +566,63 @@ def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, si
     return GoalsAndSpeeds(goals, has_goal, gathering, v_nom, d_goal, now, v_max)
 
 
+#: A batch is split over threads only where each part has at least this many robots:
+#: below it the parts' numpy calls, too small to release the GIL for long, contend for
+#: it more than the threads gain (``benchmarks/bench_suite.py --only controller``).
+SPLIT_MIN_ROBOTS = 2048
+
+_POOL: dict[str, Any] = {}
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """The module's thread pool, with at least ``workers`` threads; made anew in a forked
+    child, whose copy of the parent's pool has no threads."""
+    pool, pid = _POOL.get("pool"), os.getpid()
+    if pool is None or _POOL["pid"] != pid or _POOL["workers"] < workers:
+        if pool is not None and _POOL["pid"] == pid:
+            pool.shutdown(wait=False)
+        _POOL.update(pool=ThreadPoolExecutor(max_workers=workers, thread_name_prefix="safe_control"), pid=pid,
+                     workers=workers)
+    return _POOL["pool"]  # type: ignore[no-any-return]
+
+
 def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
-                 task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring)."""
+                 task_cfg: TaskConfig, cfg: ControllerConfig,
+                 threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Commands (v, omega), each (B, n), of the ``safe`` controller (module docstring).
+
+    Environments are independent, so a large batch is split into ``threads`` parts of
+    consecutive environments (None: ``numba.get_num_threads()``, at most one part per
+    :data:`SPLIT_MIN_ROBOTS` robots), each run with the serial kernels on a thread of
+    its own: numba and numpy release the GIL, so the terrain queries, which run on one
+    core otherwise, run on all of them. The commands are the same to the bit as in one
+    part (tested). Called from a thread other than the main one, or with a terrain that
+    cannot be split by environment (:meth:`~undulating_marl.core.terrain.Terrain.for_envs`),
+    the batch stays whole."""
+    nb, n = robots.psi.shape
+    if threads is None:
+        threads = min(numba.get_num_threads(), (nb * n) // SPLIT_MIN_ROBOTS)
+    elif isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"safe_control: threads must be a positive integer or None, got {threads!r}")
+    parts = min(int(threads), nb)
+    if parts < 2 or threading.current_thread() is not threading.main_thread():
+        return _safe_control(robots, task, terrain, robot, sim, task_cfg, cfg)
+    ranges = [(nb * k // parts, nb * (k + 1) // parts) for k in range(parts)]
+    try:
+        terrains = [terrain.for_envs(lo, hi) for lo, hi in ranges]
+    except NotImplementedError:  # a field per environment that cannot be cut: keep the batch whole
+        return _safe_control(robots, task, terrain, robot, sim, task_cfg, cfg)
+    pool = _pool(parts)
+    futures = [pool.submit(_safe_control, robots.index(slice(lo, hi)), task.index(slice(lo, hi)), part, robot, sim,
+                           task_cfg, cfg) for (lo, hi), part in zip(ranges, terrains, strict=True)]
+    done = [f.result() for f in futures]
+    return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+
+
+def _safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
+                  task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`safe_control` on one part: parallel kernels on the main thread for large
+    batches, serial ones on the pool's threads."""
     dt = robots.psi.dtype
     goals, has_goal, gathering, v_nom, d_goal, now, v_max = goals_and_speeds(robots, task, robot, sim, task_cfg,
                                                                              cfg)

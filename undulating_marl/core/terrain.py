@@ -166,6 +166,19 @@ class Terrain(abc.ABC):
         the field of that environment, see :mod:`undulating_marl.core.terrain_bank`)."""
         return self
 
+    def for_envs(self, start: int, stop: int) -> Terrain:
+        """The terrain of environments ``start`` to ``stop - 1`` of a batch, for queries
+        whose leading axis runs over those environments only: this one. A terrain whose
+        field differs by environment (a bank's view, see
+        :mod:`undulating_marl.core.terrain_bank`) overrides this with the view of that
+        range, as it overrides :meth:`for_env`. A terrain that overrides only
+        :meth:`for_env` raises NotImplementedError here, and code that splits a batch
+        into parts (the ``safe`` controller's threads) then leaves the batch whole."""
+        if type(self).for_env is not Terrain.for_env:
+            raise NotImplementedError(f"{type(self).__name__} overrides for_env but not for_envs: "
+                                      "its field may differ by environment")
+        return self
+
     def shifted(self, dx: float, dy: float) -> Terrain:
         """The same ground in a frame moved by (dx, dy): ``t.shifted(dx, dy)`` at (x, y)
         is ``t`` at (x + dx, y + dy). The env simulates in the frame centred on the
@@ -859,6 +872,14 @@ class ShiftedTerrain(Terrain):
         x, y = _prepare(x, y)
         h, hx, hy = self.base.evaluate(x.astype(np.float64) + self.offset[0], y.astype(np.float64) + self.offset[1])
         return (np.asarray(h, dtype=x.dtype), np.asarray(hx, dtype=x.dtype), np.asarray(hy, dtype=x.dtype))
+
+    def for_env(self, b: int) -> Terrain:
+        base = self.base.for_env(b)
+        return self if base is self.base else ShiftedTerrain(base, self.offset)
+
+    def for_envs(self, start: int, stop: int) -> Terrain:
+        base = self.base.for_envs(start, stop)
+        return self if base is self.base else ShiftedTerrain(base, self.offset)
 
     def shifted(self, dx: float, dy: float) -> Terrain:
         return self.base.shifted(self.offset[0] + dx, self.offset[1] + dy)

@@ -163,5 +163,10 @@ class BankView(Terrain):
     def for_env(self, b: int) -> Terrain:
         return BankView(self.bank, self.index[b:b + 1])
 
+    def for_envs(self, start: int, stop: int) -> Terrain:
+        if not 0 <= start < stop <= len(self.index):
+            raise ValueError(f"a bank view of {len(self.index)} environments has no range [{start}, {stop})")
+        return BankView(self.bank, self.index[start:stop])
+
     def shifted(self, dx: float, dy: float) -> Terrain:
         return BankView(self.bank.shifted(dx, dy), self.index)

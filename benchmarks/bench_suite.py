@@ -332,7 +332,8 @@ def _verdict(value: float, target: float) -> str:
 def report(res: dict[str, Any]) -> str:
     info = res["machine"]
     lines = ["# Benchmark results", "",
-             f"Produced by `python benchmarks/bench_suite.py{' --quick' if res['quick'] else ''}` on "
+             f"Produced by `python benchmarks/bench_suite.py{' --quick' if res['quick'] else ''}"
+             f"{' --only ' + res['only'] if res.get('only') else ''}` on "
              f"{info['date']}: {info['cpu']}, {info['cores']} cores, Python {info['python']}.", "",
              "Versions: " + ", ".join(f"{k} {v}" for k, v in res["versions"].items() if v), "",
              "Medians over repeats after a warm-up (min - max in brackets); ratios are ours / peer, "
@@ -525,7 +526,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None and not whole:
         args.out = os.path.join(HERE, "results", "_".join(s for s in SECTIONS if s in sections) + ".md")
     rep = 3 if args.quick else 5
-    res: dict[str, Any] = {"machine": machine(), "versions": _versions(), "quick": args.quick}
+    res: dict[str, Any] = {"machine": machine(), "versions": _versions(), "quick": args.quick,
+                           "only": None if whole else ",".join(s for s in SECTIONS if s in sections)}
     t0 = time.perf_counter()
     if "single" in sections:
         res["single"] = section_single(rep)

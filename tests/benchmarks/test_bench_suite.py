@@ -29,7 +29,7 @@ def test_a_partial_run_writes_its_own_report_and_leaves_the_suites_alone(tmp_pat
     assert bench_suite.main(["--only", "controller", "--quick"]) == 0
     assert whole.read_text() == "# the whole suite\n" and suite_json.read_text() == "{}"
     part = (tmp_path / "results" / "controller.md").read_text()
-    assert "| safe | 4,000 | 4,000 | 4,000 |" in part
+    assert "| safe | 4,000 | 4,000 | 4,000 |" in part and "bench_suite.py --quick --only controller`" in part
     assert (tmp_path / "results" / "controller.json").exists()
     # --out names the file; sections are named in the suite's order
     out = tmp_path / "mine.md"

@@ -80,7 +80,10 @@ The route is compiled (numba): one kernel per look-ahead step for the moving can
 arcs (:func:`~undulating_marl.core.robot.predict`'s model, with headings carried as cos
 and sin), one for the standing candidates (they keep their place and gradient, so they
 query no terrain), the barrier, the choice and the deadlock breaker; the terrain is
-queried through its own ``evaluate``, so any terrain works. ``tests/reference/safe_numpy.py``
+queried through its own ``evaluate``, so any terrain works. A large batch runs as parts of
+consecutive environments on a pool of threads, one per numba thread (:func:`safe_control`), so
+that those queries, which numpy runs on one core, use every core; the commands are the
+same to the bit. ``tests/reference/safe_numpy.py``
 states the same controller in numpy, and the tests check that both take the same
 commands.
 
@@ -568,7 +571,8 @@ def goals_and_speeds(robots: RobotState, task: TaskState, robot: RobotConfig, si
 
 #: A batch is split over threads only where each part has at least this many robots:
 #: below it the parts' numpy calls, too small to release the GIL for long, contend for
-#: it more than the threads gain (``benchmarks/bench_suite.py --only controller``).
+#: it more than the threads gain (10 robots per environment, Intel Xeon, 2 cores: B = 64
+#: to 256 in two parts ran at 0.7-1.0x the whole batch, B = 512 at 1.1x, B = 1024 at 1.5x).
 SPLIT_MIN_ROBOTS = 2048
 
 _POOL: dict[str, Any] = {}

@@ -604,8 +604,9 @@ def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: R
     cannot be split by environment (:meth:`~undulating_marl.core.terrain.Terrain.for_envs`),
     the batch stays whole."""
     nb, n = robots.psi.shape
-    if threads is None:
-        threads = min(numba.get_num_threads(), (nb * n) // SPLIT_MIN_ROBOTS)
+    if threads is None:  # numba's thread count only where the batch is large enough to split
+        cap = (nb * n) // SPLIT_MIN_ROBOTS
+        threads = min(numba.get_num_threads(), cap) if cap >= 2 else 1
     elif isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
         raise ValueError(f"safe_control: threads must be a positive integer or None, got {threads!r}")
     parts = min(int(threads), nb)

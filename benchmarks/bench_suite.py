@@ -522,12 +522,13 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"unknown sections {sorted(unknown)}", file=sys.stderr)
         return 2
-    whole = set(sections) == set(SECTIONS)
+    picked = [s for s in SECTIONS if s in sections]  # in the suite's order
+    whole = len(picked) == len(SECTIONS)
     if args.out is None and not whole:
-        args.out = os.path.join(HERE, "results", "_".join(s for s in SECTIONS if s in sections) + ".md")
+        args.out = os.path.join(HERE, "results", "_".join(picked) + ".md")
     rep = 3 if args.quick else 5
     res: dict[str, Any] = {"machine": machine(), "versions": _versions(), "quick": args.quick,
-                           "only": None if whole else ",".join(s for s in SECTIONS if s in sections)}
+                           "only": None if whole else ",".join(picked)}
     t0 = time.perf_counter()
     if "single" in sections:
         res["single"] = section_single(rep)

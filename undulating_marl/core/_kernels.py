@@ -30,6 +30,7 @@ machine pays the compile time (about 2 s).
 
 from __future__ import annotations
 
+import os
 import threading
 import types
 from typing import Any
@@ -55,14 +56,46 @@ _numba = _load()
 #: From this many environments on, the per-environment kernels (neighbour search, eq. (4)
 #: pass) run in parallel over environments (numba ``prange``). Environments are
 #: independent, so the numbers are the same; below it, threads cost more than they save.
-#: Only the main thread launches parallel kernels: numba's default threading layer
-#: (workqueue) must not be entered by two threads at once, so envs stepped from other
-#: threads use the serial kernels.
+#: Only the main thread launches parallel kernels: the workqueue threading layer must not
+#: be entered by two threads at once, so envs stepped from other threads use the serial
+#: kernels.
 PARALLEL_MIN_BATCH = 64
 
 
+#: True in a child forked from a process that had launched numba's GNU OpenMP threading
+#: layer (``omp``). numba picks that layer on Linux wherever libgomp is present, and
+#: libgomp is not fork safe: a forked child that enters a parallel region is terminated
+#: ("fork() called from a process already using GNU OpenMP"), so a ``multiprocessing``
+#: fork pool, SB3's ``SubprocVecEnv`` with fork or a DataLoader worker would die or hang.
+#: Such a child runs the serial kernels instead: the same numbers, on one core (the right
+#: share when several workers run). A child of a parent that ran no parallel kernel, or
+#: ran the fork-safe ``workqueue`` or ``tbb`` layer, keeps the parallel kernels; spawn and
+#: forkserver children start clean. The layer itself is left as numba chose it (or as
+#: ``NUMBA_THREADING_LAYER`` says): on a quiet 2-core Intel Xeon, workqueue stepped
+#: B = 1024 at 0.55-0.6x of omp's speed, so forcing a fork-safe layer would slow every
+#: parent to spare its children.
+_SERIAL_AFTER_FORK = False
+
+
+def _after_fork_in_child() -> None:
+    global _SERIAL_AFTER_FORK
+    if _SERIAL_AFTER_FORK:
+        return
+    try:
+        layer = _numba.threading_layer()
+    except ValueError:  # no parallel kernel ran in the parent: the child launches its own
+        return
+    if layer == "omp":
+        _SERIAL_AFTER_FORK = True
+
+
+if hasattr(os, "register_at_fork"):  # POSIX
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
 def _parallel(batch: int) -> bool:
-    return batch >= PARALLEL_MIN_BATCH and threading.current_thread() is threading.main_thread()
+    return (batch >= PARALLEL_MIN_BATCH and not _SERIAL_AFTER_FORK
+            and threading.current_thread() is threading.main_thread())
 
 
 def _jit(func: Any) -> Any:

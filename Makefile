@@ -55,7 +55,7 @@ bench: $(VENV)/.installed
 
 ## The task suite's baseline table (baselines/benchmark.py) into benchmarks/BASELINES.md.
 benchmark: $(VENV)/.installed
-	$(PY) baselines/benchmark.py --fields 40 --learned all --seeds 5 --timesteps 3000000
+	$(PY) baselines/benchmark.py --fields 40 --learned all --seeds 5 --timesteps 3000000 --overwrite
 
 ## The kinematic robot against the same robot in MuJoCo (benchmarks/fidelity_mujoco.py) into benchmarks/results/fidelity.md.
 fidelity: $(VENV)/.installed

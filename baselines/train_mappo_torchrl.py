@@ -61,10 +61,27 @@ def build_policy_net(obs_dim: int, n_agents: int) -> nn.Module:
 
 def load_actor(path: str) -> Any:
     """``act(obs) -> actions``: the deterministic policy (tanh of the mean) of a run's
-    ``policy_net.pt``, for observations (B, m, obs) as numpy."""
-    saved = torch.load(path, weights_only=False)
+    ``policy_net.pt``, for observations (B, m, obs) as numpy.
+
+    The file is read with ``torch.load(weights_only=True)``: tensors, numbers and strings
+    only, so a file that pickles code is refused (``ValueError``) instead of running it."""
+    import pickle
+
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+    except (pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+        raise ValueError(f"{path}: not a policy_net.pt of train_mappo_torchrl.py that loads as weights only "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from exc
+    if not isinstance(saved, dict) or not isinstance(saved.get("state_dict"), dict):
+        raise ValueError(f"{path}: not a policy_net.pt of train_mappo_torchrl.py (no 'state_dict' entry)")
+    for key in ("obs_dim", "n_agents"):
+        if isinstance(saved.get(key), bool) or not isinstance(saved.get(key), int) or saved[key] < 1:
+            raise ValueError(f"{path}: its {key!r} entry must be a positive integer, got {saved.get(key)!r}")
     net = build_policy_net(saved["obs_dim"], saved["n_agents"])
-    net.load_state_dict(saved["state_dict"])
+    try:
+        net.load_state_dict(saved["state_dict"])
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: its weights do not fit the actor network: {str(exc).splitlines()[0]}") from exc
     net.eval()
 
     def act(obs: Any) -> Any:
@@ -110,12 +127,52 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--wandb", default="", help="Weights & Biases project to log to; empty: off (extra 'wandb')")
     ap.add_argument("--wandb-mode", default="online", choices=("online", "offline", "disabled"))
     args = ap.parse_args(argv)
+    try:
+        check_args(args)
+    except ValueError as exc:
+        ap.error(str(exc))
+    return args
+
+
+#: What a run writes into ``--out``: a folder holding any of them is refused without ``--overwrite``.
+RUN_FILES = ("learning_curve.csv", "timing.json", "policy.pt", "policy_net.pt")
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse bad arguments before any set-up, by the rules of ``train_ppo.py``
+    (``ValueError`` naming the flag)."""
+    import math
+
+    from undulating_marl.tools.report import check_out_path
+
     for name in ("num_envs", "frames", "frames_per_batch", "epochs", "minibatch"):
         if getattr(args, name) < 1:
-            ap.error(f"--{name.replace('_', '-')} must be >= 1")
-    if os.path.exists(os.path.join(args.out, "learning_curve.csv")) and not args.overwrite:
-        ap.error(f"{args.out} holds a run; pass --overwrite to replace it")
-    return args
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.frames_per_batch % args.num_envs:
+        raise ValueError(f"--frames-per-batch ({args.frames_per_batch}) must be a multiple of --num-envs "
+                         f"({args.num_envs}): the collector steps every environment the same number of times")
+    if args.minibatch > args.frames_per_batch:
+        raise ValueError(f"--minibatch ({args.minibatch}) must be at most --frames-per-batch "
+                         f"({args.frames_per_batch})")
+    for name in ("lr", "gamma", "lmbda", "clip", "entropy"):
+        if not math.isfinite(getattr(args, name)):
+            raise ValueError(f"--{name} must be a finite number, got {getattr(args, name)}")
+    if not (args.time_budget >= 0.0 and math.isfinite(args.time_budget)):
+        raise ValueError(f"--time-budget must be >= 0 seconds (0: no limit), got {args.time_budget}")
+    try:
+        extra = json.loads(args.env)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--env must be a JSON object, got {args.env!r}") from exc
+    if not isinstance(extra, dict):
+        raise ValueError(f"--env must be a JSON object, got {args.env!r}")
+    from undulating_marl.envs.tasks import task_settings
+
+    task_settings(args.task, "train", **extra)  # an unknown task or a bad setting, named
+    check_out_path(args.out)
+    existing = [n for n in RUN_FILES if os.path.exists(os.path.join(args.out, n))]
+    if existing and not args.overwrite:
+        raise ValueError(f"--out {args.out!r} already holds a run ({', '.join(existing)}); pass --overwrite to "
+                         "replace it, or another --out")
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:

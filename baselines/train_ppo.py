@@ -119,10 +119,24 @@ def parse_args(argv: list[str] | None = None) -> Args:
     if args.resume:
         if not os.path.isfile(args.resume):
             raise ValueError(f"--resume: no checkpoint file at {args.resume!r}")
+        check_sb3_zip(args.resume, "--resume")
         if args.overwrite:
             raise ValueError("--resume continues the run in --out; --overwrite would delete it: give one of them")
     check_out(args)
     return args
+
+
+def check_sb3_zip(path: str, flag: str) -> None:
+    """Refuse a file that is not an SB3 model archive (a zip holding ``data`` and
+    ``policy.pth``) before SB3 opens it."""
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{flag}: {path!r} is not an SB3 model (.zip archive)")
+    with zipfile.ZipFile(path) as z:
+        missing = [n for n in ("data", "policy.pth") if n not in z.namelist()]
+    if missing:
+        raise ValueError(f"{flag}: {path!r} is a zip but not an SB3 model (it lacks {', '.join(missing)})")
 
 
 #: What a run writes into its folder (``check_out`` refuses a folder holding any of them).
@@ -141,9 +155,10 @@ def run_files(out: str) -> list[str]:
 
 def check_out(args: Args) -> None:
     """Refuse an unusable ``--out``, or one holding another run, before anything is written."""
+    from undulating_marl.tools.report import check_out_path
+
     out = args.out
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"--out {out!r} is a file, not a folder")
+    check_out_path(out)
     existing = run_files(out)
     if existing and not (args.resume or args.overwrite):
         raise ValueError(f"--out {out!r} already holds a run ({', '.join(os.path.basename(p) for p in existing)}); "

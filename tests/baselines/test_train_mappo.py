@@ -36,6 +36,76 @@ def test_a_short_run_trains_and_writes_its_outputs(tmp_path):
     assert (out / "policy.pt").exists()
     with pytest.raises(SystemExit):
         mappo.parse_args(["--out", str(out)])  # holds a run: refused without --overwrite
+    act = mappo.load_actor(str(out / "policy_net.pt"))  # a genuine file loads as weights only
+    assert act(torch.zeros(2, 9, args_obs_dim(args)).numpy()).shape == (2, 9, 2)
+
+
+def args_obs_dim(args):
+    from undulating_marl.core.config import EnvConfig
+    from undulating_marl.envs.tasks import task_settings
+
+    return EnvConfig.from_settings(task_settings(args.task, "train", **json.loads(args.env))).obs_size
+
+
+def test_load_actor_refuses_a_file_that_pickles_code(tmp_path):
+    marker = tmp_path / "ran"
+    net = mappo.build_policy_net(5, 3)
+
+    class Evil:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    path = tmp_path / "policy_net.pt"
+    torch.save({"state_dict": net.state_dict(), "obs_dim": 5, "n_agents": 3, "task": Evil()}, path)
+    with pytest.raises(ValueError, match="weights only"):
+        mappo.load_actor(str(path))
+    assert not marker.exists()
+    torch.save({"state_dict": net.state_dict(), "obs_dim": 5, "n_agents": 3, "task": "gather"}, path)
+    assert mappo.load_actor(str(path))(torch.zeros(1, 3, 5).numpy()).shape == (1, 3, 2)
+    torch.save({"state_dict": net.state_dict(), "obs_dim": 6, "n_agents": 3}, path)
+    with pytest.raises(ValueError, match="do not fit"):
+        mappo.load_actor(str(path))
+    torch.save({"obs_dim": 5, "n_agents": 3}, path)
+    with pytest.raises(ValueError, match="state_dict"):
+        mappo.load_actor(str(path))
+    path.write_text("not a torch file")
+    with pytest.raises(ValueError, match="weights only"):
+        mappo.load_actor(str(path))
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--env", "{bad"], "--env must be a JSON object"),
+    (["--env", "[1]"], "--env must be a JSON object"),
+    (["--task", "nope"], "unknown task 'nope'"),
+    (["--time-budget", "-5"], "--time-budget must be >= 0"),
+    (["--time-budget", "nan"], "--time-budget must be >= 0"),
+    (["--frames-per-batch", "30", "--num-envs", "4"], "must be a multiple of --num-envs"),
+    (["--minibatch", "9000", "--frames-per-batch", "8192"], "--minibatch (9000) must be at most"),
+    (["--lr", "inf"], "--lr must be a finite number"),
+])
+def test_bad_arguments_are_refused_up_front(argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        mappo.parse_args([*argv, "--out", str(tmp_path / "run")])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_out_that_is_a_file_or_holds_a_users_files_is_refused(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    for out, message in ((f, "is a file"), (f / "x", "lies under the file")):
+        with pytest.raises(SystemExit):
+            mappo.parse_args(["--out", str(out)])
+        assert message in capsys.readouterr().err
+    for name in ("policy.pt", "timing.json", "policy_net.pt"):
+        run = tmp_path / name.replace(".", "_")
+        run.mkdir()
+        (run / name).write_text("mine")
+        with pytest.raises(SystemExit):
+            mappo.parse_args(["--out", str(run)])
+        assert "already holds a run" in capsys.readouterr().err
+        assert (run / name).read_text() == "mine"
+        mappo.parse_args(["--out", str(run), "--overwrite"])  # replacing it is asked for
 
 
 def test_weights_and_biases_logs_offline(tmp_path):

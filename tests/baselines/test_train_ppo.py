@@ -122,3 +122,25 @@ def test_weights_and_biases_logs_offline_into_the_run_folder(tmp_path):
     assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
     r = _train("--out", str(tmp_path / "x"), "--wandb", "p", "--wandb-mode", "sometimes")
     assert r.returncode != 0 and "--wandb-mode" in r.stderr
+
+
+def test_out_under_a_file_and_a_resume_that_is_no_model_fail_before_any_work(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    args = dict(out=str(f / "x"))
+    sys.path.insert(0, BASELINES)
+    import train_ppo
+
+    with pytest.raises(ValueError, match="lies under the file"):
+        train_ppo.check_out(train_ppo.Args(**args))
+    not_zip = tmp_path / "model.zip"
+    not_zip.write_text("not a zip")
+    with pytest.raises(ValueError, match="--resume: .* is not an SB3 model"):
+        train_ppo.parse_args(["--out", str(tmp_path / "new"), "--resume", str(not_zip)])
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "other.zip", "w") as z:
+        z.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match="lacks data, policy.pth"):
+        train_ppo.parse_args(["--out", str(tmp_path / "new"), "--resume", str(tmp_path / "other.zip")])
+    assert not (tmp_path / "new").exists()

@@ -127,8 +127,52 @@ def test_an_unusable_out_fails_before_the_first_episode(tmp_path, capsys, monkey
     assert main(["--policies", "paper", "--seeds", "1", "--out", str(f)]) == 2
     assert "is a file" in capsys.readouterr().err
     assert main(["--policies", "paper", "--seeds", "1", "--out", str(f / "below")]) == 2
-    assert "cannot be written" in capsys.readouterr().err
+    assert "lies under the file" in capsys.readouterr().err
     assert calls == []
+
+
+def _crafted_sb3_zip(tmp_path, marker):
+    """The shipped PPO model with one more serialized entry in its ``data``: a pickled
+    call that creates ``marker`` when SB3 loads the file."""
+    import base64
+    import os
+    import pickle
+    import zipfile
+
+    from undulating_marl.tools.evaluation import SHIPPED_MODEL
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    src, dst = SHIPPED_MODEL, tmp_path / "crafted.zip"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            blob = zin.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(blob)
+                data["payload"] = {":type:": "<class 'object'>",
+                                   ":serialized:": base64.b64encode(pickle.dumps(Payload())).decode()}
+                blob = json.dumps(data).encode()
+            zout.writestr(item, blob)
+    return dst
+
+
+def test_a_model_file_is_not_loaded_for_a_command_that_fails_anyway(tmp_path, capsys):
+    """Loading an SB3 .zip unpickles it; every argument and output is checked first."""
+    marker = tmp_path / "payload_ran"
+    model = _crafted_sb3_zip(tmp_path, marker)
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    for argv in (["--out", str(f)], ["--out", str(tmp_path / "o"), "--seeds", "nope"],
+                 ["--out", str(tmp_path / "o"), "--set", "n_robots=-1"]):
+        assert main(["--policies", "paper", "--model", str(model), *argv]) == 2
+        assert not marker.exists(), argv
+    assert not (tmp_path / "o").exists()
+    # the file is a real threat: a command that goes ahead loads it, and the payload runs
+    main(["--policies", "paper", "--model", str(model), "--seeds", "1", "--out", str(tmp_path / "o2"),
+          "--no-gif", "--set", "max_cycles=2"])
+    assert marker.exists()
 
 
 def test_policies_get_unique_labels(tmp_path):

@@ -164,10 +164,18 @@ def main(argv: list[str] | None = None) -> int:
         import undulating_marl as um
 
         probe = um.parallel_env(**settings)
-        for spec in labels.values():
-            make_policy(spec, probe)  # unknown names and mismatched models fail before any work
         gifs = () if args.no_gif else tuple(labels)
+        # every argument and output is checked before a model file is read: loading an SB3
+        # .zip unpickles it, so nothing of an untrusted file runs for a command that fails anyway
+        made = not os.path.exists(args.out)
         check_out_dir(args.out, report_paths(args.out, gifs, seeds[0]), args.overwrite)
+        try:
+            for spec in labels.values():
+                make_policy(spec, probe)  # unknown names and mismatched models fail before any work
+        except ValueError:
+            if made and os.path.isdir(args.out) and not os.listdir(args.out):
+                os.rmdir(args.out)  # leave no empty folder behind for a refused command
+            raise
     except ValueError as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2

@@ -17,7 +17,7 @@ import numpy as np
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.tools.measures import MEASURES, EvalResult, run_episode
 
-__all__ = ["TABLE", "REPORT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir",
+__all__ = ["TABLE", "REPORT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir", "check_out_path",
            "write_report"]
 
 #: Columns of the Markdown table: (measure, header, format).
@@ -81,11 +81,30 @@ def report_paths(out: str, gif_labels: Sequence[str] = (), gif_seed: int | None 
     return paths
 
 
+def check_out_path(out: str, flag: str = "--out") -> None:
+    """Fail (``ValueError`` naming ``flag``) if ``out`` cannot become a folder to write
+    in: it is a file, lies under a file, or its nearest existing folder is not writable.
+    Nothing is created."""
+    if not out:
+        raise ValueError(f"{flag} must name a folder, got an empty path")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"{flag} {out!r} is a file, not a folder")
+    path = os.path.abspath(out)
+    while not os.path.exists(path):
+        parent = os.path.dirname(path)
+        if parent == path:
+            break
+        path = parent
+    if not os.path.isdir(path):
+        raise ValueError(f"{flag} {out!r} lies under the file {path!r}, so no folder can be made there")
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {out!r} cannot be written: {path!r} is not writable")
+
+
 def check_out_dir(out: str, planned: Sequence[str], overwrite: bool) -> None:
     """Fail before any work if ``out`` cannot take the report: it is a file, cannot be
     made or written, or (without ``overwrite``) already holds a file of ``planned``."""
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"--out {out!r} is a file, not a folder")
+    check_out_path(out)
     if not overwrite:
         clash = [p for p in planned if os.path.lexists(p)]
         if clash:

@@ -101,9 +101,37 @@ def test_cli_check_passes_and_writes_json(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["ok"] and [r["name"] for r in data["results"]] == ["parallel_api", "random_steps", "reward_terms"]
     assert "3 of 3 checks passed" in capsys.readouterr().out
-    # never overwrites what the user saved
-    with pytest.raises(SystemExit, match="exists"):
-        main(["check", "--only", "memory", "--json", str(out)])
+    # never overwrites what the user saved, and says so before the battery runs
+    saved = out.read_text()
+    assert main(["check", "--only", "memory", "--json", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err and out.read_text() == saved
+
+
+@pytest.mark.parametrize("where", ["under_a_file", "is_a_folder_entry"])
+def test_cli_check_refuses_an_unwritable_json_before_the_battery(tmp_path, capsys, monkeypatch, where):
+    import undulating_marl.tools.checks as checks
+
+    monkeypatch.setattr(checks, "run_checks", lambda *a, **k: pytest.fail("the battery ran"))
+    f = tmp_path / "file"
+    f.write_text("x")
+    target = f / "r.json" if where == "under_a_file" else tmp_path
+    assert main(["check", "--json", str(target)]) == 2
+    assert "--json" in capsys.readouterr().err
+
+
+def test_cli_check_writes_json_into_a_new_folder(tmp_path):
+    out = tmp_path / "new" / "report.json"
+    assert main(["check", "--only", "parallel_api", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["ok"]
+
+
+@pytest.mark.parametrize("spec", ["reweight:tilty=1", "team:median", "cost:nonsense", "scale"])
+def test_cli_check_bad_wrapper_arguments_are_usage_errors(capsys, monkeypatch, spec):
+    import undulating_marl.tools.checks as checks
+
+    monkeypatch.setattr(checks, "run_checks", lambda *a, **k: pytest.fail("the battery ran"))
+    assert main(["check", "--wrapper", spec]) == 2
+    assert spec.partition(":")[2].split("=")[0] in capsys.readouterr().err
 
 
 def test_cli_check_refuses_bad_settings_and_wrappers(capsys):

@@ -83,8 +83,17 @@ def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[
     import undulating_marl as um
     from undulating_marl.tools.checks import run_checks
 
+    if json_path:  # before the battery runs, not after
+        from undulating_marl.tools.report import check_out_path
+
+        if os.path.lexists(json_path):
+            raise ValueError(f"--json {json_path!r} exists; not overwriting it")
+        folder = os.path.dirname(os.path.abspath(json_path))
+        if os.path.exists(folder) and not os.path.isdir(folder):
+            raise ValueError(f"--json {json_path!r} lies under the file {folder!r}")
+        check_out_path(folder, "--json's folder")
     wrap = build_wrappers(wrappers)
-    um.parallel_env(**settings)  # bad settings fail here, with the field named
+    wrap(um.parallel_env(**settings))  # bad settings and wrapper arguments fail here, named
 
     def make_env(**kwargs: Any):
         return wrap(um.parallel_env(**{**settings, **kwargs}))
@@ -93,9 +102,8 @@ def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[
     report = run_checks(make_env, checks=only, steps=steps, progress=lambda m: print("  " + m, flush=True))
     print(report)
     if json_path:
-        if os.path.exists(json_path):
-            raise SystemExit(f"{json_path} exists; not overwriting it")
-        with open(json_path, "w") as f:
+        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
+        with open(json_path, "x") as f:
             json.dump({"settings": {k: repr(v) for k, v in settings.items()}, "wrappers": wrappers,
                        **report.as_dict()}, f, indent=2)
     return 0 if report.ok else 1

@@ -22,6 +22,20 @@ def test_models_are_registered_by_their_files():
         Ackermann(max_steer=2.0)
 
 
+def test_ackermann_steering_near_a_right_angle_is_refused_and_full_lock_turns_left():
+    """pi/2 - 1e-8 passed in float64 and rounded past pi/2 in float32: tan flipped sign and
+    full left lock turned every robot right."""
+    from undulating_marl.core.robots.ackermann import MAX_STEER_LIMIT
+
+    for bad in (np.pi / 2 - 1e-8, np.pi / 2 - 1e-3, MAX_STEER_LIMIT + 1e-6):
+        with pytest.raises(ValueError, match="max_steer must be at most"):
+            Ackermann(max_steer=bad)
+    model, rc = Ackermann(max_steer=MAX_STEER_LIMIT), RobotConfig()
+    for dtype in (np.float32, np.float64):
+        v, w = model.commands(np.array([[1.0, 1.0], [1.0, -1.0]], dtype), rc)
+        assert w[0] > 0 > w[1]
+
+
 @pytest.mark.parametrize("model", [DiffDrive(), Ackermann(), Ackermann(max_steer=0.3)], ids=repr)
 def test_actions_invert_commands(model):
     rc = RobotConfig()

@@ -177,3 +177,24 @@ def test_the_scripted_controller_and_sb3_run_on_per_environment_terrain():
     for _ in range(5):
         obs, rew, done, infos = sb3.step(np.zeros((sb3.num_envs, 2), np.float32))
     assert obs.shape == (36, sb3.observation_space.shape[0]) and np.isfinite(obs).all()
+
+
+def test_a_difficulty_range_with_no_field_is_refused_not_collapsed_to_one_field():
+    """Before 0.9 the one field nearest the range went to every environment, whatever the
+    seed (every real crop is 0.564: difficulty 0.2 gave field 0 to all)."""
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    with pytest.raises(ValueError, match=r"no field of the terrain bank has a difficulty in \[0, 0.2\]"):
+        FormationVecEnv(8, terrain="real", terrain_params={"difficulty": 0.2})
+    v = FormationVecEnv(8, terrain="train", terrain_params={"difficulty": 0.9, "min_difficulty": 0.6})
+    with pytest.raises(ValueError, match="below the config's min_difficulty 0.6"):
+        v.set_difficulty(0.1)
+    assert v.world.difficulty == 0.9  # unchanged by the refused call
+    v.set_difficulty(0.7)
+    _, info = v.reset(seed=3)
+    fields = np.asarray(v.world.current.field)
+    d = v.world.params.terrain.difficulty[fields]
+    assert ((d >= 0.6 - 1e-12) & (d <= 0.7 + 1e-12)).all() and len(set(fields.tolist())) > 1
+    bank = v.world.params.terrain
+    with pytest.raises(ValueError, match="every environment would get the same field"):
+        bank.choose(np.random.default_rng(0), 4, difficulty=0.302, min_difficulty=0.3)

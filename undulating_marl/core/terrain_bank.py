@@ -123,12 +123,16 @@ class TerrainBank:
         return out
 
     def pool(self, difficulty: float = 1.0, min_difficulty: float = 0.0) -> np.ndarray:
-        """Indices of the fields of difficulty in [min_difficulty, difficulty] (the field
-        nearest that range if none is in it)."""
+        """Indices of the fields of difficulty in [min_difficulty, difficulty].
+
+        ``ValueError`` if no field lies in that range: before 0.9 the one field nearest
+        it was drawn for every environment, whatever the seed, without a word."""
         d = self.difficulty
         pool = np.flatnonzero((d <= difficulty + 1e-12) & (d >= min_difficulty - 1e-12))
         if pool.size == 0:
-            pool = np.array([int(np.argmin(np.maximum(min_difficulty - d, d - difficulty)))])
+            raise ValueError(f"no field of the terrain bank has a difficulty in [{min_difficulty:g}, {difficulty:g}] "
+                             f"(its {len(d)} fields span {d.min():.3g}-{d.max():.3g}); every environment would "
+                             "get the same field: choose a range that holds some")
         return pool  # type: ignore[no-any-return]
 
     def choose(self, rng: np.random.Generator, count: int, difficulty: float = 1.0,

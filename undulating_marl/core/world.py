@@ -26,6 +26,7 @@ from undulating_marl.core.rewards import REWARD_TERMS, combine
 from undulating_marl.core.robot import Pose, RobotConfig, RobotState, SimConfig, pose
 from undulating_marl.core.task import TaskConfig, TaskState
 from undulating_marl.core.terrain import Terrain
+from undulating_marl.core.terrain_bank import TerrainBank
 
 __all__ = ["EnvConfig", "World", "DISCRETE_ACTIONS", "SHORTHANDS"]
 
@@ -47,6 +48,7 @@ class World:
         self._obs: np.ndarray | None = None  # the last step's observations, until read
         self._no_field = np.zeros(self.batch, np.int64)
         self._view: tuple | None = None
+        self._check_pool(self.params.difficulty)
 
     # ------------------------------------------------------------------ views
     @property
@@ -68,7 +70,17 @@ class World:
             raise ValueError("set_difficulty needs a terrain bank or split (terrain='train', 'test', 'real' "
                              "or a TerrainBank)")
         d = check_range("World.set_difficulty", "difficulty", difficulty, 0.0, 1.0)
+        if d < self.params.min_difficulty:
+            raise ValueError(f"World.set_difficulty: difficulty {d:g} is below the config's min_difficulty "
+                             f"{self.params.min_difficulty:g}")
+        self._check_pool(d)
         self.params = dataclasses.replace(self.params, difficulty=d)
+
+    def _check_pool(self, difficulty: float) -> None:
+        """A bank must hold a field in [min_difficulty, difficulty] (``ValueError`` otherwise)."""
+        bank = self.params.terrain
+        if isinstance(bank, TerrainBank):
+            bank.pool(difficulty, self.params.min_difficulty)
 
     @property
     def difficulty(self) -> float:

@@ -10,7 +10,12 @@ from undulating_marl.core._validation import check_range, set_field
 from undulating_marl.core.robot import RobotConfig
 from undulating_marl.core.robots.base import RobotModel, robot_model
 
-__all__ = ["Ackermann"]
+__all__ = ["Ackermann", "MAX_STEER_LIMIT"]
+
+#: The largest ``max_steer`` accepted (rad, about 80 degrees), well inside pi/2. Near pi/2
+#: tan(delta) grows without bound, and an angle a hair below pi/2 in float64 rounds above
+#: it in float32 (the env's dtype), where tan flips sign and full left lock turns right.
+MAX_STEER_LIMIT = 1.4
 
 
 @robot_model("ackermann")
@@ -25,13 +30,16 @@ class Ackermann(RobotModel):
     """
 
     max_steer: float = 0.6
-    """Largest steering angle (rad), below pi/2."""
+    """Largest steering angle (rad), in (0, :data:`MAX_STEER_LIMIT`]."""
 
     action_meaning = ("forward speed / v_max", "steering angle / max_steer")
 
     def __post_init__(self) -> None:
-        set_field(self, "max_steer", check_range("Ackermann", "max_steer", self.max_steer, 0.0, np.pi / 2,
-                                                 inclusive=False))
+        steer = check_range("Ackermann", "max_steer", self.max_steer, 0.0, np.pi / 2, inclusive=False)
+        if steer > MAX_STEER_LIMIT:
+            raise ValueError(f"Ackermann.max_steer must be at most {MAX_STEER_LIMIT} rad (about 80 degrees; near "
+                             f"pi/2 the float32 steering angle rounds past pi/2 and reverses), got {steer!r}")
+        set_field(self, "max_steer", steer)
 
     def min_turning_radius(self, robot: RobotConfig) -> float:
         return float(robot.wheelbase / np.tan(self.max_steer))

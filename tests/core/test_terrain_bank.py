@@ -148,7 +148,7 @@ def test_splits_are_terrains_of_the_env_and_the_battery_passes():
     env = um.parallel_env(terrain="real", max_cycles=20)
     obs, infos = env.reset(seed=0, options={"field": 7})
     assert all(i["field"] == 7.0 for i in infos.values())
-    with pytest.raises(ValueError, match="fields must be 1 indices"):
+    with pytest.raises(ValueError, match=r"reset option 'field': field index 56 is outside \[0, 56\)"):
         env.reset(options={"field": 56})
     report = run_checks(lambda **kw: um.parallel_env(**{"terrain": "train", "terrain_params": {"size": 4}, **kw}),
                         steps=2_000)
@@ -198,3 +198,46 @@ def test_a_difficulty_range_with_no_field_is_refused_not_collapsed_to_one_field(
     bank = v.world.params.terrain
     with pytest.raises(ValueError, match="every environment would get the same field"):
         bank.choose(np.random.default_rng(0), 4, difficulty=0.302, min_difficulty=0.3)
+
+
+@pytest.mark.parametrize("bad,message", [
+    ([0.0, 1.7, 2.9], "must be integers, got 0.0"),
+    ([0, 1, "2"], "must be integers, got '2'"),
+    ([0, 1, True], "must be integers, got True"),
+    ([0, 1, float("nan")], "must be integers, got nan"),
+    ([0, 1, float("inf")], "must be integers, got inf"),
+    ([0, 1, 2**63], "outside \\[0, 128\\)"),
+    ([0, 1], "must hold 3 field index"),
+])
+def test_reset_field_options_take_integers_only_and_are_named(bad, message):
+    """[0.0, 1.7, 2.9] gave fields [0, 1, 2] and strings and bools were taken; NaN, inf and
+    2**63 raised unnamed errors."""
+    vec = FormationVecEnv(3, terrain="train")
+    with pytest.raises(ValueError, match=f"reset option 'fields'.*{message}|reset option 'fields' {message}"):
+        vec.reset(seed=0, options={"fields": bad})
+    env = um.parallel_env(terrain="train")
+    if len(bad) == 3:
+        with pytest.raises(ValueError, match="reset option 'field'"):
+            env.reset(seed=0, options={"field": bad[2]})
+
+
+def test_field_infos_are_integers_and_every_env_honours_its_options():
+    import gymnasium
+
+    env = um.parallel_env(terrain="train")
+    _, infos = env.reset(seed=0, options={"field": np.int64(5)})
+    assert all(type(i["field"]) is int and i["field"] == 5 for i in infos.values())
+    vec = FormationVecEnv(2, terrain="train")
+    _, info = vec.reset(seed=0, options={"fields": [3, 4]})
+    assert info["field"].dtype == np.int64 and info["field"].tolist() == [3, 4]
+    g = gymnasium.make("UndulatingFormation-v2", terrain="train")
+    assert g.reset(seed=0, options={"field": 7})[1]["field"] == 7
+    for opt, message in (({"field": 999}, "outside"), ({"bogus": 1}, "unknown reset option")):
+        with pytest.raises(ValueError, match=message):
+            g.reset(seed=0, options=opt)
+    gv = gymnasium.make_vec("UndulatingFormation-v2", num_envs=2, terrain="train")
+    assert gv.reset(seed=0, options={"fields": [3, 4]})[1]["field"].tolist() == [3, 4]
+    with pytest.raises(ValueError, match="outside"):
+        gv.reset(seed=0, options={"fields": [999, 0]})
+    with pytest.raises(ValueError, match="single field"):
+        gymnasium.make("UndulatingFormation-v2").reset(seed=0, options={"field": 1})

@@ -166,3 +166,22 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any] | None, **overrides: A
             f"unknown {cls.__name__} setting(s) {unknown}; accepted: {sorted(known)}"
         )
     return cls(**values)
+
+
+def check_field_indices(option: str, value: Any, count: int, n_fields: int) -> np.ndarray:
+    """``count`` field indices of a bank of ``n_fields`` from a reset option (named
+    ``option`` in every error): integers only (not bools, floats such as 1.7, strings,
+    NaN or inf), each in [0, n_fields). Returns them as int64 (count,)."""
+    items = [value] if np.ndim(value) == 0 else np.asarray(value, dtype=object).reshape(-1).tolist()
+    if len(items) != count:
+        raise ValueError(f"reset option {option!r} must hold {count} field index(es), one per environment, "
+                         f"got {len(items)}")
+    out = np.empty(count, np.int64)
+    for i, v in enumerate(items):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"reset option {option!r}: field indices must be integers, got {v!r}"
+                             f"{f' at position {i}' if count > 1 else ''}")
+        if not 0 <= int(v) < n_fields:
+            raise ValueError(f"reset option {option!r}: field index {int(v)} is outside [0, {n_fields})")
+        out[i] = int(v)
+    return out

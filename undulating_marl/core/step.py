@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from undulating_marl.core import _kernels, _step_kernels
+from undulating_marl.core._validation import check_field_indices
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.formation import Formation
@@ -235,9 +236,7 @@ def initial_state(rng: np.random.Generator, params: Params, count: int,
     if fields is not None:
         if bank is None:
             raise ValueError("fields can only be chosen with a terrain bank or split")
-        field = np.asarray(fields, dtype=np.int64).reshape(-1)
-        if field.shape != (count,) or field.min() < 0 or field.max() >= len(bank):
-            raise ValueError(f"fields must be {count} indices in [0, {len(bank)}), got {np.asarray(fields).tolist()}")
+        field = check_field_indices("fields", fields, count, len(bank))
     else:
         field = (bank.choose(rng, count, params.difficulty, params.min_difficulty) if bank is not None
                  else np.zeros(count, np.int64))
@@ -461,7 +460,7 @@ def global_state(state: WorldState, params: Params) -> np.ndarray:
 def measures(state: WorldState, params: Params | None = None) -> dict[str, np.ndarray]:
     """Team measures per environment (B,), float64: P(k) (sum of slot distances, m),
     Q(k) (smallest distance between two robots, m), phase and waypoint; with a terrain
-    bank also ``field``, the environment's field index."""
+    bank also ``field``, the environment's field index (int64)."""
     out = {
         "P": state.task.distances.sum(-1).astype(np.float64),
         "Q": np.sqrt(state.near[3][..., 0].min(axis=-1)).astype(np.float64),
@@ -469,5 +468,5 @@ def measures(state: WorldState, params: Params | None = None) -> dict[str, np.nd
         "waypoint": state.task.waypoint.astype(np.float64),
     }
     if params is not None and isinstance(params.terrain, TerrainBank):
-        out["field"] = state.field.astype(np.float64)
+        out["field"] = state.field.astype(np.int64)
     return out

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from undulating_marl.core import step as core
-from undulating_marl.core._validation import check_int, check_range
+from undulating_marl.core._validation import check_field_indices, check_int, check_range
 from undulating_marl.core.config import DISCRETE_ACTIONS, SHORTHANDS, EnvConfig
 from undulating_marl.core.formation import Formation
 from undulating_marl.core.rewards import REWARD_TERMS, combine
@@ -75,6 +76,30 @@ class World:
                              f"{self.params.min_difficulty:g}")
         self._check_pool(d)
         self.params = dataclasses.replace(self.params, difficulty=d)
+
+    def fields_option(self, options: Mapping[str, Any] | None, key: str, *, strict: bool = True) -> np.ndarray | None:
+        """The field indices a reset's ``options`` pin (``options[key]``: one index when
+        ``key == "field"``, one per environment for ``"fields"``), checked as integers in
+        range with the option named; None when the option is absent. With ``strict``,
+        any other option key is refused (``ValueError``)."""
+        if not options:
+            return None
+        if not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+        if strict:
+            unknown = sorted(map(str, set(options) - {key}))
+            if unknown:
+                raise ValueError(f"unknown reset option(s) {unknown}; accepted: [{key!r}]")
+        if key not in options:
+            return None
+        bank = self.params.terrain
+        if not isinstance(bank, TerrainBank):
+            raise ValueError(f"reset option {key!r} pins a field of a terrain bank or split; this env's terrain "
+                             "has a single field")
+        value = options[key]
+        if key == "field" and np.ndim(value) != 0:
+            raise ValueError(f"reset option 'field' must be one integer field index, got {value!r}")
+        return check_field_indices(key, value, self.batch, len(bank))
 
     def _check_pool(self, difficulty: float) -> None:
         """A bank must hold a field in [min_difficulty, difficulty] (``ValueError`` otherwise)."""

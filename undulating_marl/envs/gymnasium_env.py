@@ -74,11 +74,14 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         alive = w.alive[0, self.cols]
         idx = self.cols[alive] if alive.any() else self.cols
         terms = {k: float(w.last_terms[k][0, idx].mean()) for k in REWARD_TERMS}
-        return {"reward_terms": terms, **{k: float(v[0]) for k, v in w.measures().items()}}
+        return {"reward_terms": terms,
+                **{k: (int(v[0]) if k == "field" else float(v[0])) for k, v in w.measures().items()}}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.world.reset(seed=seed)  # seed=None continues the world's stream
+        # options={"field": k} pins field k of a bank; any other key is refused
+        fields = self.world.fields_option(options, "field")
+        self.world.reset(seed=seed, fields=fields)  # seed=None continues the world's stream
         self._done = False
         if self.render_mode == "human":
             self.render()

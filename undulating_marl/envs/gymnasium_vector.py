@@ -68,7 +68,9 @@ class CentralisedFormationVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         if isinstance(seed, (list, tuple)):  # Gymnasium may pass one seed per env: the first seeds the batch
             seed = seed[0] if seed else None
-        self.world.reset(seed=seed)
+        # options={"fields": (num_envs,) integers} pins each environment's field of a bank
+        fields = self.world.fields_option(options, "fields")
+        self.world.reset(seed=seed, fields=fields)
         self._started = True
         return self._obs(self.world.observations()), self._infos()
 

@@ -116,12 +116,11 @@ class FormationEnv(RenderMixin, ParallelEnv):
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode. ``options={"field": k}`` pins field k of a terrain bank or
-        split (else the episode's field is drawn; ``infos[agent]["field"]`` says which).
-        Other option keys are ignored, as PettingZoo's API test expects of an env."""
-        fields = None
-        if options and "field" in options:
-            fields = np.array([options["field"]])
+        """Start an episode. ``options={"field": k}`` pins field k (an integer) of a
+        terrain bank or split (else the episode's field is drawn; ``infos[agent]["field"]``
+        says which, as an int). Other option keys are ignored, as PettingZoo's API test
+        expects of an env."""
+        fields = self.world.fields_option(options, "field", strict=False)
         self.world.reset(seed=seed, fields=fields)
         self.agents = list(self.possible_agents)
         self._needs_reset = False
@@ -222,7 +221,7 @@ class FormationEnv(RenderMixin, ParallelEnv):
 
     def _infos(self) -> dict[str, dict]:
         w = self.world
-        m = {k: float(v[0]) for k, v in w.measures().items()}
+        m = {k: (int(v[0]) if k == "field" else float(v[0])) for k, v in w.measures().items()}
         names = REWARD_TERMS
         cols = w.terms_block[:, 0].T.astype(np.float64).tolist()  # (n, terms)
         return {a: {"reward_terms": dict(zip(names, cols[i], strict=True)), **m}

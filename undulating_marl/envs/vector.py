@@ -76,12 +76,7 @@ class FormationVecEnv:
         """Reset every environment; returns observations (B, n, obs) and infos.
         ``options={"fields": (B,) indices}`` pins each environment's field of a terrain
         bank or split (else each draws its own; later resets always draw)."""
-        fields = None
-        if options:
-            unknown = sorted(set(options) - {"fields"})
-            if unknown:
-                raise ValueError(f"unknown reset option(s) {unknown}; accepted: ['fields']")
-            fields = options["fields"]
+        fields = self.world.fields_option(options, "fields")
         self.world.reset(seed=seed, fields=fields)
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0

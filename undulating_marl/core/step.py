@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 
 from undulating_marl.core import _kernels, _step_kernels
-from undulating_marl.core._validation import check_field_indices
 from undulating_marl.core import observations as obs_layout
+from undulating_marl.core._validation import check_field_indices
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.formation import Formation
 from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals, team_slot_distances

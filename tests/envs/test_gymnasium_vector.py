@@ -62,3 +62,31 @@ def test_pettingzoos_registry_makes_the_env():
     from pettingzoo.test import api_test
 
     api_test(pettingzoo.make("aec", PETTINGZOO_ID, max_cycles=20), num_cycles=25)
+
+
+def test_same_step_autoreset_infos_describe_the_new_episode_like_gymnasiums_own_vector_env():
+    """At a SAME_STEP autoreset the obs is the new episode's; its infos must be too (the
+    finished episode's sit in final_info), as in Gymnasium's SyncVectorEnv of the
+    single env. ``P`` held the finished episode's value before."""
+    kw = dict(max_cycles=6)
+    ours = gymnasium.make_vec(ENV_ID, num_envs=2, **kw)
+    sync = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(ENV_ID, **kw)] * 2,
+                                          autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP)
+    ours.reset(seed=3)
+    a = np.zeros(ours.action_space.shape, np.float32)
+    for _ in range(6):
+        _, _, te, tr, infos = ours.step(a)
+    assert (te | tr).all()
+    fresh = ours.world.measures()
+    for key in ("P", "Q", "phase", "waypoint"):
+        np.testing.assert_array_equal(infos[key], fresh[key])  # the new episode's, as its obs
+    for k, v in infos["reward_terms"].items():
+        assert v.shape == (2,), k
+    assert not np.array_equal(infos["final_info"]["P"], infos["P"])
+    # Gymnasium's own vector env of the single env reports the same layout
+    sync.reset(seed=0)
+    for _ in range(6):
+        _, _, _, _, s_inf = sync.step(np.zeros(sync.action_space.shape, np.float32))
+    assert {"final_obs", "final_info", "_final_obs", "_final_info"} <= set(s_inf) & set(infos)
+    sync_fresh = [e.unwrapped._info()["P"] for e in sync.envs]
+    np.testing.assert_allclose(s_inf["P"], sync_fresh)  # theirs: the new episode's too

@@ -114,4 +114,12 @@ class CentralisedFormationVectorEnv(VectorEnv):
             infos["_final_info"] = ended.copy()
             w.reset(envs=ended)
             obs[ended] = self._obs(w.observations())[ended]
+            # Gymnasium's SAME_STEP convention: an ended environment's entries describe the
+            # episode that just started, as its obs does; the finished one's are in final_info
+            fresh = self._infos()
+            for key, val in fresh.items():
+                if isinstance(val, dict):
+                    infos[key] = {k: np.where(ended, v, infos[key][k]) for k, v in val.items()}
+                else:
+                    infos[key] = np.where(ended, val, infos[key])
         return obs, reward.astype(np.float64), terminated, truncated, infos

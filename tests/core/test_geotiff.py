@@ -56,3 +56,46 @@ def test_bad_geotiffs_are_refused_by_name(tmp_path):
         HeightmapTerrain.from_geotiff(junk)
     with pytest.raises(ValueError, match="band"):
         HeightmapTerrain.from_geotiff(holes, band=2)
+
+
+def test_a_raster_whose_columns_run_west_is_flipped_not_mirrored(tmp_path):
+    """A negative x pixel size mirrored the terrain east-west and moved it by its width."""
+    from affine import Affine
+
+    rows, cols = 8, 12
+    z = np.add.outer(np.zeros(rows), np.arange(cols) * 1.0)  # rises along the file's columns
+    east = tmp_path / "east.tif"
+    _write(east, z)
+    west = tmp_path / "west.tif"  # the same ground, its columns stored from the east edge
+    right = 500_000.0 + cols * 30.0
+    with rasterio.open(west, "w", driver="GTiff", height=rows, width=cols, count=1, dtype="float32",
+                       crs="EPSG:32616", transform=Affine(-30.0, 0, right, 0, -30.0, 4_000_000.0)) as dst:
+        dst.write(z[:, ::-1].astype(np.float32), 1)
+    a, b = HeightmapTerrain.from_geotiff(east), HeightmapTerrain.from_geotiff(west)
+    np.testing.assert_allclose(b.origin, a.origin)
+    np.testing.assert_array_equal(b.heights, a.heights)
+    _, hx, _ = b.evaluate(np.array([500_200.0]), np.array([3_999_900.0]))
+    assert hx[0] == pytest.approx(1.0 / 30.0, rel=1e-6)  # still rising to the east
+
+
+def test_feet_huge_and_truncated_geotiffs_are_refused_by_name(tmp_path):
+    z = np.ones((10, 10))
+    feet = tmp_path / "feet.tif"
+    _write(feet, z, crs="EPSG:2236", x0=500_000.0, top=1_000_000.0, cell=30.0)
+    with pytest.raises(ValueError, match="US survey foot"):
+        HeightmapTerrain.from_geotiff(feet)
+    huge = tmp_path / "huge.tif"  # sparse: a small file that declares 60000 x 60000 cells
+    with rasterio.open(huge, "w", driver="GTiff", height=60_000, width=60_000, count=1, dtype="float32",
+                       crs="EPSG:32616", transform=from_origin(500_000.0, 4_000_000.0, 1.0, 1.0),
+                       sparse_ok=True, tiled=True):
+        pass
+    assert huge.stat().st_size < 50_000_000
+    with pytest.raises(ValueError, match="60000 x 60000 cells, more than"):
+        HeightmapTerrain.from_geotiff(huge)
+    good = tmp_path / "good.tif"
+    _write(good, np.random.default_rng(0).normal(size=(200, 200)))
+    cut = tmp_path / "cut.tif"
+    data = good.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="cut.tif"):
+        HeightmapTerrain.from_geotiff(cut)

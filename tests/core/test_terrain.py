@@ -287,3 +287,27 @@ def test_terraces_have_flat_benches_smooth_risers_and_the_stated_slope():
     assert isinstance(make_terrain("terraces", {"direction": 1.0}), TerracesTerrain)
     with pytest.raises(ValueError, match="riser_fraction"):
         TerracesTerrain(riser_fraction=0.0)
+
+
+@pytest.mark.parametrize("params,message", [
+    ({"step_length": 1e-9, "step_height": 1e5}, "risers 4e-10 m wide"),  # heights reached ±5e15 m, tilt 0
+    ({"step_length": 0.05, "step_height": 0.5}, "risers 0.02 m wide"),  # a zero gradient at sample points
+    ({"step_length": 20.0, "riser_fraction": 0.01}, "risers 0.2 m wide"),
+    ({"step_height": 1e5}, "heights over its bounds reach"),
+])
+def test_terraces_finer_than_a_robot_or_beyond_the_height_bound_are_refused(params, message):
+    with pytest.raises(ValueError, match=message):
+        TerracesTerrain(**params)
+    TerracesTerrain(step_length=2.5, riser_fraction=0.4)  # a 1 m riser: the finest accepted
+
+
+@pytest.mark.parametrize("kind,params", [
+    ("flat", {"height0": 2e5}),
+    ("slope", {"slope_x": 2e3}),  # 2,000 m/m over the default 200 m square
+    ("sinusoid", {"amplitude": -1.5e5}),
+    ("hills", {"heights": (6e4, 6e4, 1.0)}),
+    ("terraces", {"height0": 99_999.0}),
+])
+def test_every_kind_is_held_to_the_height_bound(kind, params):
+    with pytest.raises(ValueError, match=r"heights over its bounds reach .* beyond the ±100000 m"):
+        make_terrain(kind, params)

@@ -126,6 +126,18 @@ def _as_bounds(value: Any) -> Bounds:
 DEFAULT_BOUNDS = Bounds(-100.0, 100.0, -100.0, 100.0)
 
 
+def _check_height_range(owner: str, low: float, high: float) -> None:
+    """Every kind's heights over its bounds lie within ±MAX_HEIGHT (as a heightmap's must)."""
+    worst = max(abs(low), abs(high))
+    if not np.isfinite(worst) or worst > MAX_HEIGHT:
+        raise ValueError(f"{owner}: heights over its bounds reach {worst:.6g} m, beyond the ±{MAX_HEIGHT:g} m "
+                         "that every terrain is held to")
+
+
+def _corners(b: Bounds) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([b.xmin, b.xmax, b.xmin, b.xmax]), np.array([b.ymin, b.ymin, b.ymax, b.ymax])
+
+
 def _float_dtype(*arrays: np.ndarray) -> np.dtype:
     dt = np.result_type(*arrays)
     return dt if np.issubdtype(dt, np.floating) else np.dtype(np.float64)
@@ -230,6 +242,7 @@ class FlatTerrain(Terrain):
     def __post_init__(self) -> None:
         set_field(self, "height0", check_real("FlatTerrain", "height0", self.height0))
         set_field(self, "bounds", _as_bounds(self.bounds))
+        _check_height_range("FlatTerrain", self.height0, self.height0)
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
@@ -256,6 +269,9 @@ class SlopeTerrain(Terrain):
         for name in ("slope_x", "slope_y", "height0"):
             set_field(self, name, check_real("SlopeTerrain", name, getattr(self, name)))
         set_field(self, "bounds", _as_bounds(self.bounds))
+        cx, cy = _corners(self.bounds)
+        h = self.height0 + self.slope_x * cx + self.slope_y * cy
+        _check_height_range("SlopeTerrain", float(h.min()), float(h.max()))
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
@@ -296,6 +312,8 @@ class GaussianHillsTerrain(Terrain):
         set_field(self, "widths", w)
         set_field(self, "base", check_real("GaussianHillsTerrain", "base", self.base))
         set_field(self, "bounds", _as_bounds(self.bounds))
+        _check_height_range("GaussianHillsTerrain", self.base + float(np.minimum(h, 0).sum()),
+                            self.base + float(np.maximum(h, 0).sum()))
 
     @classmethod
     def random(
@@ -374,6 +392,7 @@ class SinusoidalTerrain(Terrain):
         for name in ("phase_x", "phase_y"):
             set_field(self, name, check_real("SinusoidalTerrain", name, getattr(self, name)))
         set_field(self, "bounds", _as_bounds(self.bounds))
+        _check_height_range("SinusoidalTerrain", -abs(self.amplitude), abs(self.amplitude))
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
@@ -626,7 +645,14 @@ class HeightmapTerrain(Terrain):
         rotation) in a projected CRS in metres (e.g. UTM); geographic degrees are refused,
         since a degree is not a length: reproject first (``gdalwarp -t_srs EPSG:326xx``).
         Rows run from the top (north) in the file; they are flipped so that ours run along
-        +y. Nodata cells are refused, with their count: fill them first.
+        +y; a raster whose columns run west (negative x pixel size) is flipped the same
+        way, so ours run along +x. Nodata cells are refused, with their count: fill them
+        first. A CRS whose unit is not the metre (US survey feet, say) is refused too: the
+        heights' unit cannot be told from it, so reproject to a metre CRS. A raster
+        without a CRS is read as metres. Rasters of more than :data:`MAX_GEOTIFF_CELLS`
+        cells are refused before reading (crop or resample them first, e.g.
+        ``gdal_translate -srcwin`` or ``-tr``), and a file that cannot be read whole
+        (truncated, say) raises ``ValueError`` naming it.
 
         ``scale`` shrinks every axis alike (x, y and z: slopes are kept), for fitting a
         landscape to the robot; ``vertical_scale`` (default ``scale``) scales heights
@@ -653,13 +679,29 @@ class HeightmapTerrain(Terrain):
             if src.crs is not None and src.crs.is_geographic:
                 raise ValueError(f"{path!r} is in geographic coordinates ({src.crs}): cells are degrees, not "
                                  "metres; reproject it to a projected CRS (e.g. UTM) first")
-            z = src.read(band, masked=True)
+            if src.crs is not None:
+                unit, factor = src.crs.linear_units_factor
+                if abs(factor - 1.0) > 1e-12:
+                    raise ValueError(f"{path!r} is in a CRS whose unit is the {unit} ({src.crs}), not the metre; "
+                                     "reproject it to a metre CRS (e.g. UTM, gdalwarp -t_srs EPSG:326xx) and "
+                                     "convert its heights to metres first")
+            if src.width * src.height > MAX_GEOTIFF_CELLS:
+                raise ValueError(f"{path!r} declares {src.width} x {src.height} cells, more than "
+                                 f"{MAX_GEOTIFF_CELLS:,}; crop or resample it first (gdal_translate -srcwin or -tr)")
+            try:
+                z = src.read(band, masked=True)
+            except Exception as exc:  # rasterio's RasterioIOError, for a truncated or damaged file
+                raise ValueError(f"{path!r} cannot be read whole (truncated or damaged?): {exc}") from exc
         holes = int(np.ma.count_masked(z))
         if holes:
             raise ValueError(f"{path!r} has {holes} nodata cell(s) in band {band}; fill DEM holes before loading")
         z = np.asarray(np.ma.getdata(z), dtype=np.float64)
         dx, dy = abs(t.a), abs(t.e)
-        x0 = t.c + 0.5 * t.a  # cell centres
+        if t.a < 0:  # the file's first column is its east edge: ours runs along +x
+            z = z[:, ::-1]
+            x0 = t.c + (z.shape[1] - 0.5) * t.a
+        else:
+            x0 = t.c + 0.5 * t.a  # cell centres
         if t.e < 0:  # the file's first row is its top (north) edge: ours runs along +y
             z = z[::-1]
             y0 = t.f + (z.shape[0] - 0.5) * t.e
@@ -679,6 +721,10 @@ class HeightmapTerrain(Terrain):
             raise ValueError(f"{path!r} exists; pass overwrite=True to replace it")
         np.savez(path, heights=self.heights, cell_size=self.cell_size, origin=self.origin)
 
+
+#: The most cells :meth:`HeightmapTerrain.from_geotiff` reads (25 M, 200 MB as float64):
+#: a larger raster is refused before a byte of it is read.
+MAX_GEOTIFF_CELLS = 25_000_000
 
 #: The default procedural field's steepness: the 99th-percentile slope, in degrees.
 DEFAULT_STEEPNESS_DEG = 10.0
@@ -796,6 +842,12 @@ def _surface_slopes(hm: HeightmapTerrain) -> np.ndarray:
     return np.sqrt(hx * hx + hy * hy)
 
 
+#: The narrowest terrace riser accepted (m, riser_fraction x step_length): about the
+#: default robot's wheelbase (1.2 m). The pose follows the ground's normal under a
+#: robot's centre, which cannot represent steps shorter than the robot.
+MIN_TERRACE_RISER = 1.0
+
+
 @dataclasses.dataclass(frozen=True)
 class TerracesTerrain(Terrain):
     """Terraces: flat benches ``step_length`` (m) deep, joined by smooth risers
@@ -809,7 +861,9 @@ class TerracesTerrain(Terrain):
     The steepest slope, at the middle of each riser, is atan(1.5 H / (r L)): with the
     defaults (H 1.5 m, L 20 m, r 0.4) 15.7 degrees, drivable for the default robot, whose
     first tipping angle is 26.6 degrees. Benches are flat (a robot parks stably there)
-    and risers are where tilt matters, so the ground alternates the two regimes.
+    and risers are where tilt matters, so the ground alternates the two regimes. Risers
+    narrower than :data:`MIN_TERRACE_RISER` are refused, and so are heights beyond
+    ±``MAX_HEIGHT`` over the bounds (as for every kind).
     """
 
     step_height: float = 1.5
@@ -830,6 +884,16 @@ class TerracesTerrain(Terrain):
         for name in ("direction", "offset", "height0"):
             set_field(self, name, check_real("TerracesTerrain", name, getattr(self, name)))
         set_field(self, "bounds", _as_bounds(self.bounds))
+        riser = self.riser_fraction * self.step_length
+        if riser < MIN_TERRACE_RISER:
+            raise ValueError(f"TerracesTerrain: risers {riser:.3g} m wide (riser_fraction x step_length) are finer "
+                             f"than the robot-sized ground the pose model resolves; they must be at least "
+                             f"{MIN_TERRACE_RISER:g} m (the pose reads the ground's normal at a robot's centre, "
+                             "so steps shorter than a robot alias into flat benches or cliffs)")
+        cx, cy = _corners(self.bounds)
+        u = (cx * np.cos(self.direction) + cy * np.sin(self.direction) + self.offset) / self.step_length
+        _check_height_range("TerracesTerrain", self.height0 + self.step_height * float(np.floor(u.min())),
+                            self.height0 + self.step_height * (float(np.floor(u.max())) + 1.0))
 
     @property
     def max_slope_deg(self) -> float:

@@ -71,9 +71,10 @@ PARALLEL_MIN_BATCH = 64
 #: share when several workers run). A child of a parent that ran no parallel kernel, or
 #: ran the fork-safe ``workqueue`` or ``tbb`` layer, keeps the parallel kernels; spawn and
 #: forkserver children start clean. The layer itself is left as numba chose it (or as
-#: ``NUMBA_THREADING_LAYER`` says): on a quiet 2-core Intel Xeon, workqueue stepped
-#: B = 1024 at 0.55-0.6x of omp's speed, so forcing a fork-safe layer would slow every
-#: parent to spare its children.
+#: ``NUMBA_THREADING_LAYER`` says): workqueue stepped B = 64 / 1024 / 8192 at 0.26x /
+#: 0.52x / 0.82x of omp's speed, and a forked child on the serial kernels at 0.88x at
+#: B = 1024 (``benchmarks/bench_threading.py``, 2-core Intel Xeon, one run), so forcing a
+#: fork-safe layer would slow every parent more than the serial kernels slow a child.
 _SERIAL_AFTER_FORK = False
 
 

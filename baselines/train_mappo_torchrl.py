@@ -80,7 +80,7 @@ def load_actor(path: str) -> Any:
     net = build_policy_net(saved["obs_dim"], saved["n_agents"])
     try:
         net.load_state_dict(saved["state_dict"])
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError, KeyError) as exc:  # torch's error, or tensordict's (older torchrl)
         raise ValueError(f"{path}: its weights do not fit the actor network: {str(exc).splitlines()[0]}") from exc
     net.eval()
 
@@ -159,15 +159,10 @@ def check_args(args: argparse.Namespace) -> None:
             raise ValueError(f"--{name} must be a finite number, got {getattr(args, name)}")
     if not (args.time_budget >= 0.0 and math.isfinite(args.time_budget)):
         raise ValueError(f"--time-budget must be >= 0 seconds (0: no limit), got {args.time_budget}")
-    try:
-        extra = json.loads(args.env)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--env must be a JSON object, got {args.env!r}") from exc
-    if not isinstance(extra, dict):
-        raise ValueError(f"--env must be a JSON object, got {args.env!r}")
+    from undulating_marl.envs.scenarios import parse_json_settings
     from undulating_marl.envs.tasks import task_settings
 
-    task_settings(args.task, "train", **extra)  # an unknown task or a bad setting, named
+    task_settings(args.task, "train", **parse_json_settings(args.env))  # an unknown task or a bad setting, named
     check_out_path(args.out)
     existing = [n for n in RUN_FILES if os.path.exists(os.path.join(args.out, n))]
     if existing and not args.overwrite:

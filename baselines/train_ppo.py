@@ -166,12 +166,9 @@ def check_out(args: Args) -> None:
 
 
 def env_settings(args: Args) -> dict[str, Any]:
-    try:
-        extra = json.loads(args.env)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--env must be a JSON object, got {args.env!r}") from exc
-    if not isinstance(extra, dict):
-        raise ValueError(f"--env must be a JSON object, got {args.env!r}")
+    from undulating_marl.envs.scenarios import parse_json_settings
+
+    extra = parse_json_settings(args.env)
     if args.task:
         from undulating_marl.envs.tasks import task_settings
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-__all__ = ["SCENARIOS", "DEFAULT_SCENARIO", "scenario_settings", "parse_settings"]
+__all__ = ["SCENARIOS", "DEFAULT_SCENARIO", "scenario_settings", "parse_settings", "parse_json_settings"]
 
 SCENARIOS: dict[str, dict[str, Any]] = {
     "gathering": {"task": "gathering", "controlled": "followers", "max_cycles": 300},
@@ -63,3 +63,17 @@ def parse_settings(pairs: list[str]) -> dict[str, Any]:
             raise ValueError(f"--set expects key=value, got {pair!r}")
         out[key.strip()] = _parse_value(value.strip())
     return out
+
+
+def parse_json_settings(text: str, flag: str = "--env") -> dict[str, Any]:
+    """Settings given as a JSON object on a command line (``--env '{"n_robots": 5}'``);
+    ``ValueError`` naming ``flag`` when ``text`` is not a JSON object."""
+    import json
+
+    try:
+        extra = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{flag} must be a JSON object, got {text!r}") from exc
+    if not isinstance(extra, dict):
+        raise ValueError(f"{flag} must be a JSON object, got {text!r}")
+    return extra

@@ -40,19 +40,15 @@ sys.path.insert(0, ROOT)
 
 POLICIES = ("paper", "paper_no_tilt", "lookahead", "safe_lookahead", "safe")
 
+from undulating_marl.tools.stats import bootstrap, iqm, wilson  # noqa: E402  (after the path set-up)
+
 
 def _fields(split: str, task: Any, count: int) -> np.ndarray:
     """The train or test fields of the task's difficulty range, ``count`` of them evenly
     spread over it (all of them if fewer); every real crop."""
-    from undulating_marl.core.splits import split_bank
+    from undulating_marl.envs.tasks import task_fields
 
-    bank = split_bank(split)
-    if split == "real":
-        return np.arange(len(bank))
-    pool = bank.pool(task.difficulty, task.min_difficulty)
-    if len(pool) <= count:
-        return pool
-    return pool[np.round(np.linspace(0, len(pool) - 1, count)).astype(int)]
+    return task_fields(task.name, split, None if split == "real" else count)  # type: ignore[no-any-return]
 
 
 def scripted(variant: str) -> Any:
@@ -137,17 +133,6 @@ def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0)
             "collision_steps": collisions / n, "return": returns}
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a rate k / n."""
-    if n == 0:
-        return float("nan"), float("nan")
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return mid - half, mid + half
-
-
 def _fmt(r: dict[str, Any]) -> str:
     k, n = int(r["success"].sum()), r["episodes"]
     lo, hi = wilson(k, n)
@@ -155,24 +140,6 @@ def _fmt(r: dict[str, Any]) -> str:
     ts = f"{t.mean():.0f}" if t.size else "-"
     return (f"{k / n:.2f} [{lo:.2f}, {hi:.2f}] | {ts} | {r['topples'].mean():.2f} | "
             f"{r['collision_steps'].mean():.1f}")
-
-
-def bootstrap(values: np.ndarray, stat: Any = np.mean, reps: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile-bootstrap interval of ``stat`` over independent runs (``values``
-    (runs,) or (tasks, runs): runs resampled within each task, i.e. stratified, as
-    rliable does)."""
-    v = np.atleast_2d(np.asarray(values, dtype=np.float64))
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, v.shape[1], size=(reps, v.shape[0], v.shape[1]))
-    res = np.array([stat(np.take_along_axis(v, i, axis=1).ravel()) for i in idx])
-    return float(np.percentile(res, 2.5)), float(np.percentile(res, 97.5))
-
-
-def iqm(x: np.ndarray) -> float:
-    """Interquartile mean (rliable's IQM): the mean of the middle 50% of the values."""
-    from scipy.stats import trim_mean
-
-    return float(trim_mean(np.ravel(x), 0.25))
 
 
 def train_ippo(task: str, seed: int, timesteps: int, budget: float, runs: str, reuse: bool) -> str:

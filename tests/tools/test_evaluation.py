@@ -68,7 +68,12 @@ def test_evaluate_writes_every_output_and_refuses_to_overwrite(tmp_path, capsys)
     assert set(data["summary"]) == {"random", "paper_no_tilt"}
     assert "term/collision" in data["summary"]["random"]
     marl = json.loads((out / "marl_eval.json").read_text())
-    assert "absolute_metrics" in marl["undulating_marl"]["gathering"]["random"]["seed_10000"]
+    # marl-eval's layout: runs are training runs (a fixed policy is one), episodes sit inside a run
+    run = marl["undulating_marl"]["gathering"]["random"]
+    assert list(run) == ["seed_0"] and len(run["seed_0"]["absolute_metrics"]["success"]) == 2
+    csv_head = (out / "episodes.csv").read_text().splitlines()[0].split(",")
+    assert csv_head[:4] == ["policy", "seed", "field", "steps"]
+    assert "[95% Wilson interval]" in (out / "results.md").read_text()
     assert "| paper_no_tilt |" in (out / "results.md").read_text()
     assert main(["--policies", "random", "--seeds", "1", "--out", str(out)]) == 2
     assert "already holds" in capsys.readouterr().err
@@ -209,3 +214,42 @@ def test_two_models_of_one_name_are_two_rows(tmp_path):
     assert set(marl) == {"run_a", "run_b"}
     assert main(["--policies", f"{tmp_path}/run_a/final_model.zip,{tmp_path}/run_a/final_model.zip",
                  "--seeds", "1", "--out", str(tmp_path / "ev2")]) == 2
+
+
+def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
+    """One command per question: the policies on the same pinned fields of a task's split,
+    with the task, split, fields, overrides, version and command named in the report."""
+    import csv
+
+    from undulating_marl.envs.tasks import task_fields
+
+    out = tmp_path / "task"
+    rc = main(["--task", "gather_steep", "--split", "test", "--fields", "3", "--policies", "random,paper",
+               "--no-gif", "--set", "max_cycles=4", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    want = [int(f) for f in task_fields("gather_steep", "test", 3)]
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert [int(r["field"]) for r in rows if r["policy"] == "random"] == want
+    assert [int(r["field"]) for r in rows if r["policy"] == "paper"] == want  # the same fields for each
+    assert [int(r["seed"]) for r in rows if r["policy"] == "paper"] == want
+    md = (out / "results.md").read_text()
+    assert md.startswith("# Evaluation: task `gather_steep`, test split")
+    for text in ("undulating_marl ", "`max_cycles=4`", "fields: 3", "command: `undulating-marl evaluate --task"):
+        assert text in md, text
+    data = json.loads((out / "results.json").read_text())
+    assert data["fields"] == want and data["meta"]["split"] == "test"
+    marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]
+    assert list(marl) == ["gather_steep"]
+    # explicit fields must lie in the task's range; flags that do not fit are refused
+    pool = [int(f) for f in task_fields("gather_steep", "test")]
+    outside = next(f for f in range(200) if f not in pool)
+    for argv, message in ((["--fields", f"{outside}-{outside}"], "not in task 'gather_steep'"),
+                          (["--fields", "0"], "give at least one field"),
+                          (["--fields", "5-2"], "runs backwards"), (["--fields", "x"], "expected N, a-b"),
+                          (["--seeds", "3"], "the episodes are the fields"),
+                          (["--scenario", "mission"], "not both")):
+        assert main(["--task", "gather_steep", "--out", str(tmp_path / "no"), *argv]) == 2
+        assert message in capsys.readouterr().err
+    assert main(["--fields", "3", "--out", str(tmp_path / "no")]) == 2
+    assert "--fields needs --task" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()

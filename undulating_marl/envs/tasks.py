@@ -39,7 +39,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["Task", "TASKS", "task_settings", "make_task", "card"]
+__all__ = ["Task", "TASKS", "task_settings", "task_fields", "make_task", "card"]
 
 #: The train split's curriculum level of the gentle tasks: fields up to about 10 degrees.
 GENTLE = 0.35
@@ -117,6 +117,28 @@ def task_settings(name: str, split: str = "train", **overrides: Any) -> dict[str
 
     EnvConfig.from_settings(settings)  # a bad override fails here, named
     return settings
+
+
+def task_fields(name: str, split: str = "test", count: int | None = None) -> Any:
+    """The field indices of task ``name`` on ``split``: every field of the split whose
+    difficulty lies in the task's range (every crop of ``real``), in index order; with
+    ``count``, that many of them spread evenly over the range (all when fewer). These are
+    the fields the benchmark's tables and ``undulating-marl evaluate --task`` use."""
+    import numpy as np
+
+    from undulating_marl.core._validation import check_int
+    from undulating_marl.core.splits import split_bank
+
+    task_settings(name, split)  # the name and split, checked
+    bank = split_bank(split)
+    if split == "real":
+        pool = np.arange(len(bank))
+    else:
+        t = TASKS[name]
+        pool = bank.pool(t.difficulty, t.min_difficulty)
+    if count is None or len(pool) <= check_int("task_fields", "count", count, minimum=1):
+        return pool
+    return pool[np.round(np.linspace(0, len(pool) - 1, count)).astype(int)]
 
 
 def make_task(name: str, split: str = "train", render_mode: str | None = None, **overrides: Any) -> Any:

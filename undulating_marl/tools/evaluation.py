@@ -86,23 +86,29 @@ def policy_labels(policies: Sequence[str]) -> dict[str, str]:
 
 
 def evaluate(settings: dict[str, Any], policies: Sequence[str] | dict[str, str], seeds: Sequence[int],
-             progress: Callable[[int, int, str], None] | None = None) -> EvalResult:
+             progress: Callable[[int, int, str], None] | None = None, fields: Sequence[int] | None = None,
+             meta: dict[str, Any] | None = None) -> EvalResult:
     """Every policy on every seed; ``progress(done, total, label)`` after each episode.
 
     ``policies`` are specs (``paper``, ``runs/a/final_model.zip``, ``label=spec``) or a
-    ``label -> spec`` dict; results are keyed by label (:func:`policy_labels`)."""
+    ``label -> spec`` dict; results are keyed by label (:func:`policy_labels`). With
+    ``fields`` (one per seed) episode k runs on field ``fields[k]`` of the terrain bank
+    or split, so every policy meets the same fields. ``meta`` is what the report names."""
     labels = dict(policies) if isinstance(policies, dict) else policy_labels(policies)
+    if fields is not None and len(fields) != len(seeds):
+        raise ValueError(f"evaluate: {len(fields)} fields for {len(seeds)} seeds; give one field per seed")
+    pinned = [None] * len(seeds) if fields is None else [int(f) for f in fields]
     episodes: dict[str, list[dict[str, Any]]] = {}
     total, done = len(labels) * len(seeds), 0
     for label, spec in labels.items():
         episodes[label] = []
-        for s in seeds:
-            episodes[label].append(run_episode(settings, spec, s))
+        for s, f in zip(seeds, pinned, strict=True):
+            episodes[label].append(run_episode(settings, spec, s, field=f))
             done += 1
             if progress is not None:
-                progress(done, total, f"{label} seed {s}")
+                progress(done, total, f"{label} seed {s}" + ("" if f is None else f" field {f}"))
     return EvalResult(dict(settings), tuple(seeds), episodes, {p: summarise(e) for p, e in episodes.items()},
-                      labels)
+                      labels, None if fields is None else tuple(pinned), dict(meta or {}))
 
 
 def default_policies() -> list[str]:
@@ -119,6 +125,41 @@ def default_policies() -> list[str]:
     return pols
 
 
+def task_field_list(task: str, split: str, spec: str | None) -> list[int]:
+    """The fields of ``evaluate --task`` from ``--fields``: None for every field of the
+    task's range on ``split``, ``N`` for N of them spread evenly, ``a-b`` or ``a,b,c``
+    for those indices of the split (each must lie in the task's range)."""
+    from undulating_marl.envs.tasks import task_fields
+
+    pool = [int(f) for f in task_fields(task, split)]
+    if spec is None:
+        return pool
+    text = spec.strip()
+    if text.isdigit() and "," not in text:
+        count = int(text)
+        if count < 1:
+            raise ValueError(f"--fields {spec!r}: give at least one field")
+        return [int(f) for f in task_fields(task, split, count)]
+    chosen: list[int] = []
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError as exc:
+            raise ValueError(f"--fields {spec!r}: expected N, a-b or a,b,c (field indices), got {part!r}") from exc
+        if b < a:
+            raise ValueError(f"--fields {spec!r}: the range {part!r} runs backwards")
+        chosen += range(a, b + 1)
+    outside = sorted(set(chosen) - set(pool))
+    if outside:
+        raise ValueError(f"--fields {spec!r}: field(s) {outside[:8]}{' ...' if len(outside) > 8 else ''} are not "
+                         f"in task {task!r}'s range on the {split} split ({len(pool)} fields: {pool[0]}..{pool[-1]})")
+    if len(set(chosen)) != len(chosen):
+        raise ValueError(f"--fields {spec!r}: a field is given twice")
+    return chosen
+
+
 #: The PPO model trained by ``baselines/train_ppo.py`` with its defaults, if shipped.
 SHIPPED_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                              "baselines", "models", "ppo_gathering.zip")
@@ -131,12 +172,24 @@ def main(argv: list[str] | None = None) -> int:
     import time
 
     from undulating_marl.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS, parse_settings, scenario_settings
+    from undulating_marl.envs.tasks import TASKS, task_settings
     from undulating_marl.tools.seeds import SEED_SETS
 
     ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
-                                 description="Compare policies on a fixed seed set of a named scenario.",
+                                 description="Compare policies on a fixed seed set of a named scenario, or on the "
+                                             "pinned fields of a task's split.",
                                  epilog=f"Warning: {TRUST_WARNING}.")
-    ap.add_argument("--scenario", default=DEFAULT_SCENARIO, choices=sorted(SCENARIOS))
+    ap.add_argument("--scenario", default=None, choices=sorted(SCENARIOS),
+                    help=f"a named scenario (default {DEFAULT_SCENARIO}); not with --task")
+    ap.add_argument("--task", default=None, choices=sorted(TASKS),
+                    help="a task of the benchmark suite: every policy meets the same pinned fields of --split, "
+                         "one episode per field, whose seed is the field's index")
+    ap.add_argument("--split", default="test", choices=("train", "test", "real"),
+                    help="with --task: the terrain split (test and real are held out; default test)")
+    ap.add_argument("--fields", default=None,
+                    help="with --task: N (N fields spread evenly over the task's range), a-b or a,b,c (those "
+                         "field indices of the split, each in the task's range; one field k is k-k); default: "
+                         "every field of the range")
     ap.add_argument("--policies", default=None,
                     help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead, "
                          "safe_lookahead, safe and the shipped PPO model); a .zip path is an SB3 model, "
@@ -156,11 +209,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-gif", action="store_true", help="skip the per-policy GIFs")
     args = ap.parse_args(argv)
     try:
-        settings = scenario_settings(args.scenario, **parse_settings(args.set))
+        overrides = parse_settings(args.set)
+        fields = None
+        if args.task is not None:
+            if args.scenario is not None:
+                raise ValueError("give --task or --scenario, not both")
+            if args.seeds is not None or args.full:
+                raise ValueError("with --task the episodes are the fields (--fields): the episode on field f "
+                                 "starts from seed f; --seeds and --full are for scenarios")
+            settings = task_settings(args.task, args.split, **overrides)
+            fields = task_field_list(args.task, args.split, args.fields)
+            seeds = list(fields)
+            name = args.task
+        else:
+            for flag, given in (("--fields", args.fields is not None), ("--split", args.split != "test")):
+                if given:
+                    raise ValueError(f"{flag} needs --task")
+            name = args.scenario or DEFAULT_SCENARIO
+            settings = scenario_settings(name, **overrides)
+            default = EVAL_SEEDS if args.full else QUICK_SEEDS
+            seeds = parse_seeds(args.seeds, EVAL_SEEDS) if args.seeds is not None else default
         specs = args.policies.split(",") if args.policies else default_policies()
         labels = policy_labels([*specs, *args.model])
-        default = EVAL_SEEDS if args.full else QUICK_SEEDS
-        seeds = parse_seeds(args.seeds, EVAL_SEEDS) if args.seeds is not None else default
         import undulating_marl as um
 
         probe = um.parallel_env(**settings)
@@ -186,8 +256,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\r[{bar:30s}] {done}/{total} episodes  {label:28s} {time.perf_counter() - t0:6.1f} s",
               end="" if done < total else "\n", flush=True)
 
-    result = evaluate(settings, labels, seeds, progress)
-    title = f"Evaluation: scenario `{args.scenario}`"
+    import shlex
+
+    import undulating_marl as um
+    from undulating_marl.envs.gymnasium_env import PETTINGZOO_ID
+
+    meta = {"name": name, "kind": "task" if args.task else "scenario", "split": args.split if args.task else None,
+            "overrides": overrides, "version": um.__version__, "env_id": PETTINGZOO_ID,
+            "command": "undulating-marl evaluate " + shlex.join(argv if argv is not None else sys.argv[1:])}
+    result = evaluate(settings, labels, seeds, progress, fields=fields, meta=meta)
+    title = (f"Evaluation: task `{args.task}`, {args.split} split" if args.task else
+             f"Evaluation: scenario `{name}`")
     paths = write_report(result, args.out, title, gifs, overwrite=args.overwrite)
     print(markdown_table(result, title))
     print("wrote " + ", ".join(sorted(paths.values())))

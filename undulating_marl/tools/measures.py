@@ -2,8 +2,8 @@
 
 :func:`run_episode` runs one episode of a policy through the PettingZoo env (the
 interface a user's policy sees) and returns its measures, the reward-term sums and the
-per-step traces; :func:`mean_ci` and :func:`summarise` give the 95% t-intervals over
-seeds; :class:`EvalResult` holds a whole evaluation.
+per-step traces; :func:`summarise` gives the 95% intervals over episodes
+(:mod:`undulating_marl.tools.stats`); :class:`EvalResult` holds a whole evaluation.
 
 Measures of one episode (:data:`MEASURES`), then every reward term's episode sum:
 
@@ -25,8 +25,10 @@ Measures of one episode (:data:`MEASURES`), then every reward term's episode sum
 ``term/<name>``              sum over steps of the mean of each named reward term
 ===========================  =========================================================
 
-Intervals are the t-distribution's 95% interval of the mean over seeds (episodes
-where a measure is missing are left out of that measure, and the count is given).
+Intervals are the t-distribution's 95% interval of the mean over episodes (episodes
+where a measure is missing are left out of that measure, and the count is given);
+success, a proportion, has its 95% Wilson interval (a t-interval of 0.90 +- 0.23 reached
+1.13).
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,7 @@ import numpy as np
 from undulating_marl.baselines.controller import CONTROLLER_VARIANTS
 from undulating_marl.baselines.policies import Policy, RandomPolicy, SB3Policy, ScriptedPolicy
 from undulating_marl.core.rewards import REWARD_TERMS
+from undulating_marl.tools.stats import mean_ci, wilson
 
 __all__ = ["MEASURES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "EvalResult"]
 
@@ -90,8 +92,10 @@ def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:
 
 
 def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: bool = False,
-                keep_positions: bool = False) -> dict[str, Any]:
-    """One episode of ``policy_spec`` on ``parallel_env(**settings)`` from ``seed``.
+                keep_positions: bool = False, field: int | None = None) -> dict[str, Any]:
+    """One episode of ``policy_spec`` on ``parallel_env(**settings)`` from ``seed``, on
+    field ``field`` of a terrain bank or split when given (``reset(options={"field": ...})``;
+    else the reset draws one). ``out["field"]`` is the episode's field (None without a bank).
 
     Returns the measures, the reward-term sums, traces of P, Q, mean theta, phase and
     waypoint per step, with ``keep_positions`` the robots' positions and headings
@@ -101,8 +105,9 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
 
     env = um.parallel_env(render_mode="rgb_array" if render else None, **settings)
     policy = make_policy(policy_spec, env, seed=seed)
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=None if field is None else {"field": field})
     w = env.world
+    drawn = w.measures().get("field")
     frames = [env.render()] if render else []
     P, Q, theta_trace, phases, wps = [], [], [], [], []
     positions = [w.robots.pos[0].astype(float).copy()] if keep_positions else []
@@ -145,7 +150,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     stf = int(w.task.steps_to_formation[0])
     n_f = max(env.config.n_robots - 1, 1)
     out = {
-        "policy": policy_spec, "seed": seed, "steps": len(P),
+        "policy": policy_spec, "seed": seed, "field": None if drawn is None else int(drawn[0]), "steps": len(P),
         "success": float(int(w.task.phase[0]) == DONE),
         "time_to_formation_s": stf * dt if stf >= 0 else None,
         "mission_time_s": done_step * dt if done_step is not None else None,
@@ -168,25 +173,15 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     return out
 
 
-def mean_ci(values: Sequence[float | None]) -> dict[str, float | int]:
-    """Mean, 95% t-interval half-width, and count of the non-missing values."""
-    a = np.asarray([v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))],
-                   dtype=float)
-    n = len(a)
-    if n == 0:
-        return {"mean": math.nan, "ci95": math.nan, "n": 0}
-    if n == 1:
-        return {"mean": float(a[0]), "ci95": math.nan, "n": 1}
-    from scipy.stats import t
-
-    half = float(t.ppf(0.975, n - 1) * a.std(ddof=1) / math.sqrt(n))
-    return {"mean": float(a.mean()), "ci95": half, "n": n}
-
-
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float | int]]:
-    """:func:`mean_ci` of every measure and every reward term's episode sum over ``episodes``."""
+    """:func:`~undulating_marl.tools.stats.mean_ci` of every measure and every reward
+    term's episode sum over ``episodes``; success, a proportion, also gets its 95% Wilson
+    interval (``low``, ``high``), which the reports show instead of the t-interval."""
     keys = [*MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
-    return {k: mean_ci([e[k] for e in episodes]) for k in keys}
+    out = {k: mean_ci([e[k] for e in episodes]) for k in keys}
+    wins = [e["success"] for e in episodes if e["success"] is not None]
+    out["success"]["low"], out["success"]["high"] = wilson(int(round(sum(wins))), len(wins))
+    return out
 
 
 @dataclasses.dataclass
@@ -197,3 +192,8 @@ class EvalResult:
     summary: dict[str, dict[str, dict[str, float | int]]]
     specs: dict[str, str] = dataclasses.field(default_factory=dict)
     """label -> policy spec (the keys of ``episodes`` and ``summary`` are labels)."""
+    fields: tuple[int, ...] | None = None
+    """The field of each episode, pinned (one per seed), or None where resets drew them."""
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """What the report names: ``name`` (the task or scenario), ``split``, ``overrides``,
+    ``command``, ``version`` (the package's), ``env_id``."""

@@ -30,11 +30,14 @@ TABLE = (("success", "success", "{:.2f}"), ("time_to_formation_s", "time to form
 
 
 def format_stat(stat: dict[str, Any], fmt: str, n_total: int) -> str:
-    """``mean ± ci95`` of a :func:`~undulating_marl.tools.measures.mean_ci` result, with ``(n=k)`` when values are missing."""
+    """``mean ± ci95`` of a :func:`~undulating_marl.tools.stats.mean_ci` result (``mean [low,
+    high]`` where it has a Wilson interval), with ``(n=k)`` when values are missing."""
     if stat["n"] == 0:
         return "-"
     text = fmt.format(stat["mean"])
-    if not math.isnan(stat["ci95"]):
+    if "low" in stat:  # a proportion: its Wilson interval
+        text += f" [{fmt.format(stat['low'])}, {fmt.format(stat['high'])}]"
+    elif not math.isnan(stat["ci95"]):
         text += " ± " + fmt.format(stat["ci95"])
     if stat["n"] < n_total:
         text += f" (n={stat['n']})"
@@ -47,12 +50,30 @@ def _seed_text(seeds: Sequence[int]) -> str:
     return ", ".join(map(str, seeds[:12])) + (", ..." if len(seeds) > 12 else "")
 
 
+def _about(result: EvalResult) -> list[str]:
+    """The lines that say what was evaluated, for whoever reproduces it."""
+    m = result.meta
+    if not m:
+        return []
+    what = f"{m.get('kind', 'scenario')} `{m.get('name')}`" + (f", {m['split']} split" if m.get("split") else "")
+    over = ", ".join(f"`{k}={v!r}`" for k, v in (m.get("overrides") or {}).items()) or "none"
+    lines = [f"- what: {what}; env `{m.get('env_id')}`, undulating_marl {m.get('version')}",
+             f"- overrides: {over}"]
+    if result.fields is not None:
+        lines.append(f"- fields: {len(result.fields)} ({_seed_text(result.fields)}), one episode each, "
+                     "pinned: every policy meets the same fields; the episode on field f starts from seed f")
+    if m.get("command"):
+        lines.append(f"- command: `{m['command']}`")
+    return [*lines, ""]
+
+
 def markdown_table(result: EvalResult, title: str) -> str:
     n = len(result.seeds)
     cols = [c for c in TABLE if any(result.summary[p][c[0]]["n"] for p in result.summary)]
-    lines = [f"# {title}", "",
-             f"{n} seeds ({_seed_text(result.seeds)}); mean ± 95% t-interval over seeds; "
-             "(n=k): the measure exists in k episodes only.", "",
+    unit = "episodes" if result.fields is not None else "seeds"
+    lines = [f"# {title}", "", *_about(result),
+             f"{n} {unit} ({_seed_text(result.seeds)}); mean ± 95% t-interval over {unit}, success: rate "
+             "[95% Wilson interval]; (n=k): the measure exists in k episodes only.", "",
              "| policy | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---:|" * len(cols)]
     for p, summ in result.summary.items():
         lines.append(f"| {p} | " + " | ".join(format_stat(summ[c[0]], c[2], n) for c in cols) + " |")
@@ -146,21 +167,24 @@ def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequenc
     with open(paths["json"], "w") as f:
         json.dump({"settings": {k: repr(v) if not isinstance(v, int | float | str | bool | None) else v
                                 for k, v in result.settings.items()},
-                   "seeds": list(result.seeds), "policies": result.specs, "summary": result.summary,
-                   "episodes": slim}, f, indent=1)
-    keys = ["policy", "seed", "steps", *MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
+                   "seeds": list(result.seeds), "fields": None if result.fields is None else list(result.fields),
+                   "meta": result.meta, "policies": result.specs, "summary": result.summary,
+                   "episodes": slim}, f, indent=1, default=repr)
+    keys = ["policy", "seed", "field", "steps", *MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
     with open(paths["csv"], "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(keys)
         for label, eps in slim.items():
             for e in eps:
-                wr.writerow([label if k == "policy" else ("" if e[k] is None else e[k]) for k in keys])
-    # marl-eval's raw layout: env -> task -> algorithm -> run -> {"absolute_metrics": ...}
-    task = str(result.settings.get("task", "gathering"))
-    marl = {"undulating_marl": {task: {p: {
-        f"seed_{e['seed']}": {"absolute_metrics": {
-            k.replace("/", "_"): [float(e[k])] for k in keys[3:] if e[k] is not None}}
-        for e in eps} for p, eps in slim.items()}}}
+                wr.writerow([label if k == "policy" else ("" if e.get(k) is None else e[k]) for k in keys])
+    # marl-eval's raw layout: env -> task -> algorithm -> run -> {"absolute_metrics": {metric: [one value per
+    # evaluation episode]}}. Runs are training runs: a policy evaluated here is one run ("seed_0"), and its
+    # episodes are the entries of each list (a measure missing in an episode is left out of that list).
+    task = str(result.meta.get("name") or result.settings.get("task", "gathering"))
+    metrics = keys[4:]
+    marl = {"undulating_marl": {task: {p: {"seed_0": {"absolute_metrics": {
+        k.replace("/", "_"): [float(e[k]) for e in eps if e.get(k) is not None] for k in metrics}}}
+        for p, eps in slim.items()}}}
     with open(paths["marl_eval"], "w") as f:
         json.dump(marl, f, indent=1)
     try:
@@ -191,12 +215,18 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
     names = list(result.summary)
     for ax, (key, label) in zip(axes.ravel(), main, strict=True):
         means = [result.summary[p][key]["mean"] for p in names]
-        errs = [result.summary[p][key]["ci95"] for p in names]
-        errs = [0.0 if math.isnan(e) else e for e in errs]
+        if key == "success":  # the Wilson interval, which is not symmetric
+            errs: Any = np.array([[max(0.0, m - result.summary[p][key]["low"]) if not math.isnan(m) else 0.0,
+                                   max(0.0, result.summary[p][key]["high"] - m) if not math.isnan(m) else 0.0]
+                                  for p, m in zip(names, means, strict=True)]).T
+            errs = np.nan_to_num(errs)
+        else:
+            errs = [result.summary[p][key]["ci95"] for p in names]
+            errs = [0.0 if math.isnan(e) else e for e in errs]
         ax.bar(range(len(names)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
         ax.set_xticks(range(len(names)), [p for p in names], rotation=25, ha="right", fontsize=8)
         ax.set_title(label, fontsize=9)
-    fig.suptitle(f"{len(result.seeds)} seeds, mean and 95% interval", fontsize=10)
+    fig.suptitle(f"{len(result.seeds)} seeds, mean and 95% interval (success: Wilson)", fontsize=10)
     fig.tight_layout()
     paths["measures_plot"] = os.path.join(out, REPORT_FILES["measures_plot"])
     fig.savefig(paths["measures_plot"], dpi=100)

@@ -178,6 +178,43 @@ def train_mappo(task: str, seed: int, timesteps: int, budget: float, runs: str, 
     return final
 
 
+def run_budgets(models: list[str]) -> list[dict[str, Any]]:
+    """What each run really trained, from the ``timing.json`` beside its model:
+    ``timesteps`` (robot-steps), ``seconds`` and ``stopped`` (``completed``,
+    ``time_budget`` or ``interrupted``); None where a run folder has no such file."""
+    import json
+
+    out = []
+    for m in models:
+        path = os.path.join(os.path.dirname(os.path.abspath(m)), "timing.json")
+        try:
+            with open(path) as f:
+                t = json.load(f)
+            steps = t.get("total_timesteps", t["timesteps"])  # a resumed IPPO run: its whole training
+            out.append({"timesteps": int(steps), "seconds": float(t["seconds"]),
+                        "stopped": str(t.get("stopped", "unknown"))})
+        except (OSError, ValueError, KeyError, TypeError):
+            out.append({"timesteps": None, "seconds": None, "stopped": "unknown"})
+    return out
+
+
+def budget_text(budgets: list[dict[str, Any]], asked: int) -> str:
+    """One sentence: the robot-steps the runs really trained (from their ``timing.json``),
+    against the budget asked, and how many stopped early."""
+    steps = [b["timesteps"] for b in budgets if b["timesteps"] is not None]
+    secs = [b["seconds"] for b in budgets if b["seconds"] is not None]
+    if not steps:
+        return f"The runs' own budgets are unknown (no timing.json); {asked:,} robot-steps were asked."
+    early = sum(b["stopped"] != "completed" for b in budgets)
+    span = f"{min(steps):,}" if min(steps) == max(steps) else f"{min(steps):,}-{max(steps):,}"
+    text = (f"Trained {span} robot-steps per run in {min(secs):.0f}-{max(secs):.0f} s (from each run's "
+            f"timing.json; {asked:,} asked)")
+    if early:
+        text += f"; {early} of {len(budgets)} run(s) stopped early (time budget or interrupt), so their cells " \
+                "are of a shorter training than asked"
+    return text + "."
+
+
 def learned_rows(task: Any, models: list[str], count: int, algo: str = "IPPO") -> tuple[list[str], dict[str, Any]]:
     """Evaluate each run's final model on the train, test and real fields; the table rows
     (aggregated over runs) and the per-run numbers."""
@@ -256,11 +293,11 @@ def plot_curves(runs: str, tasks: list[str], seeds: int, path: str) -> str | Non
 
 
 ALGO_TEXT = {
-    "ippo": "IPPO: SB3 PPO with parameter sharing on `SB3VecEnv` (32 envs), trained on the train split for "
-            "{steps:,} robot-steps per run (capped at {budget:g} s; {seeds} seeds), deterministic actions.",
+    "ippo": "IPPO: SB3 PPO with parameter sharing on `SB3VecEnv` (32 envs), trained on the train split "
+            "({seeds} seeds), deterministic actions.",
     "mappo": "MAPPO: `baselines/train_mappo_torchrl.py` on the native TorchRL env (256 envs; centralised critic on "
-             "`state()`, finished robots masked out of the loss), trained on the train split for {steps:,} "
-             "robot-steps per run (capped at {budget:g} s; {seeds} seeds), deterministic actions (tanh of the mean).",
+             "`state()`, finished robots masked out of the loss), trained on the train split ({seeds} seeds), "
+             "deterministic actions (tanh of the mean).",
 }
 
 
@@ -371,7 +408,9 @@ def main(argv: list[str] | None = None) -> int:
                 models = [train_fn(name, seed, args.timesteps, args.budget, args.runs, args.reuse)
                           for seed in range(args.seeds)]
                 rows, per_run[name][algo] = learned_rows(t, models, args.fields, algo.upper())
-                lines += [ALGO_TEXT[algo].format(steps=args.timesteps, budget=args.budget, seeds=args.seeds) +
+                budgets = run_budgets(models)
+                per_run[name][algo]["budgets"] = budgets
+                lines += [ALGO_TEXT[algo].format(seeds=args.seeds) + " " + budget_text(budgets, args.timesteps) +
                           " Success: mean over runs [95% bootstrap interval over runs] and IQM over runs; train: "
                           f"{args.fields} train fields of the task's range.", "",
                           "| policy | split | success [95% CI] | IQM | mean return | time (s) | topples | per run |",
@@ -382,19 +421,21 @@ def main(argv: list[str] | None = None) -> int:
     if summary:
         head = " | ".join(f"{a.upper()} {sp}" for a in algos for sp in ("train", "test", "real"))
         lines[6:6] = ["## Learned baselines at a glance", "", f"Mean success over {args.seeds} training runs of "
-                      f"{args.timesteps:,} robot-steps each (train: fields of the training split; test and real "
-                      "held out), against the best scripted baseline on test:", "",
+                      f"{args.timesteps:,} robot-steps asked each (what each run really trained is under its task; "
+                      "train: fields of the training split; test and real held out), against the best scripted "
+                      "baseline on test:", "",
                       f"| task | {head} | best scripted, test |", "|---|" + "---:|" * (3 * len(algos) + 1),
                       *summary, ""]
         import json
 
         os.makedirs(os.path.dirname(paths["runs_json"]), exist_ok=True)
         with open(paths["runs_json"], "w") as f:
-            json.dump({"timesteps": args.timesteps, "budget_s": args.budget, "seeds": args.seeds, "runs": per_run},
-                  f, indent=1)
-        # marl-eval's raw layout: env -> task -> algorithm -> run -> absolute metrics
+            json.dump({"timesteps_asked": args.timesteps, "budget_s": args.budget, "seeds": args.seeds,
+                       "runs": per_run}, f, indent=1)
+        # marl-eval's raw layout: env -> task -> algorithm -> training run -> absolute metrics, one value per
+        # test episode
         raw = {"undulating_marl": {task: {algo: {f"seed_{k}": {"absolute_metrics": {
-            "success_rate": [r["test"][k]["success_rate"]], "return": [r["test"][k]["mean_return"]]}}
+            "success": [float(x) for x in r["test"][k]["success"]], "return": list(r["test"][k]["return"])}}
             for k in range(args.seeds)} for algo, r in by_algo.items()} for task, by_algo in per_run.items()}}
         with open(paths["marl_eval_json"], "w") as f:
             json.dump(raw, f, indent=1)

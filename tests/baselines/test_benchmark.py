@@ -50,3 +50,21 @@ def test_bad_output_paths_fail_at_once(tmp_path, capsys, case):
     err = capsys.readouterr().err
     assert ("lies under the file" in err) or ("is a folder" in err), err
     assert not (tmp_path / "B.md").exists()
+
+
+def test_the_budget_reported_is_what_each_run_trained(tmp_path):
+    """A run of 999,360 steps in 170 s was reported as the defaults' 3,000,000 (capped at 600 s)."""
+    import json
+
+    models = []
+    for k, (steps, secs, stopped) in enumerate(((999_360, 170.0, "time_budget"), (3_000_000, 420.0, "completed"))):
+        run = tmp_path / f"ippo_seed{k}"
+        run.mkdir()
+        (run / "timing.json").write_text(json.dumps({"timesteps": steps, "seconds": secs, "stopped": stopped}))
+        models.append(str(run / "final_model.zip"))
+    models.append(str(tmp_path / "no_timing" / "final_model.zip"))
+    budgets = benchmark.run_budgets(models)
+    assert [b["timesteps"] for b in budgets] == [999_360, 3_000_000, None]
+    text = benchmark.budget_text(budgets[:2], 3_000_000)
+    assert "999,360-3,000,000 robot-steps" in text and "1 of 2 run(s) stopped early" in text
+    assert "unknown" in benchmark.budget_text(budgets[2:], 3_000_000)

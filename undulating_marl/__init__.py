@@ -30,7 +30,7 @@ from undulating_marl.envs.gymnasium_env import register as _register_gymnasium
 from undulating_marl.envs.parallel_env import FormationEnv
 from undulating_marl.envs.vector import FormationVecEnv
 
-__version__ = "0.8.0"
+__version__ = "0.9.0"
 
 
 def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:

@@ -246,6 +246,7 @@ def task_page(name: str) -> str:
         "## Baselines", "",
         baseline_section(name, ROOT / "benchmarks" / "BASELINES.md"),
         "## Version history", "",
+        f"This release has `{t.id}`: report the task by that id ([Versions](../versioning.md)).", "",
         *[f"- {h}" for h in t.history], "",
     ]
     return "\n".join(lines)
@@ -254,10 +255,10 @@ def task_page(name: str) -> str:
 def tasks_index() -> str:
     from undulating_marl.envs.tasks import TASKS
 
-    rows = ["| task | level | agents | what the agents must do |", "|---|---|---|---|"]
+    rows = ["| task | id | level | agents | what the agents must do |", "|---|---|---|---|---|"]
     for t in TASKS.values():
         agents = "9 followers" if t.settings.get("controlled") == "followers" else "all 10"
-        rows.append(f"| [`{t.name}`]({t.name}.md) | {t.level} | {agents} | {md_escape(t.summary)} |")
+        rows.append(f"| [`{t.name}`]({t.name}.md) | `{t.id}` | {t.level} | {agents} | {md_escape(t.summary)} |")
     return "\n".join([
         "# Tasks", "",
         "The benchmark's tasks ({mod}`undulating_marl.envs.tasks`): each is trained on the `train` "

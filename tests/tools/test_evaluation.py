@@ -233,17 +233,18 @@ def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
     assert [int(r["field"]) for r in rows if r["policy"] == "paper"] == want  # the same fields for each
     assert [int(r["seed"]) for r in rows if r["policy"] == "paper"] == want
     md = (out / "results.md").read_text()
-    assert md.startswith("# Evaluation: task `gather_steep`, test split")
+    assert md.startswith("# Evaluation: task `gather_steep-v1`, test split")
     for text in ("undulating_marl ", "`max_cycles=4`", "fields: 3", "command: `undulating-marl evaluate --task"):
         assert text in md, text
     data = json.loads((out / "results.json").read_text())
     assert data["fields"] == want and data["meta"]["split"] == "test"
     marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]
-    assert list(marl) == ["gather_steep"]
+    assert list(marl) == ["gather_steep-v1"]
     # explicit fields must lie in the task's range; flags that do not fit are refused
     pool = [int(f) for f in task_fields("gather_steep", "test")]
     outside = next(f for f in range(200) if f not in pool)
     for argv, message in ((["--fields", f"{outside}-{outside}"], "not in task 'gather_steep'"),
+                          (["--task", "gather_steep-v7"], "at version 1"),
                           (["--fields", "0"], "give at least one field"),
                           (["--fields", "5-2"], "runs backwards"), (["--fields", "x"], "expected N, a-b"),
                           (["--seeds", "3"], "the episodes are the fields"),

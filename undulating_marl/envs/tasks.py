@@ -39,7 +39,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["Task", "TASKS", "task_settings", "task_fields", "make_task", "card"]
+__all__ = ["Task", "TASKS", "task_name", "task_settings", "task_fields", "make_task", "card"]
 
 #: The train split's curriculum level of the gentle tasks: fields up to about 10 degrees.
 GENTLE = 0.35
@@ -68,6 +68,14 @@ class Task:
     """The scripted baseline (a controller variant) that the card reports."""
     history: tuple[str, ...] = ("`formation_v2` (0.4.0): introduced.",)
     """The task's version history, newest last (the docs' task pages show it)."""
+    version: int = 1
+    """The task's own version, bumped when its settings, terrain range or success test
+    change (docs/versioning.md); reports name the task as :attr:`id`."""
+
+    @property
+    def id(self) -> str:
+        """The task's versioned name, e.g. ``gather_steep-v1``: what a paper reports."""
+        return f"{self.name}-v{self.version}"
 
 
 TASKS: dict[str, Task] = {t.name: t for t in (
@@ -77,36 +85,58 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     Task("gather_sparse", "medium", "gather with limited sensing: neighbours only within 15 m, each lost "
          "20% of steps", {"task": "gathering", "controlled": "followers", "max_cycles": 300,
                           "sensing_range": 15.0, "sensing_dropout": 0.2}, GENTLE, 0.0,
-         "as gather", "paper_no_tilt"),
+         "mean follower distance to its slot below 1 m within 300 steps (sensing limits the observations only)",
+         "paper_no_tilt"),
     Task("gather_alloc", "medium", "gather with no slot allocated by the env: each follower sees every slot "
          "and the team's formation reward, and the nine must share the slots out themselves",
          {"task": "gathering", "controlled": "followers", "max_cycles": 300, "self_allocation": True}, GENTLE, 0.0,
-         "as gather (the formation error under the env's own allocation of the robots' positions)",
+         "mean follower distance to its slot below 1 m within 300 steps, the slots allocated by the env's eq. (4) "
+         "to the robots' positions (not by the agents' own choice)",
          "paper_no_tilt", ("`formation_v2` (0.5.0): introduced, with `TaskConfig.self_allocation`; no other "
                            "task's observations or rewards changed.",)),
     Task("gather_lead", "medium", "all ten robots are agents; the leader must hold still while the team forms",
          {"task": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
-         "as gather", "paper_no_tilt"),
+         "mean follower distance to its slot below 1 m within 300 steps (the slots move with the leader)",
+         "paper_no_tilt"),
     Task("gather_steep", "hard", "gather on steep fields (99th-percentile slope 16-24 degrees) with a 5 x 5 "
          "height patch observed; a toppled robot is out", {"task": "gathering", "controlled": "followers",
                                                           "max_cycles": 300, "heightmap_patch": 5}, 1.0, 0.6,
-         "as gather (a toppled robot ends the team's chance: its slot stays empty)", "paper"),
+         "mean follower distance to its slot below 1 m within 300 steps; a toppled robot ends the team's "
+         "chance (its slot stays empty)", "paper"),
     Task("mission_lead", "hard", "all ten robots are agents: gather, then follow 8 waypoints on a 40 m circle",
          {"task": "mission", "controlled": "all", "max_cycles": 1500}, GENTLE, 0.0,
          "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps",
          "paper_no_tilt"),
     Task("mission_steep", "hard", "the mission with every robot an agent on steep fields, height patch observed",
          {"task": "mission", "controlled": "all", "max_cycles": 1500, "heightmap_patch": 5}, 1.0, 0.6,
-         "as mission_lead", "paper"),
+         "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps; a "
+         "toppled robot leaves the team", "paper"),
 )}
+
+
+def task_name(name: str) -> str:
+    """The task's plain name from ``name`` or its versioned id (``gather_steep-v1``);
+    ``ValueError`` for an unknown task or a version this release does not have."""
+    if not isinstance(name, str):
+        raise ValueError(f"a task name must be a string, got {name!r}")
+    base, sep, ver = name.rpartition("-v")
+    if sep and base in TASKS and ver.isdigit():
+        t = TASKS[base]
+        if int(ver) != t.version:
+            raise ValueError(f"task {base!r} is at version {t.version} ({t.id}) in this release, not v{ver}; "
+                             "install the release that has it to reproduce its numbers")
+        return base
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known: {sorted(TASKS)} (or their ids: "
+                         f"{', '.join(t.id for t in TASKS.values())})")
+    return name
 
 
 def task_settings(name: str, split: str = "train", **overrides: Any) -> dict[str, Any]:
     """The env settings of task ``name`` on terrain ``split`` (``"train"``, ``"test"`` or
     ``"real"``), with ``overrides`` on top. On ``train`` and ``test`` resets draw among
     the fields at most as hard as the task; ``real`` has one difficulty for all."""
-    if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; known: {sorted(TASKS)}")
+    name = task_name(name)
     if split not in ("train", "test", "real"):
         raise ValueError(f"split must be 'train', 'test' or 'real', got {split!r}")
     t = TASKS[name]
@@ -134,7 +164,7 @@ def task_fields(name: str, split: str = "test", count: int | None = None) -> Any
     if split == "real":
         pool = np.arange(len(bank))
     else:
-        t = TASKS[name]
+        t = TASKS[task_name(name)]
         pool = bank.pool(t.difficulty, t.min_difficulty)
     if count is None or len(pool) <= check_int("task_fields", "count", count, minimum=1):
         return pool
@@ -155,7 +185,7 @@ def card(name: str) -> str:
     from undulating_marl.core.config import EnvConfig
     from undulating_marl.core.splits import difficulty_params
 
-    t = TASKS[name]
+    t = TASKS[task_name(name)]
     cfg = EnvConfig.from_settings(task_settings(name, "train"))
     agents = "robots 1-9 (the leader is scripted)" if cfg.controlled == "followers" else "robots 0-9"
     sensing = ""
@@ -166,7 +196,7 @@ def card(name: str) -> str:
     w = cfg.reward_weights.as_dict()
     dp, lo = difficulty_params(t.difficulty), difficulty_params(t.min_difficulty)
     rows = [
-        ("task", f"`{t.name}` ({t.level}): {t.summary}"),
+        ("task", f"`{t.id}` ({t.level}): {t.summary}"),
         ("agents", agents),
         ("observation", f"Box({cfg.obs_size},) float32 per agent: {parts} "
                         f"({cfg.n_neighbours} neighbours{sensing}"

@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     import time
 
     from undulating_marl.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS, parse_settings, scenario_settings
-    from undulating_marl.envs.tasks import TASKS, task_settings
+    from undulating_marl.envs.tasks import TASKS, task_name, task_settings
     from undulating_marl.tools.seeds import SEED_SETS
 
     ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
@@ -181,9 +181,10 @@ def main(argv: list[str] | None = None) -> int:
                                  epilog=f"Warning: {TRUST_WARNING}.")
     ap.add_argument("--scenario", default=None, choices=sorted(SCENARIOS),
                     help=f"a named scenario (default {DEFAULT_SCENARIO}); not with --task")
-    ap.add_argument("--task", default=None, choices=sorted(TASKS),
-                    help="a task of the benchmark suite: every policy meets the same pinned fields of --split, "
-                         "one episode per field, whose seed is the field's index")
+    ap.add_argument("--task", default=None,
+                    help="a task of the benchmark suite (" + ", ".join(t.id for t in TASKS.values()) + "; the "
+                         "plain name takes this release's version): every policy meets the same pinned fields "
+                         "of --split, one episode per field, whose seed is the field's index")
     ap.add_argument("--split", default="test", choices=("train", "test", "real"),
                     help="with --task: the terrain split (test and real are held out; default test)")
     ap.add_argument("--fields", default=None,
@@ -220,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             settings = task_settings(args.task, args.split, **overrides)
             fields = task_field_list(args.task, args.split, args.fields)
             seeds = list(fields)
-            name = args.task
+            name = TASKS[task_name(args.task)].id
         else:
             for flag, given in (("--fields", args.fields is not None), ("--split", args.split != "test")):
                 if given:
@@ -265,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
             "overrides": overrides, "version": um.__version__, "env_id": PETTINGZOO_ID,
             "command": "undulating-marl evaluate " + shlex.join(argv if argv is not None else sys.argv[1:])}
     result = evaluate(settings, labels, seeds, progress, fields=fields, meta=meta)
-    title = (f"Evaluation: task `{args.task}`, {args.split} split" if args.task else
+    title = (f"Evaluation: task `{name}`, {args.split} split" if args.task else
              f"Evaluation: scenario `{name}`")
     paths = write_report(result, args.out, title, gifs, overwrite=args.overwrite)
     print(markdown_table(result, title))

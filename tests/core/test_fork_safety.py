@@ -33,14 +33,16 @@ def go(seed=0):
 """
 
 
-def _run(tmp_path, body: str, layer: str | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
+def _run(tmp_path, body: str, layer: str | None = None, timeout: float = 240,
+         parent_steps: bool = True) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
     if layer is not None:
         env["NUMBA_THREADING_LAYER"] = layer
     env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
     # a file, not -c: spawn and forkserver children import the parent's main module by path
     script = tmp_path / "case.py"
-    script.write_text(PRELUDE + 'if __name__ == "__main__":\n    parent = go()\n'
+    first = "    parent = go()\n" if parent_steps else "    pass\n"
+    script.write_text(PRELUDE + 'if __name__ == "__main__":\n' + first
                       + textwrap.indent(textwrap.dedent(body), "    "))
     try:
         out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True,
@@ -113,15 +115,37 @@ def test_child_of_an_openmp_parent_uses_the_serial_kernels(tmp_path):
     """The parent runs GNU OpenMP (numba's pick where libgomp is present; forced here): a
     forked child must not enter libgomp, and steps the same numbers with the serial kernels."""
     out = _run(tmp_path, BARE_FORK.replace("ok = go() == parent", "from undulating_marl.core import _kernels\n"
-                                           "    ok = _kernels._SERIAL_AFTER_FORK and go() == parent"), layer="omp")
+                                           "    ok = go() == parent and _kernels._SERIAL_AFTER_FORK is True"), layer="omp")
     assert "layer omp" in out.stdout
 
 
 def test_child_of_a_fork_safe_parent_keeps_the_parallel_kernels(tmp_path):
     out = _run(tmp_path, BARE_FORK.replace("ok = go() == parent", "from undulating_marl.core import _kernels\n"
-                                           "    ok = not _kernels._SERIAL_AFTER_FORK and go() == parent"),
+                                           "    ok = go() == parent and _kernels._SERIAL_AFTER_FORK is False"),
                layer="workqueue")
     assert "layer workqueue" in out.stdout
+
+
+def test_child_of_a_parent_that_ran_torchs_openmp_uses_the_serial_kernels(tmp_path):
+    """torch ships a libgomp of the same soname as the one numba's omp layer loads: once
+    the parent ran a torch op on OpenMP threads, a child that entered numba's parallel
+    kernels hung in libgomp, though numba itself had run nothing in parallel."""
+    pytest.importorskip("torch")
+    out = _run(tmp_path, """
+    import torch
+    from undulating_marl.core import _kernels
+    x = torch.randn(600, 600)
+    float((x @ x).sum())
+    pid = os.fork()
+    if pid == 0:
+        import faulthandler
+        faulthandler.dump_traceback_later(60, exit=True)  # a hang ends the child, not the test run
+        go()
+        os._exit(0 if _kernels._SERIAL_AFTER_FORK is True else 3)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, f"child ended with wait status {status}"
+    """, parent_steps=False)
+    assert out.returncode == 0
 
 
 def test_safe_controller_splits_a_large_batch_in_a_forked_child(tmp_path):

@@ -62,32 +62,58 @@ _numba = _load()
 PARALLEL_MIN_BATCH = 64
 
 
-#: True in a child forked from a process that had launched numba's GNU OpenMP threading
-#: layer (``omp``). numba picks that layer on Linux wherever libgomp is present, and
-#: libgomp is not fork safe: a forked child that enters a parallel region is terminated
-#: ("fork() called from a process already using GNU OpenMP"), so a ``multiprocessing``
-#: fork pool, SB3's ``SubprocVecEnv`` with fork or a DataLoader worker would die or hang.
-#: Such a child runs the serial kernels instead: the same numbers, on one core (the right
-#: share when several workers run). A child of a parent that ran no parallel kernel, or
-#: ran the fork-safe ``workqueue`` or ``tbb`` layer, keeps the parallel kernels; spawn and
-#: forkserver children start clean. The layer itself is left as numba chose it (or as
-#: ``NUMBA_THREADING_LAYER`` says): workqueue stepped B = 64 / 1024 / 8192 at 0.26x /
-#: 0.52x / 0.82x of omp's speed, and a forked child on the serial kernels at 0.88x at
-#: B = 1024 (``benchmarks/bench_threading.py``, 2-core Intel Xeon, one run), so forcing a
-#: fork-safe layer would slow every parent more than the serial kernels slow a child.
-_SERIAL_AFTER_FORK = False
+#: In a forked child, whether it must run the serial kernels: None until the first batch
+#: large enough for the parallel ones asks (:func:`_fork_serial`). GNU OpenMP (libgomp) is
+#: not fork safe: a forked child that enters a parallel region of a libgomp whose threads
+#: the parent had started is terminated ("fork() called from a process already using GNU
+#: OpenMP") or hangs, so a ``multiprocessing`` fork pool, SB3's ``SubprocVecEnv`` with fork
+#: or a DataLoader worker would die or wait for ever. numba picks its ``omp`` layer on
+#: Linux wherever libgomp is present, and torch ships a libgomp of the same soname, so the
+#: parent may have started libgomp's threads through numba or through torch. Such a child
+#: runs the serial kernels instead: the same numbers, on one core (the right share when
+#: several workers run). A child keeps the parallel kernels when its parent ran numba's
+#: fork-safe ``workqueue`` or ``tbb`` layer, or ran no parallel kernel and has no libgomp
+#: loaded; spawn and forkserver children start clean. The layer itself is left as numba
+#: chose it (or as ``NUMBA_THREADING_LAYER`` says): workqueue stepped B = 64 / 1024 / 8192
+#: at 0.26x / 0.52x / 0.82x of omp's speed, and a forked child on the serial kernels at
+#: 0.88x at B = 1024 (``benchmarks/bench_threading.py``, 2-core Intel Xeon, one run), so
+#: forcing a fork-safe layer would slow every parent more than the serial kernels slow a
+#: child. A process that imports this package only after it was forked is not covered:
+#: import it before forking.
+_SERIAL_AFTER_FORK: bool | None = False
 
 
 def _after_fork_in_child() -> None:
     global _SERIAL_AFTER_FORK
-    if _SERIAL_AFTER_FORK:
-        return
+    if _SERIAL_AFTER_FORK is not True:
+        _SERIAL_AFTER_FORK = None  # decided on first use: the parent's state is this process's now
+
+
+def _libgomp_loaded() -> bool:
+    """Whether a GNU OpenMP runtime is mapped into this process (numba's or torch's)."""
     try:
-        layer = _numba.threading_layer()
-    except ValueError:  # no parallel kernel ran in the parent: the child launches its own
-        return
+        with open("/proc/self/maps") as f:
+            return any("libgomp" in line for line in f)
+    except OSError:  # no /proc: assume the worst
+        return True
+
+
+def _fork_serial() -> bool:
+    """Decide, once per forked child, whether it runs the serial kernels (see above)."""
+    global _SERIAL_AFTER_FORK
+    try:
+        layer: str | None = _numba.threading_layer()
+    except ValueError:  # numba ran no parallel kernel in the parent
+        layer = None
     if layer == "omp":
-        _SERIAL_AFTER_FORK = True
+        serial = True
+    elif layer is not None:  # workqueue or tbb: fork safe
+        serial = False
+    else:  # the child would launch numba's layer now: omp, unless the user chose otherwise
+        chosen = str(_numba.config.THREADING_LAYER).lower()
+        serial = chosen not in ("workqueue", "tbb", "safe", "forksafe") and _libgomp_loaded()
+    _SERIAL_AFTER_FORK = serial
+    return serial
 
 
 if hasattr(os, "register_at_fork"):  # POSIX
@@ -95,8 +121,12 @@ if hasattr(os, "register_at_fork"):  # POSIX
 
 
 def _parallel(batch: int) -> bool:
-    return (batch >= PARALLEL_MIN_BATCH and not _SERIAL_AFTER_FORK
-            and threading.current_thread() is threading.main_thread())
+    if batch < PARALLEL_MIN_BATCH or threading.current_thread() is not threading.main_thread():
+        return False
+    serial = _SERIAL_AFTER_FORK
+    if serial is None:
+        serial = _fork_serial()
+    return not serial
 
 
 def _jit(func: Any) -> Any:

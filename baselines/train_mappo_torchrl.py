@@ -59,27 +59,52 @@ def build_policy_net(obs_dim: int, n_agents: int) -> nn.Module:
         NormalParamExtractor())
 
 
+#: Bounds on a ``policy_net.pt``'s header, checked before a network is built from it.
+MAX_OBS_DIM = 100_000
+MAX_AGENTS = 10_000
+
+
 def load_actor(path: str) -> Any:
     """``act(obs) -> actions``: the deterministic policy (tanh of the mean) of a run's
     ``policy_net.pt``, for observations (B, m, obs) as numpy.
 
     The file is read with ``torch.load(weights_only=True)``: tensors, numbers and strings
-    only, so a file that pickles code is refused (``ValueError``) instead of running it."""
+    only, so a file that pickles code is refused (``ValueError``) instead of running it.
+    So is any file that is not a ``policy_net.pt`` of this script: unreadable, a header
+    out of bounds, or weights whose names, shapes or dtypes are not the actor's."""
     import pickle
 
+    if not isinstance(path, (str, os.PathLike)) or not os.path.isfile(path):
+        raise ValueError(f"{path!r}: no policy_net.pt file there")
     try:
         saved = torch.load(path, weights_only=True, map_location="cpu")
-    except (pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+    except (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, OSError, ValueError, TypeError,
+            AttributeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else ""
         raise ValueError(f"{path}: not a policy_net.pt of train_mappo_torchrl.py that loads as weights only "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from exc
+                         f"({type(exc).__name__}: {first})") from exc
     if not isinstance(saved, dict) or not isinstance(saved.get("state_dict"), dict):
         raise ValueError(f"{path}: not a policy_net.pt of train_mappo_torchrl.py (no 'state_dict' entry)")
-    for key in ("obs_dim", "n_agents"):
-        if isinstance(saved.get(key), bool) or not isinstance(saved.get(key), int) or saved[key] < 1:
-            raise ValueError(f"{path}: its {key!r} entry must be a positive integer, got {saved.get(key)!r}")
+    for key, top in (("obs_dim", MAX_OBS_DIM), ("n_agents", MAX_AGENTS)):
+        v = saved.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= top:
+            raise ValueError(f"{path}: its {key!r} entry must be an integer in [1, {top}], got {v!r}")
     net = build_policy_net(saved["obs_dim"], saved["n_agents"])
+    want = net.state_dict()
+    got = saved["state_dict"]
+    if set(got) != set(want):
+        raise ValueError(f"{path}: its weights do not fit the actor network: names "
+                         f"{sorted(set(got) ^ set(want))[:4]} differ")
+    for name, ref in want.items():
+        t = got[name]
+        if not isinstance(t, torch.Tensor) or tuple(t.shape) != tuple(ref.shape) or not t.is_floating_point():
+            shape = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+            raise ValueError(f"{path}: its weights do not fit the actor network: {name} is {shape} "
+                             f"{getattr(t, 'dtype', '')}, the network's is {tuple(ref.shape)} {ref.dtype}")
+        if not torch.isfinite(t).all():
+            raise ValueError(f"{path}: its weight {name} holds NaN or inf")
     try:
-        net.load_state_dict(saved["state_dict"])
+        net.load_state_dict(got)
     except (RuntimeError, ValueError, KeyError) as exc:  # torch's error, or tensordict's (older torchrl)
         raise ValueError(f"{path}: its weights do not fit the actor network: {str(exc).splitlines()[0]}") from exc
     net.eval()
@@ -154,15 +179,26 @@ def check_args(args: argparse.Namespace) -> None:
     if args.minibatch > args.frames_per_batch:
         raise ValueError(f"--minibatch ({args.minibatch}) must be at most --frames-per-batch "
                          f"({args.frames_per_batch})")
-    for name in ("lr", "gamma", "lmbda", "clip", "entropy"):
-        if not math.isfinite(getattr(args, name)):
-            raise ValueError(f"--{name} must be a finite number, got {getattr(args, name)}")
+    for name, ok, rule in (("lr", lambda x: x > 0, "> 0"), ("gamma", lambda x: 0 < x <= 1, "in (0, 1]"),
+                           ("lmbda", lambda x: 0 <= x <= 1, "in [0, 1]"), ("clip", lambda x: x > 0, "> 0"),
+                           ("entropy", lambda x: x >= 0, ">= 0")):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and ok(value)):
+            raise ValueError(f"--{name} must be a finite number {rule}, got {value}")
+    if args.frames < args.frames_per_batch:
+        raise ValueError(f"--frames ({args.frames}) must be at least --frames-per-batch ({args.frames_per_batch}): "
+                         "training runs whole batches")
+    if not 0 <= args.seed < 2**63:
+        raise ValueError(f"--seed must be in [0, 2**63), got {args.seed}")
     if not (args.time_budget >= 0.0 and math.isfinite(args.time_budget)):
         raise ValueError(f"--time-budget must be >= 0 seconds (0: no limit), got {args.time_budget}")
     from undulating_marl.envs.scenarios import parse_json_settings
     from undulating_marl.envs.tasks import task_settings
 
-    task_settings(args.task, "train", **parse_json_settings(args.env))  # an unknown task or a bad setting, named
+    settings = task_settings(args.task, "train", **parse_json_settings(args.env))  # unknown task, bad setting
+    if settings.get("action_type", "continuous") != "continuous":
+        raise ValueError("--env: this MAPPO trains continuous actions (a TanhNormal policy); action_type "
+                         f"{settings['action_type']!r} is not supported here")
     check_out_path(args.out)
     existing = [n for n in RUN_FILES if os.path.exists(os.path.join(args.out, n))]
     if existing and not args.overwrite:

@@ -71,6 +71,25 @@ def test_load_actor_refuses_a_file_that_pickles_code(tmp_path):
     path.write_text("not a torch file")
     with pytest.raises(ValueError, match="weights only"):
         mappo.load_actor(str(path))
+    # weights that broadcast into the network, complex ones, a header out of bounds, odd paths
+    good = net.state_dict()
+    flat = {k: torch.full((1,), 0.5) for k in good}
+    torch.save({"state_dict": flat, "obs_dim": 5, "n_agents": 3}, path)
+    with pytest.raises(ValueError, match="do not fit"):
+        mappo.load_actor(str(path))
+    cplx = {k: v.to(torch.complex64) for k, v in good.items()}
+    torch.save({"state_dict": cplx, "obs_dim": 5, "n_agents": 3}, path)
+    with pytest.raises(ValueError, match="do not fit"):
+        mappo.load_actor(str(path))
+    torch.save({"state_dict": good, "obs_dim": 10**12, "n_agents": 3}, path)
+    with pytest.raises(ValueError, match="obs_dim"):
+        mappo.load_actor(str(path))
+    torch.save({"state_dict": good, "obs_dim": 5, "n_agents": 3}, path)
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(path.read_bytes()[:200])
+    for bad in (str(cut), str(tmp_path / "missing.pt"), str(tmp_path), None):
+        with pytest.raises(ValueError):
+            mappo.load_actor(bad)
 
 
 @pytest.mark.parametrize("argv,message", [
@@ -82,6 +101,14 @@ def test_load_actor_refuses_a_file_that_pickles_code(tmp_path):
     (["--frames-per-batch", "30", "--num-envs", "4"], "must be a multiple of --num-envs"),
     (["--minibatch", "9000", "--frames-per-batch", "8192"], "--minibatch (9000) must be at most"),
     (["--lr", "inf"], "--lr must be a finite number"),
+    (["--gamma", "5"], "--gamma must be a finite number in (0, 1]"),
+    (["--lmbda", "7"], "--lmbda must be"),
+    (["--clip", "-3"], "--clip must be"),
+    (["--entropy", "-100"], "--entropy must be"),
+    (["--lr", "0"], "--lr must be"),
+    (["--frames", "1"], "--frames (1) must be at least --frames-per-batch"),
+    (["--seed", "-1"], "--seed must be in [0, 2**63)"),
+    (["--env", '{"action_type": "discrete"}'], "continuous actions"),
 ])
 def test_bad_arguments_are_refused_up_front(argv, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:

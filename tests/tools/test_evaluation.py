@@ -243,9 +243,12 @@ def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
     # explicit fields must lie in the task's range; flags that do not fit are refused
     pool = [int(f) for f in task_fields("gather_steep", "test")]
     outside = next(f for f in range(200) if f not in pool)
-    for argv, message in ((["--fields", f"{outside}-{outside}"], "not in task 'gather_steep'"),
+    for argv, message in ((["--fields", f"{outside}-{outside}"], "range on the test split"),
                           (["--task", "gather_steep-v7"], "at version 1"),
                           (["--fields", "0"], "give at least one field"),
+                          (["--fields", "999"], "give at most that many"),
+                          (["--fields", "0-1000000000"], "leaves task 'gather_steep'"),
+                          (["--fields", "\u00b2"], "expected N, a-b"),
                           (["--fields", "5-2"], "runs backwards"), (["--fields", "x"], "expected N, a-b"),
                           (["--seeds", "3"], "the episodes are the fields"),
                           (["--scenario", "mission"], "not both")):
@@ -254,3 +257,14 @@ def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
     assert main(["--fields", "3", "--out", str(tmp_path / "no")]) == 2
     assert "--fields needs --task" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
+
+
+def test_evaluate_does_not_write_through_a_symbolic_link(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("mine")
+    (out / "results.md").symlink_to(victim)
+    assert main(["--policies", "random", "--seeds", "1", "--no-gif", "--set", "max_cycles=2", "--out", str(out),
+                 "--overwrite"]) == 2
+    assert "symbolic link" in capsys.readouterr().err and victim.read_text() == "mine"

@@ -135,21 +135,26 @@ def task_field_list(task: str, split: str, spec: str | None) -> list[int]:
     if spec is None:
         return pool
     text = spec.strip()
-    if text.isdigit() and "," not in text:
+    if text.isascii() and text.isdigit():
         count = int(text)
         if count < 1:
             raise ValueError(f"--fields {spec!r}: give at least one field")
+        if count > len(pool):
+            raise ValueError(f"--fields {spec!r}: task {task!r} has {len(pool)} fields on the {split} split; "
+                             "give at most that many, or leave --fields out for all of them")
         return [int(f) for f in task_fields(task, split, count)]
     chosen: list[int] = []
     for part in text.split(","):
         lo, sep, hi = part.strip().partition("-")
-        try:
-            a = int(lo)
-            b = int(hi) if sep else a
-        except ValueError as exc:
-            raise ValueError(f"--fields {spec!r}: expected N, a-b or a,b,c (field indices), got {part!r}") from exc
+        if not (lo.isascii() and lo.isdigit() and (not sep or (hi.isascii() and hi.isdigit()))):
+            raise ValueError(f"--fields {spec!r}: expected N, a-b or a,b,c (field indices), got {part!r}")
+        a = int(lo)
+        b = int(hi) if sep else a
         if b < a:
             raise ValueError(f"--fields {spec!r}: the range {part!r} runs backwards")
+        if b > pool[-1] or a < pool[0]:  # before the range is built: it may be huge
+            raise ValueError(f"--fields {spec!r}: {part!r} leaves task {task!r}'s range on the {split} split "
+                             f"({len(pool)} fields: {pool[0]}..{pool[-1]})")
         chosen += range(a, b + 1)
     outside = sorted(set(chosen) - set(pool))
     if outside:

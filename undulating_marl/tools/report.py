@@ -126,6 +126,9 @@ def check_out_dir(out: str, planned: Sequence[str], overwrite: bool) -> None:
     """Fail before any work if ``out`` cannot take the report: it is a file, cannot be
     made or written, or (without ``overwrite``) already holds a file of ``planned``."""
     check_out_path(out)
+    links = [p for p in planned if os.path.islink(p)]
+    if links:  # --overwrite would write through it, outside --out
+        raise ValueError(f"{links[0]!r} is a symbolic link; the report does not write through links (remove it)")
     if not overwrite:
         clash = [p for p in planned if os.path.lexists(p)]
         if clash:

@@ -241,3 +241,27 @@ def test_field_infos_are_integers_and_every_env_honours_its_options():
         gv.reset(seed=0, options={"fields": [999, 0]})
     with pytest.raises(ValueError, match="single field"):
         gymnasium.make("UndulatingFormation-v2").reset(seed=0, options={"field": 1})
+
+
+@pytest.mark.parametrize("bad,message", [
+    ([[0, 1], [2]], "must be integers"), ([[0], [1]], "flat sequence"), (np.array([[0, 1]]), "flat sequence"),
+    (np.ma.array([5, 1], mask=[True, False]), "masked entries"), (None, "a field index or a sequence"),
+    ({0: 1, 1: 2}, "a field index or a sequence"),
+])
+def test_reset_field_options_of_odd_shapes_are_refused_by_name(bad, message):
+    vec = FormationVecEnv(2, terrain="train")
+    with pytest.raises(ValueError, match=f"reset option 'fields'.*{message}"):
+        vec.reset(seed=0, options={"fields": bad})
+    env = um.parallel_env(terrain="train")
+    with pytest.raises(ValueError, match="reset option 'field'"):
+        env.reset(seed=0, options={"field": [[1], [2, 3]]})
+
+
+def test_reset_field_options_take_zero_d_integer_arrays_and_tensors():
+    torch = pytest.importorskip("torch")
+    env = um.parallel_env(terrain="train")
+    for v in (np.array(3), torch.tensor(3), np.int32(3)):
+        _, infos = env.reset(seed=0, options={"field": v})
+        assert next(iter(infos.values()))["field"] == 3
+    vec = FormationVecEnv(2, terrain="train")
+    assert vec.reset(seed=0, options={"fields": [np.int8(3), torch.tensor(4)]})[1]["field"].tolist() == [3, 4]

@@ -172,12 +172,29 @@ def check_field_indices(option: str, value: Any, count: int, n_fields: int) -> n
     """``count`` field indices of a bank of ``n_fields`` from a reset option (named
     ``option`` in every error): integers only (not bools, floats such as 1.7, strings,
     NaN or inf), each in [0, n_fields). Returns them as int64 (count,)."""
-    items = [value] if np.ndim(value) == 0 else np.asarray(value, dtype=object).reshape(-1).tolist()
+    if isinstance(value, np.ma.MaskedArray) and np.ma.count_masked(value):
+        raise ValueError(f"reset option {option!r} holds masked entries: give plain field indices")
+    if value is None or isinstance(value, (dict, set, str, bytes)):
+        raise ValueError(f"reset option {option!r} must be a field index or a sequence of them, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=object)
+    except ValueError as exc:  # a ragged nested list
+        raise ValueError(f"reset option {option!r} must be a flat sequence of field indices, got {value!r}") from exc
+    if arr.ndim > 1:
+        raise ValueError(f"reset option {option!r} must be a flat sequence of field indices, got shape {arr.shape}")
+    items = [arr.item()] if arr.ndim == 0 else arr.tolist()
+    if arr.ndim == 0 and count != 1:
+        raise ValueError(f"reset option {option!r} must hold {count} field indices, one per environment, "
+                         f"got one: {value!r}")
     if len(items) != count:
         raise ValueError(f"reset option {option!r} must hold {count} field index(es), one per environment, "
                          f"got {len(items)}")
     out = np.empty(count, np.int64)
     for i, v in enumerate(items):
+        if hasattr(v, "item") and getattr(v, "ndim", None) == 0 and not isinstance(v, (int, np.integer)):
+            v = v.item()  # a 0-d array or tensor of an integer
+        if isinstance(v, np.ndarray) or (hasattr(v, "shape") and not isinstance(v, np.generic)):
+            raise ValueError(f"reset option {option!r} must be a flat sequence of field indices, got {value!r}")
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
             raise ValueError(f"reset option {option!r}: field indices must be integers, got {v!r}"
                              f"{f' at position {i}' if count > 1 else ''}")

@@ -97,7 +97,7 @@ class World:
             raise ValueError(f"reset option {key!r} pins a field of a terrain bank or split; this env's terrain "
                              "has a single field")
         value = options[key]
-        if key == "field" and np.ndim(value) != 0:
+        if key == "field" and (isinstance(value, (list, tuple)) or getattr(value, "ndim", 0) != 0):
             raise ValueError(f"reset option 'field' must be one integer field index, got {value!r}")
         return check_field_indices(key, value, self.batch, len(bank))
 

@@ -76,3 +76,23 @@ def test_bad_nested_settings_are_named():
 def test_sim_freeze_toppled_follows_topple():
     assert EnvConfig(topple="terminate", sim=SimConfig(freeze_toppled=False)).sim.freeze_toppled is True
     assert EnvConfig(topple="penalty").sim.freeze_toppled is False
+
+
+@pytest.mark.parametrize("value", ["0.5", " 1 ", True, None, [0.5], 0.5 + 0j, 2**1100])
+def test_bank_difficulty_is_checked_like_min_difficulty(value):
+    """``difficulty`` went through float() first: "0.5" and True were taken, and None,
+    [0.5], complex and 2**1100 raised raw TypeError/OverflowError."""
+    import undulating_marl as um
+
+    with pytest.raises(ValueError, match=r"terrain_params\['difficulty'\]"):
+        um.parallel_env(terrain="train", terrain_params={"difficulty": value})
+
+
+def test_huge_integers_are_refused_by_name_not_by_overflow():
+    from undulating_marl.core.robots.ackermann import Ackermann
+    from undulating_marl.core.terrain import TerracesTerrain
+
+    with pytest.raises(ValueError, match="max_steer"):
+        Ackermann(max_steer=2**2000)
+    with pytest.raises(ValueError, match="step_length"):
+        TerracesTerrain(step_length=2**2000)

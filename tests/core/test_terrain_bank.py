@@ -184,7 +184,7 @@ def test_a_difficulty_range_with_no_field_is_refused_not_collapsed_to_one_field(
     seed (every real crop is 0.564: difficulty 0.2 gave field 0 to all)."""
     from undulating_marl.envs.vector import FormationVecEnv
 
-    with pytest.raises(ValueError, match=r"no field of the terrain bank has a difficulty in \[0, 0.2\]"):
+    with pytest.raises(ValueError, match=r"no field of the terrain bank has a difficulty in \[0.0, 0.2\]"):
         FormationVecEnv(8, terrain="real", terrain_params={"difficulty": 0.2})
     v = FormationVecEnv(8, terrain="train", terrain_params={"difficulty": 0.9, "min_difficulty": 0.6})
     with pytest.raises(ValueError, match="below the config's min_difficulty 0.6"):

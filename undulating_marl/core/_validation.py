@@ -40,7 +40,11 @@ def check_real(owner: str, name: str, value: Any) -> float:
     """Require a finite real number; return it as ``float``."""
     if not _is_real(value):
         raise ValueError(f"{owner}.{name} must be a real number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an int beyond float's range (2**2000)
+        raise ValueError(f"{owner}.{name} must be within ±{MAX_ABS:g}, got an integer of "
+                         f"{int(value).bit_length()} bits") from None
     if not math.isfinite(value):
         raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
     if abs(value) > MAX_ABS:

@@ -202,7 +202,8 @@ class EnvConfig:
             if unknown or (isinstance(self.terrain, TerrainBank) and set(self.terrain_params or {}) - knobs):
                 raise ValueError(f"EnvConfig.terrain_params {sorted(self.terrain_params or {})}: a split takes "
                                  "'size', 'seed', 'difficulty' and 'min_difficulty', a TerrainBank only the last two")
-            check_range("EnvConfig", "terrain_params['difficulty']", self.difficulty, 0.0, 1.0)
+            check_range("EnvConfig", "terrain_params['difficulty']",
+                        (self.terrain_params or {}).get("difficulty", 1.0), 0.0, 1.0)
             low = check_range("EnvConfig", "terrain_params['min_difficulty']",
                               (self.terrain_params or {}).get("min_difficulty", 0.0), 0.0, 1.0)
             if low > self.difficulty:

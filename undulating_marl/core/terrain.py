@@ -886,7 +886,7 @@ class TerracesTerrain(Terrain):
         set_field(self, "bounds", _as_bounds(self.bounds))
         riser = self.riser_fraction * self.step_length
         if riser < MIN_TERRACE_RISER:
-            raise ValueError(f"TerracesTerrain: risers {riser:.3g} m wide (riser_fraction x step_length) are finer "
+            raise ValueError(f"TerracesTerrain: risers {riser:.10g} m wide (riser_fraction x step_length) are finer "
                              f"than the robot-sized ground the pose model resolves; they must be at least "
                              f"{MIN_TERRACE_RISER:g} m (the pose reads the ground's normal at a robot's centre, "
                              "so steps shorter than a robot alias into flat benches or cliffs)")

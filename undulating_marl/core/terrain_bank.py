@@ -130,9 +130,9 @@ class TerrainBank:
         d = self.difficulty
         pool = np.flatnonzero((d <= difficulty + 1e-12) & (d >= min_difficulty - 1e-12))
         if pool.size == 0:
-            raise ValueError(f"no field of the terrain bank has a difficulty in [{min_difficulty:g}, {difficulty:g}] "
-                             f"(its {len(d)} fields span {d.min():.3g}-{d.max():.3g}); every environment would "
-                             "get the same field: choose a range that holds some")
+            raise ValueError(f"no field of the terrain bank has a difficulty in [{min_difficulty!r}, {difficulty!r}] "
+                             f"(its {len(d)} fields span {float(d.min())!r}-{float(d.max())!r}); every environment "
+                             "would get the same field: choose a range that holds some")
         return pool  # type: ignore[no-any-return]
 
     def choose(self, rng: np.random.Generator, count: int, difficulty: float = 1.0,

@@ -72,8 +72,8 @@ class World:
                              "or a TerrainBank)")
         d = check_range("World.set_difficulty", "difficulty", difficulty, 0.0, 1.0)
         if d < self.params.min_difficulty:
-            raise ValueError(f"World.set_difficulty: difficulty {d:g} is below the config's min_difficulty "
-                             f"{self.params.min_difficulty:g}")
+            raise ValueError(f"World.set_difficulty: difficulty {d!r} is below the config's min_difficulty "
+                             f"{self.params.min_difficulty!r}")
         self._check_pool(d)
         self.params = dataclasses.replace(self.params, difficulty=d)
 

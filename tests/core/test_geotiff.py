@@ -99,3 +99,31 @@ def test_feet_huge_and_truncated_geotiffs_are_refused_by_name(tmp_path):
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(ValueError, match="cut.tif"):
         HeightmapTerrain.from_geotiff(cut)
+
+
+def test_geotiffs_without_georeferencing_a_ground_unit_or_real_heights_are_refused(tmp_path):
+    import warnings
+
+    z = np.ones((6, 6))
+    geocentric = tmp_path / "ecef.tif"
+    _write(geocentric, z, crs="EPSG:4978")
+    with pytest.raises(ValueError, match="without a linear unit"):
+        HeightmapTerrain.from_geotiff(geocentric)
+    plain = tmp_path / "plain.tif"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # rasterio's NotGeoreferencedWarning
+        with rasterio.open(plain, "w", driver="GTiff", height=6, width=6, count=1, dtype="float32") as dst:
+            dst.write(z.astype(np.float32), 1)
+        with pytest.raises(ValueError, match="no georeferencing"):
+            HeightmapTerrain.from_geotiff(plain)
+    cplx = tmp_path / "complex.tif"
+    with rasterio.open(cplx, "w", driver="GTiff", height=6, width=6, count=1, dtype="complex64", crs="EPSG:32616",
+                       transform=from_origin(500_000.0, 4_000_000.0, 30.0, 30.0)) as dst:
+        dst.write(z.astype(np.complex64), 1)
+    with pytest.raises(ValueError, match="not real heights"):
+        HeightmapTerrain.from_geotiff(cplx)
+    two = tmp_path / "two.tif"
+    with rasterio.open(two, "w", driver="GTiff", height=6, width=6, count=2, dtype="float32", crs="EPSG:32616",
+                       transform=from_origin(500_000.0, 4_000_000.0, 30.0, 30.0)) as dst:
+        dst.write(np.stack([z, z * 2]).astype(np.float32))
+    assert HeightmapTerrain.from_geotiff(two, band=np.int64(2)).heights.max() == 2.0  # a numpy band index

@@ -672,15 +672,25 @@ class HeightmapTerrain(Terrain):
         except Exception as exc:  # rasterio raises its own RasterioIOError for non-rasters
             raise ValueError(f"{path!r} cannot be read as a raster: {exc}") from exc
         with src:
-            check_int("HeightmapTerrain.from_geotiff", "band", band, minimum=1, maximum=src.count)
+            band = check_int("HeightmapTerrain.from_geotiff", "band", band, minimum=1, maximum=src.count)
             t = src.transform
+            if np.dtype(src.dtypes[band - 1]).kind not in "iuf":
+                raise ValueError(f"{path!r}: band {band} holds {src.dtypes[band - 1]} values, not real heights")
+            if src.crs is None and t.is_identity:
+                raise ValueError(f"{path!r} has no georeferencing (no CRS and no geotransform), so neither its "
+                                 "cell size nor its orientation is known; georeference it first, or load the array "
+                                 "with HeightmapTerrain(heights=..., cell_size=...)")
             if t.b != 0 or t.d != 0:
                 raise ValueError(f"{path!r} is rotated (transform {tuple(t)[:6]}); warp it north-up first")
             if src.crs is not None and src.crs.is_geographic:
                 raise ValueError(f"{path!r} is in geographic coordinates ({src.crs}): cells are degrees, not "
                                  "metres; reproject it to a projected CRS (e.g. UTM) first")
             if src.crs is not None:
-                unit, factor = src.crs.linear_units_factor
+                try:
+                    unit, factor = src.crs.linear_units_factor
+                except Exception as exc:  # rasterio's CRSError: a geocentric or engineering CRS
+                    raise ValueError(f"{path!r} is in a CRS without a linear unit on the ground ({src.crs}): "
+                                     "reproject it to a projected metre CRS (e.g. UTM) first") from exc
                 if abs(factor - 1.0) > 1e-12:
                     raise ValueError(f"{path!r} is in a CRS whose unit is the {unit} ({src.crs}), not the metre; "
                                      "reproject it to a metre CRS (e.g. UTM, gdalwarp -t_srs EPSG:326xx) and "

@@ -9,6 +9,7 @@ import pytest
 
 pytest.importorskip("torchrl")
 import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
@@ -240,7 +241,8 @@ def test_complex_and_bool_actions_are_refused_by_dtype():
     assert torch.equal(ref.step(a)["next", "robots", "observation"], env.step(b)["next", "robots", "observation"])
 
 
-@pytest.mark.parametrize("name", ["", "next", 5, None, "done", "reward", "_reset", "state", "info", "_private"])
+@pytest.mark.parametrize("name", ["", " ", "next", 5, None, "done", "reward", "_reset", "state", "info", "_private",
+                                  "step_count", "is_init"])
 def test_bad_group_names_are_refused_by_name(name):
     with pytest.raises(ValueError, match=f"group name.*{re.escape(repr(name))}"):
         FormationTorchRLEnv(num_envs=2, group=name)
@@ -272,3 +274,14 @@ def test_num_envs_and_seed_are_checked_up_front():
     env = FormationTorchRLEnv(num_envs=2, seed=np.int64(3))
     with pytest.raises(ValueError, match="seed must be an integer"):
         env.set_seed("a")
+
+
+def test_a_reset_mask_under_an_unknown_group_is_refused():
+    """A typo'd group (``("robotz", "_reset")``) was ignored, and every environment reset."""
+    env = FormationTorchRLEnv(num_envs=3, seed=2, max_cycles=100)
+    td = _driven(env)
+    steps = env.world.steps.copy()
+    td["robotz"] = TensorDict({"_reset": torch.tensor([[True], [False], [False]])}, batch_size=(3,))
+    with pytest.raises(ValueError, match="no group 'robotz'"):
+        env.reset(td)
+    np.testing.assert_array_equal(env.world.steps, steps)

@@ -93,17 +93,18 @@ GROUP_MAPS = ("one", "leader_followers")
 #: arrays a robot, so this is about 10 GB, past any sane batch.
 MAX_TOTAL_ROBOTS = 10**7
 #: Keys a group may not be named: TorchRL's own (``"next"``, ``"_reset"``, the done keys,
-#: ``"reward"``, ``"action"``, ``"observation"``, the collectors' ``"collector"``) and the
-#: root entries of this env (``"state"``, ``"info"``).
+#: ``"reward"``, ``"action"``, ``"observation"``, the collectors' ``"collector"``, the keys
+#: of its ``StepCounter`` and ``InitTracker`` transforms) and the root entries of this env
+#: (``"state"``, ``"info"``).
 RESERVED_KEYS = frozenset({"next", "_reset", "done", "terminated", "truncated", "reward", "action", "observation",
-                           "collector", "state", "info"})
+                           "collector", "state", "info", "step_count", "is_init"})
 
 
 def _check_group_names(names: Any) -> None:
     """Every group name a non-empty, public string that no TorchRL or root key uses, once."""
     seen: set[str] = set()
     for name in names:
-        if not isinstance(name, str) or not name:
+        if not isinstance(name, str) or not name.strip():
             raise ValueError(f"FormationTorchRLEnv: a group name must be a non-empty string, got {name!r}")
         if name in RESERVED_KEYS:
             raise ValueError(f"FormationTorchRLEnv: group name {name!r} is reserved (TorchRL or this env uses it "
@@ -292,6 +293,12 @@ class FormationTorchRLEnv(EnvBase):
         if tensordict is None:
             return None
         b = self.batch_size[0]
+        for key in tensordict.keys():
+            sub = tensordict.get(key)
+            if (key not in self.groups and key not in ("next", "collector") and isinstance(sub, TensorDictBase)
+                    and "_reset" in sub.keys()):
+                raise ValueError(f"{(key, '_reset')!r}: this env has no group {key!r} (groups: {list(self.groups)}); "
+                                 "a mask under another name would be ignored and every environment reset")
         root = self._reset_entry(tensordict, "_reset", ((b, 1), (b,)))
         grouped = [self._reset_entry(tensordict, (g, "_reset"), ((b, len(cols), 1), (b, len(cols))))
                    for g, cols in self.groups.items()]

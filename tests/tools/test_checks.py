@@ -107,14 +107,15 @@ def test_cli_check_passes_and_writes_json(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err and out.read_text() == saved
 
 
-@pytest.mark.parametrize("where", ["under_a_file", "is_a_folder_entry"])
+@pytest.mark.parametrize("where", ["under_a_file", "is_a_folder_entry", "slash_after_file", "slash_new", "empty"])
 def test_cli_check_refuses_an_unwritable_json_before_the_battery(tmp_path, capsys, monkeypatch, where):
     import undulating_marl.tools.checks as checks
 
     monkeypatch.setattr(checks, "run_checks", lambda *a, **k: pytest.fail("the battery ran"))
     f = tmp_path / "file"
     f.write_text("x")
-    target = f / "r.json" if where == "under_a_file" else tmp_path
+    target = {"under_a_file": str(f / "r.json"), "is_a_folder_entry": str(tmp_path),
+              "slash_after_file": str(f) + "/", "slash_new": str(tmp_path / "newd") + "/", "empty": ""}[where]
     assert main(["check", "--json", str(target)]) == 2
     assert "--json" in capsys.readouterr().err
 
@@ -125,13 +126,15 @@ def test_cli_check_writes_json_into_a_new_folder(tmp_path):
     assert json.loads(out.read_text())["ok"]
 
 
-@pytest.mark.parametrize("spec", ["reweight:tilty=1", "team:median", "cost:nonsense", "scale"])
+@pytest.mark.parametrize("spec", ["reweight:tilty=1", "team:median", "cost:nonsense", "scale", "reweight:=1",
+                                  "reweight:tilt=1,tilt=2", "cost:tilt,tilt", "reweight:"])
 def test_cli_check_bad_wrapper_arguments_are_usage_errors(capsys, monkeypatch, spec):
     import undulating_marl.tools.checks as checks
 
     monkeypatch.setattr(checks, "run_checks", lambda *a, **k: pytest.fail("the battery ran"))
     assert main(["check", "--wrapper", spec]) == 2
-    assert spec.partition(":")[2].split("=")[0] in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert spec.partition(":")[2].split("=")[0] in err and "--set" not in err
 
 
 def test_cli_check_refuses_bad_settings_and_wrappers(capsys):

@@ -60,10 +60,21 @@ def build_wrappers(specs: list[str]):
     for spec in specs:
         name, _, arg = spec.partition(":")
         if name == "reweight":
-            weights = parse_settings([p for p in arg.split(",") if p])
+            pairs = [p for p in arg.split(",") if p]
+            if not pairs:
+                raise ValueError(f"--wrapper {spec!r}: reweight needs term=weight pairs, e.g. reweight:tilt=-2")
+            try:
+                weights = parse_settings(pairs)
+            except ValueError as exc:
+                raise ValueError(f"--wrapper {spec!r}: reweight expects term=weight pairs, e.g. reweight:tilt=-2") \
+                    from exc
+            if len(weights) != len(pairs):
+                raise ValueError(f"--wrapper {spec!r}: a term is given twice")
             steps.append(lambda e, w=weights: ReweightTerms(e, w))
         elif name == "cost":
             terms = [t for t in arg.split(",") if t] or ["collision", "toppled"]
+            if len(set(terms)) != len(terms):
+                raise ValueError(f"--wrapper {spec!r}: a term is given twice")
             steps.append(lambda e, t=terms: CostChannel(e, t))
         elif name == "team":
             steps.append(lambda e, m=(arg or "mean"): TeamReward(e, m))
@@ -83,9 +94,11 @@ def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[
     import undulating_marl as um
     from undulating_marl.tools.checks import run_checks
 
-    if json_path:  # before the battery runs, not after
+    if json_path is not None:  # before the battery runs, not after
         from undulating_marl.tools.report import check_out_path
 
+        if not json_path or json_path.endswith(("/", os.sep)) or os.path.isdir(json_path):
+            raise ValueError(f"--json {json_path!r} must name a file to write, not a folder")
         if os.path.lexists(json_path):
             raise ValueError(f"--json {json_path!r} exists; not overwriting it")
         folder = os.path.dirname(os.path.abspath(json_path))
@@ -102,10 +115,14 @@ def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[
     report = run_checks(make_env, checks=only, steps=steps, progress=lambda m: print("  " + m, flush=True))
     print(report)
     if json_path:
-        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
-        with open(json_path, "x") as f:
-            json.dump({"settings": {k: repr(v) for k, v in settings.items()}, "wrappers": wrappers,
-                       **report.as_dict()}, f, indent=2)
+        try:
+            os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
+            with open(json_path, "x") as f:
+                json.dump({"settings": {k: repr(v) for k, v in settings.items()}, "wrappers": wrappers,
+                           **report.as_dict()}, f, indent=2)
+        except OSError as exc:  # the report above is printed; say why the file is not there
+            raise ValueError(f"--json {json_path!r} could not be written ({exc.strerror or exc}); the report "
+                             "is printed above") from exc
     return 0 if report.ok else 1
 
 

@@ -127,3 +127,16 @@ def test_geotiffs_without_georeferencing_a_ground_unit_or_real_heights_are_refus
                        transform=from_origin(500_000.0, 4_000_000.0, 30.0, 30.0)) as dst:
         dst.write(np.stack([z, z * 2]).astype(np.float32))
     assert HeightmapTerrain.from_geotiff(two, band=np.int64(2)).heights.max() == 2.0  # a numpy band index
+
+
+def test_a_file_terrain_refuses_params_it_does_not_take(tmp_path):
+    """A task's difficulty knobs on a GeoTIFF raised from_geotiff's raw TypeError."""
+    path = tmp_path / "dem.tif"
+    _write(path, np.ones((6, 6)))
+    for params in ({"difficulty": 0.5}, {"bogus": 1}):
+        with pytest.raises(ValueError, match="do not apply to a .tif file"):
+            make_terrain(str(path), params)
+    np.save(tmp_path / "z.npy", np.ones((4, 4)))
+    with pytest.raises(ValueError, match="do not apply to a .npy file"):
+        make_terrain(str(tmp_path / "z.npy"), {"scale": 2})
+    assert make_terrain(str(path), {"scale": 0.5}).cell_size[0] == 15.0

@@ -985,10 +985,15 @@ def make_terrain(spec: Any = "procedural", params: Mapping[str, Any] | None = No
         if params:
             raise ValueError(f"terrain params {sorted(params)} given with a terrain object")
         return spec
-    if isinstance(spec, (str, os.PathLike)) and os.fspath(spec).endswith((".npy", ".npz")):
-        return HeightmapTerrain.from_file(spec, **params)
-    if isinstance(spec, (str, os.PathLike)) and os.fspath(spec).lower().endswith((".tif", ".tiff")):
-        return HeightmapTerrain.from_geotiff(spec, **params)
+    for suffixes, load, accepted in (((".npy", ".npz"), HeightmapTerrain.from_file, ("cell_size", "origin")),
+                                     ((".tif", ".tiff"), HeightmapTerrain.from_geotiff,
+                                      ("band", "scale", "vertical_scale"))):
+        if isinstance(spec, (str, os.PathLike)) and os.fspath(spec).lower().endswith(suffixes):
+            unknown = sorted(set(params) - set(accepted))
+            if unknown:
+                raise ValueError(f"terrain params {unknown} do not apply to a {suffixes[0]} file (it takes "
+                                 f"{list(accepted)}); a file's terrain is one field, not a split with difficulties")
+            return load(spec, **params)  # type: ignore[operator]
     if isinstance(spec, str):
         if spec not in TERRAIN_KINDS:
             raise ValueError(f"unknown terrain kind {spec!r}; known: {sorted(TERRAIN_KINDS)}")

@@ -97,6 +97,11 @@ def load_actor(path: str) -> Any:
                          f"{sorted(set(got) ^ set(want))[:4]} differ")
     for name, ref in want.items():
         t = got[name]
+        if not isinstance(ref, torch.Tensor):  # older torchrl also stores a batch size and a device
+            if t != ref:
+                raise ValueError(f"{path}: its weights do not fit the actor network: {name} is {t!r}, the "
+                                 f"network's is {ref!r}")
+            continue
         if not isinstance(t, torch.Tensor) or tuple(t.shape) != tuple(ref.shape) or not t.is_floating_point():
             shape = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
             raise ValueError(f"{path}: its weights do not fit the actor network: {name} is {shape} "

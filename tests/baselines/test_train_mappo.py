@@ -73,11 +73,11 @@ def test_load_actor_refuses_a_file_that_pickles_code(tmp_path):
         mappo.load_actor(str(path))
     # weights that broadcast into the network, complex ones, a header out of bounds, odd paths
     good = net.state_dict()
-    flat = {k: torch.full((1,), 0.5) for k in good}
+    flat = {k: torch.full((1,), 0.5) if isinstance(v, torch.Tensor) else v for k, v in good.items()}
     torch.save({"state_dict": flat, "obs_dim": 5, "n_agents": 3}, path)
     with pytest.raises(ValueError, match="do not fit"):
         mappo.load_actor(str(path))
-    cplx = {k: v.to(torch.complex64) for k, v in good.items()}
+    cplx = {k: v.to(torch.complex64) if isinstance(v, torch.Tensor) else v for k, v in good.items()}
     torch.save({"state_dict": cplx, "obs_dim": 5, "n_agents": 3}, path)
     with pytest.raises(ValueError, match="do not fit"):
         mappo.load_actor(str(path))

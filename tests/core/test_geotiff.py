@@ -9,10 +9,12 @@ rasterio = pytest.importorskip("rasterio")
 from rasterio.transform import from_origin  # noqa: E402
 
 
-def _write(path, z, crs="EPSG:32616", x0=500_000.0, top=4_000_000.0, cell=30.0, nodata=None):
-    with rasterio.open(path, "w", driver="GTiff", height=z.shape[0], width=z.shape[1], count=1,
-                       dtype="float32", crs=crs, transform=from_origin(x0, top, cell, cell), nodata=nodata) as dst:
-        dst.write(z.astype(np.float32), 1)
+def _write(path, z, crs="EPSG:32616", x0=500_000.0, top=4_000_000.0, cell=30.0, nodata=None, dtype="float32"):
+    """A north-up GeoTIFF of ``z``: (rows, cols), or (bands, rows, cols) for several bands."""
+    bands = z if z.ndim == 3 else z[None]
+    with rasterio.open(path, "w", driver="GTiff", height=bands.shape[1], width=bands.shape[2], count=len(bands),
+                       dtype=dtype, crs=crs, transform=from_origin(x0, top, cell, cell), nodata=nodata) as dst:
+        dst.write(bands.astype(dtype))
 
 
 def test_a_utm_geotiff_loads_north_up_at_its_map_coordinates(tmp_path):
@@ -117,15 +119,11 @@ def test_geotiffs_without_georeferencing_a_ground_unit_or_real_heights_are_refus
         with pytest.raises(ValueError, match="no georeferencing"):
             HeightmapTerrain.from_geotiff(plain)
     cplx = tmp_path / "complex.tif"
-    with rasterio.open(cplx, "w", driver="GTiff", height=6, width=6, count=1, dtype="complex64", crs="EPSG:32616",
-                       transform=from_origin(500_000.0, 4_000_000.0, 30.0, 30.0)) as dst:
-        dst.write(z.astype(np.complex64), 1)
+    _write(cplx, z, dtype="complex64")
     with pytest.raises(ValueError, match="not real heights"):
         HeightmapTerrain.from_geotiff(cplx)
     two = tmp_path / "two.tif"
-    with rasterio.open(two, "w", driver="GTiff", height=6, width=6, count=2, dtype="float32", crs="EPSG:32616",
-                       transform=from_origin(500_000.0, 4_000_000.0, 30.0, 30.0)) as dst:
-        dst.write(np.stack([z, z * 2]).astype(np.float32))
+    _write(two, np.stack([z, z * 2]))
     assert HeightmapTerrain.from_geotiff(two, band=np.int64(2)).heights.max() == 2.0  # a numpy band index
 
 

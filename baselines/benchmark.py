@@ -307,14 +307,9 @@ def check_outputs(out: str, learned: bool, overwrite: bool, runs: str) -> dict[s
     ``results/`` beside it (``benchmarks/results/`` for the default ``--out``), and the
     training runs under ``runs``. Nothing is written anywhere else; an existing file is
     replaced only with ``overwrite``."""
-    from undulating_marl.tools.report import check_out_path
+    from undulating_marl.tools.report import check_out_file, check_out_path
 
-    if os.path.isdir(out):
-        raise ValueError(f"--out {out!r} is a folder; give the path of the Markdown table to write")
-    folder = os.path.dirname(os.path.abspath(out))
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise ValueError(f"--out {out!r} lies under the file {folder!r}, so it cannot be written")
-    check_out_path(folder)
+    check_out_file(out, "--out")
     results = os.path.join(os.path.dirname(os.path.abspath(out)), "results")
     paths = {"table": out}
     if learned:

@@ -95,16 +95,11 @@ def check(settings: dict[str, Any], wrappers: list[str], steps: int, only: list[
     from undulating_marl.tools.checks import run_checks
 
     if json_path is not None:  # before the battery runs, not after
-        from undulating_marl.tools.report import check_out_path
+        from undulating_marl.tools.report import check_out_file
 
-        if not json_path or json_path.endswith(("/", os.sep)) or os.path.isdir(json_path):
-            raise ValueError(f"--json {json_path!r} must name a file to write, not a folder")
+        check_out_file(json_path, "--json")
         if os.path.lexists(json_path):
             raise ValueError(f"--json {json_path!r} exists; not overwriting it")
-        folder = os.path.dirname(os.path.abspath(json_path))
-        if os.path.exists(folder) and not os.path.isdir(folder):
-            raise ValueError(f"--json {json_path!r} lies under the file {folder!r}")
-        check_out_path(folder, "--json's folder")
     wrap = build_wrappers(wrappers)
     wrap(um.parallel_env(**settings))  # bad settings and wrapper arguments fail here, named
 

@@ -18,6 +18,7 @@ from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.tools.measures import MEASURES, EvalResult, run_episode
 
 __all__ = ["TABLE", "REPORT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir", "check_out_path",
+           "check_out_file",
            "write_report"]
 
 #: Columns of the Markdown table: (measure, header, format).
@@ -120,6 +121,18 @@ def check_out_path(out: str, flag: str = "--out") -> None:
         raise ValueError(f"{flag} {out!r} lies under the file {path!r}, so no folder can be made there")
     if not os.access(path, os.W_OK | os.X_OK):
         raise ValueError(f"{flag} {out!r} cannot be written: {path!r} is not writable")
+
+
+def check_out_file(path: str, flag: str) -> None:
+    """Fail (``ValueError`` naming ``flag``) if ``path`` cannot become a file to write: it
+    is empty or a folder (or ends in a separator), lies under a file, or the nearest
+    existing folder above it is not writable. Nothing is created."""
+    if not path or path.endswith(("/", os.sep)) or os.path.isdir(path):
+        raise ValueError(f"{flag} {path!r} is a folder, not a file to write")
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise ValueError(f"{flag} {path!r} lies under the file {folder!r}, so it cannot be written")
+    check_out_path(folder, f"{flag}'s folder")
 
 
 def check_out_dir(out: str, planned: Sequence[str], overwrite: bool) -> None:

@@ -245,5 +245,11 @@ class World:
         return core.global_state(self._state(), self.params)
 
     def measures(self) -> dict[str, np.ndarray]:
-        """Team measures per environment (B,): P(k), Q(k), phase and waypoint."""
+        """Team measures per environment (B,): P(k), Q(k), phase and waypoint (and with a
+        bank ``field``)."""
         return core.measures(self._state(), self.params)
+
+    def measures_of(self, b: int = 0) -> dict[str, float | int]:
+        """Environment ``b``'s measures as Python numbers, for an env's ``infos``: floats,
+        and ``field`` (with a bank) an int."""
+        return {k: (int(v[b]) if k == "field" else float(v[b])) for k, v in self.measures().items()}

@@ -74,8 +74,7 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         alive = w.alive[0, self.cols]
         idx = self.cols[alive] if alive.any() else self.cols
         terms = {k: float(w.last_terms[k][0, idx].mean()) for k in REWARD_TERMS}
-        return {"reward_terms": terms,
-                **{k: (int(v[0]) if k == "field" else float(v[0])) for k, v in w.measures().items()}}
+        return {"reward_terms": terms, **w.measures_of(0)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -221,7 +221,7 @@ class FormationEnv(RenderMixin, ParallelEnv):
 
     def _infos(self) -> dict[str, dict]:
         w = self.world
-        m = {k: (int(v[0]) if k == "field" else float(v[0])) for k, v in w.measures().items()}
+        m = w.measures_of(0)
         names = REWARD_TERMS
         cols = w.terms_block[:, 0].T.astype(np.float64).tolist()  # (n, terms)
         return {a: {"reward_terms": dict(zip(names, cols[i], strict=True)), **m}

@@ -107,7 +107,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     policy = make_policy(policy_spec, env, seed=seed)
     obs, info = env.reset(seed=seed, options=None if field is None else {"field": field})
     w = env.world
-    drawn = w.measures().get("field")
+    on_field = w.measures_of(0).get("field")  # the one pinned, or the one the reset drew
     frames = [env.render()] if render else []
     P, Q, theta_trace, phases, wps = [], [], [], [], []
     positions = [w.robots.pos[0].astype(float).copy()] if keep_positions else []
@@ -150,7 +150,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     stf = int(w.task.steps_to_formation[0])
     n_f = max(env.config.n_robots - 1, 1)
     out = {
-        "policy": policy_spec, "seed": seed, "field": None if drawn is None else int(drawn[0]), "steps": len(P),
+        "policy": policy_spec, "seed": seed, "field": on_field, "steps": len(P),
         "success": float(int(w.task.phase[0]) == DONE),
         "time_to_formation_s": stf * dt if stf >= 0 else None,
         "mission_time_s": done_step * dt if done_step is not None else None,

@@ -264,7 +264,6 @@ def main(argv: list[str] | None = None) -> int:
 
     import shlex
 
-    import undulating_marl as um
     from undulating_marl.envs.gymnasium_env import PETTINGZOO_ID
 
     meta = {"name": name, "kind": "task" if args.task else "scenario", "split": args.split if args.task else None,

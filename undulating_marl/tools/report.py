@@ -231,18 +231,18 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
     names = list(result.summary)
     for ax, (key, label) in zip(axes.ravel(), main, strict=True):
         means = [result.summary[p][key]["mean"] for p in names]
-        if key == "success":  # the Wilson interval, which is not symmetric
-            errs: Any = np.array([[max(0.0, m - result.summary[p][key]["low"]) if not math.isnan(m) else 0.0,
-                                   max(0.0, result.summary[p][key]["high"] - m) if not math.isnan(m) else 0.0]
-                                  for p, m in zip(names, means, strict=True)]).T
-            errs = np.nan_to_num(errs)
+        if key == "success":  # the Wilson interval, which is not symmetric: (2, policies) below and above
+            m = np.asarray(means, dtype=float)
+            lo, hi = (np.array([result.summary[p][key][b] for p in names]) for b in ("low", "high"))
+            errs: Any = np.nan_to_num(np.clip([m - lo, hi - m], 0.0, None))
         else:
             errs = [result.summary[p][key]["ci95"] for p in names]
             errs = [0.0 if math.isnan(e) else e for e in errs]
         ax.bar(range(len(names)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
         ax.set_xticks(range(len(names)), [p for p in names], rotation=25, ha="right", fontsize=8)
         ax.set_title(label, fontsize=9)
-    fig.suptitle(f"{len(result.seeds)} seeds, mean and 95% interval (success: Wilson)", fontsize=10)
+    unit = "episodes on pinned fields" if result.fields is not None else "seeds"
+    fig.suptitle(f"{len(result.seeds)} {unit}, mean and 95% interval (success: Wilson)", fontsize=10)
     fig.tight_layout()
     paths["measures_plot"] = os.path.join(out, REPORT_FILES["measures_plot"])
     fig.savefig(paths["measures_plot"], dpi=100)

@@ -223,7 +223,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     from undulating_marl.integrations.torchrl_native import FormationTorchRLEnv
 
     torch.manual_seed(args.seed)
-    settings = task_settings(args.task, "train", **json.loads(args.env))
+    from undulating_marl.envs.scenarios import parse_json_settings
+
+    settings = task_settings(args.task, "train", **parse_json_settings(args.env))
     env = FormationTorchRLEnv(num_envs=args.num_envs, seed=args.seed, **settings)
     m, obs_dim = env.n_agents, env.config.obs_size
     policy_net = build_policy_net(obs_dim, m)

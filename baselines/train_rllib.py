@@ -49,16 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=10, help="iterations between checkpoints")
     ap.add_argument("--out", default="runs/rllib", help="output folder (must not hold a run)")
     args = ap.parse_args(argv)
-    from undulating_marl.envs.scenarios import scenario_settings
+    from undulating_marl.envs.scenarios import parse_json_settings, scenario_settings
 
     try:
-        extra = json.loads(args.env)
-        if not isinstance(extra, dict):
-            raise ValueError("--env must be a JSON object")
-        settings = scenario_settings(args.scenario, **extra)
+        settings = scenario_settings(args.scenario, **parse_json_settings(args.env))
         if args.iterations < 1 or args.num_env_runners < 0 or args.num_envs_per_env_runner < 1:
             raise ValueError("--iterations and --num-envs-per-env-runner must be >= 1, --num-env-runners >= 0")
-    except (ValueError, json.JSONDecodeError) as exc:
+    except ValueError as exc:
         print(f"train_rllib: {exc}", file=sys.stderr)
         return 2
     if os.path.exists(args.out) and not os.path.isdir(args.out):

@@ -154,6 +154,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--out", default="runs/mappo")
     ap.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     ap.add_argument("--env", default="{}", help="EnvConfig settings over the task's, as JSON")
+    from undulating_marl.tools.plugins import add_import_argument
+
+    add_import_argument(ap)
     ap.add_argument("--wandb", default="", help="Weights & Biases project to log to; empty: off (extra 'wandb')")
     ap.add_argument("--wandb-mode", default="online", choices=("online", "offline", "disabled"))
     args = ap.parse_args(argv)
@@ -199,7 +202,9 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--time-budget must be >= 0 seconds (0: no limit), got {args.time_budget}")
     from undulating_marl.envs.scenarios import parse_json_settings
     from undulating_marl.envs.tasks import task_settings
+    from undulating_marl.tools.plugins import import_plugins
 
+    import_plugins(getattr(args, "imports", []))  # a user's reward terms, before --env names their weights
     settings = task_settings(args.task, "train", **parse_json_settings(args.env))  # unknown task, bad setting
     if settings.get("action_type", "continuous") != "continuous":
         raise ValueError("--env: this MAPPO trains continuous actions (a TanhNormal policy); action_type "
@@ -224,6 +229,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
     torch.manual_seed(args.seed)
     from undulating_marl.envs.scenarios import parse_json_settings
+    from undulating_marl.tools.plugins import import_plugins
+
+    import_plugins(getattr(args, "imports", []))
 
     settings = task_settings(args.task, "train", **parse_json_settings(args.env))
     env = FormationTorchRLEnv(num_envs=args.num_envs, seed=args.seed, **settings)
@@ -300,7 +308,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     torch.save({"state_dict": policy_net.state_dict(), "obs_dim": obs_dim, "n_agents": m, "task": args.task},
                os.path.join(args.out, "policy_net.pt"))
     timing = {"frames": frames, "timesteps": frames * m, "seconds": seconds,
-              "timesteps_per_s": frames * m / max(seconds, 1e-9), "stopped": stopped, "task": args.task}
+              "timesteps_per_s": frames * m / max(seconds, 1e-9), "stopped": stopped, "task": args.task,
+              "imports": list(getattr(args, "imports", []))}
     with open(os.path.join(args.out, "timing.json"), "w") as f:
         json.dump(timing, f, indent=2)
     if run is not None:

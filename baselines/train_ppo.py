@@ -75,6 +75,10 @@ class Args:
                 "next reset draws a field at most that hard"})
     env: str = dataclasses.field(default="{}", metadata={
         "help": 'EnvConfig settings over the scenario\'s, as JSON, e.g. \'{"n_robots": 5}\''})
+    imports: str = dataclasses.field(default="", metadata={
+        "flag": "--import",
+        "help": "import your own module first, where your reward terms, terrains or robot models register "
+                "themselves: a module name or a .py path (repeatable; kept here comma-separated)"})
     out: str = dataclasses.field(default="runs/ppo", metadata={
         "help": "output folder; refused if it holds another run's files (see --resume, --overwrite)"})
     overwrite: bool = dataclasses.field(default=False, metadata={
@@ -98,15 +102,20 @@ def parse_args(argv: list[str] | None = None) -> Args:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in (bool, "bool"):
+        flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+        if f.name == "imports":
+            ap.add_argument(flag, dest="imports", action="append", default=[], metavar="MODULE_OR_FILE",
+                            help=f.metadata["help"])
+        elif f.type in (bool, "bool"):
             ap.add_argument(flag, default=f.default, action=argparse.BooleanOptionalAction, help=f.metadata["help"])
         else:
             typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
             ap.add_argument(flag, type=typ, default=f.default, help=f.metadata["help"])
     ap.epilog = "Warning: a checkpoint given to --resume is unpickled, which runs code it holds; use only files you trust."
     ns = ap.parse_args(argv)
+    ns.imports = ",".join(ns.imports)
     args = Args(**vars(ns))
+    import_user_modules(args)
     for name in ("total_timesteps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "checkpoint_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
@@ -163,6 +172,14 @@ def check_out(args: Args) -> None:
     if existing and not (args.resume or args.overwrite):
         raise ValueError(f"--out {out!r} already holds a run ({', '.join(os.path.basename(p) for p in existing)}); "
                          "pass --resume <checkpoint> to continue it, --overwrite to replace it, or another --out")
+
+
+def import_user_modules(args: Args) -> list[str]:
+    """Import ``--import``'s modules (``undulating_marl.tools.plugins``): before the env's
+    settings are read, so that a user's reward term can be weighted in ``--env``."""
+    from undulating_marl.tools.plugins import import_plugins
+
+    return import_plugins([s for s in args.imports.split(",") if s])
 
 
 def env_settings(args: Args) -> dict[str, Any]:
@@ -323,6 +340,7 @@ def train(args: Args) -> str:
 
     from undulating_marl.envs.sb3 import SB3VecEnv
 
+    import_user_modules(args)
     settings = env_settings(args)
     out = args.out
     final = os.path.join(out, "final_model.zip")

@@ -17,15 +17,17 @@ from undulating_marl.core.rewards import (
 
 
 def test_every_term_has_one_function_and_one_weight_in_order():
-    assert tuple(TERM_FUNCTIONS) == REWARD_TERMS == tuple(f.name for f in dataclasses.fields(RewardWeights))
+    builtin = tuple(TERM_FUNCTIONS)[:len(REWARD_TERMS)]
+    assert builtin == REWARD_TERMS == tuple(f.name for f in dataclasses.fields(RewardWeights) if f.name != "extra")
     assert REWARD_TERMS[:len(COMPILED_TERMS)] == COMPILED_TERMS
     env = um.parallel_env(max_cycles=3)
     _, infos = env.reset(seed=0)
-    assert tuple(infos["robot_1"]["reward_terms"]) == REWARD_TERMS
+    assert tuple(infos["robot_1"]["reward_terms"]) == REWARD_TERMS == env.reward_terms
 
 
 def test_a_term_without_a_weight_is_refused_at_import(monkeypatch):
     monkeypatch.setattr(rewards, "TERM_FUNCTIONS", dict(TERM_FUNCTIONS))
+    monkeypatch.setattr(rewards, "_BUILTIN_DONE", False)  # as while the module itself imports
     reward_term("spare")(lambda x: x.theta)
     monkeypatch.setattr(rewards, "REWARD_TERMS", tuple(rewards.TERM_FUNCTIONS))
     with pytest.raises(ImportError, match="one @reward_term function and one weight"):

@@ -27,7 +27,7 @@ def test_episode_flags_reward_and_truncation():
     env = CentralisedFormationEnv(max_cycles=4, n_robots=4, formation="wedge", controlled="all")
     obs, info = env.reset(seed=0)
     assert obs.shape == (4 * env.config.obs_size,) and env.observation_space.contains(obs)
-    assert set(info["reward_terms"]) == set(um.core.world.REWARD_TERMS)
+    assert set(info["reward_terms"]) == set(um.core.rewards.REWARD_TERMS)
     for _k in range(4):
         obs, rew, term, trunc, info = env.step(env.action_space.sample())
         assert isinstance(rew, float) and type(term) is bool and type(trunc) is bool

@@ -29,7 +29,7 @@ def test_slots_shapes_and_time_limit_truncation():
     assert all(i["TimeLimit.truncated"] for i in infos)
     assert all(i["terminal_observation"].shape == (env.config.obs_size,) for i in infos)
     assert infos[0]["episode"]["l"] == 6
-    assert set(infos[0]["terms"]) == set(um.core.world.REWARD_TERMS)
+    assert set(infos[0]["terms"]) == set(um.core.rewards.REWARD_TERMS)
 
 
 def test_task_completion_is_termination_not_truncation():

@@ -46,10 +46,14 @@ jitter. ``climb`` is reported but weighs nothing by default (reweight it with
 goal that moved paid: in ``gathering_all`` a learned leader that spun in place let its
 followers farm it (episode sum 220 against about 21 for a policy that solves the task).
 
-Adding a term is one function and one weight: decorate a function of
-:class:`TermInputs` with ``@reward_term("name")`` below and add a field ``name`` to
-:class:`RewardWeights`. The module checks at import that the two lists agree, in order.
-Terms are multiplied by the robot's alive mask (a finished robot earns 0). The first
+**Your own term, from your own code** (no package edit): decorate a function of
+:class:`TermInputs` with ``@reward_term("name")`` and give its weight in ``reward_weights``
+(``{"name": -0.1}``); an env computes the user terms its weights name, after the
+built-in ones (:attr:`RewardWeights.names`), on every entry point.
+
+**A built-in term** is one function and one weight in this module: decorate a function
+with ``@reward_term("name")`` below and add a field ``name`` to :class:`RewardWeights`.
+The module checks at import that the two lists agree, in order. Terms are multiplied by the robot's alive mask (a finished robot earns 0). The first
 :data:`COMPILED_TERMS` are also computed by the compiled route
 (``_step_kernels.reward_terms``, bit-identical); terms after them run as numpy on
 either route.
@@ -66,7 +70,7 @@ import numpy as np
 from undulating_marl.core._validation import check_real, from_mapping, set_field
 
 __all__ = ["REWARD_TERMS", "COMPILED_TERMS", "TERM_FUNCTIONS", "TermInputs", "RewardWeights", "reward_term",
-           "compute_terms", "combine", "formation_term"]
+           "user_terms", "compute_terms", "combine", "formation_term"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,19 +114,45 @@ class TermInputs:
     """Half the squared norm of the clipped action."""
 
 
-#: name -> function of :class:`TermInputs` returning (B, n), in registration order.
+#: name -> function of :class:`TermInputs` returning (B, n), in registration order: the
+#: built-in terms (:data:`REWARD_TERMS`), then any registered from user code.
 TERM_FUNCTIONS: dict[str, Callable[[TermInputs], Any]] = {}
+
+_BUILTIN_DONE = False  # set once the package's own terms are registered (end of this module)
 
 
 def reward_term(name: str) -> Callable[[Callable[[TermInputs], Any]], Callable[[TermInputs], Any]]:
-    """Register ``fn(inputs) -> (B, n)`` as the reward term ``name`` (see the module docstring)."""
+    """Register ``fn(inputs) -> (B, n)`` as the reward term ``name``.
+
+    From your own code (no package edit), this adds a **user term**: an env computes it
+    when its ``reward_weights`` names it (weight 0 reports it without paying it), e.g.
+    ``um.parallel_env(reward_weights={"speed": -0.1})``; it then appears in the infos'
+    ``reward_terms``, the batched envs' term blocks, the evaluation tables and the
+    TorchRL info keys, after the built-in terms. The training scripts import the module
+    that registers it with ``--import``. Registering a user term again under the same
+    name replaces its function (a notebook cell run twice); a built-in name is refused.
+    Names are Python identifiers.
+    """
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"a reward term's name must be a Python identifier, got {name!r}")
+    if _BUILTIN_DONE and name in REWARD_TERMS:
+        raise ValueError(f"{name!r} is a built-in reward term; give your term another name "
+                         f"(built-in: {list(REWARD_TERMS)})")
+
     def register(fn: Callable[[TermInputs], Any]) -> Callable[[TermInputs], Any]:
-        if name in TERM_FUNCTIONS:
+        if not callable(fn):
+            raise ValueError(f"@reward_term({name!r}) decorates a function of TermInputs, got {fn!r}")
+        if not _BUILTIN_DONE and name in TERM_FUNCTIONS:
             raise ValueError(f"reward term {name!r} is registered twice")
         TERM_FUNCTIONS[name] = fn
         return fn
 
     return register
+
+
+def user_terms() -> tuple[str, ...]:
+    """The names of the reward terms registered from user code, in registration order."""
+    return tuple(k for k in TERM_FUNCTIONS if k not in REWARD_TERMS)
 
 
 def formation_term(slot_distance: np.ndarray) -> np.ndarray:
@@ -174,6 +204,7 @@ def _climb(x: TermInputs) -> Any:
     return np.maximum(x.z_after - x.z_before, 0.0)
 
 
+#: The built-in terms, in order: every env computes these.
 REWARD_TERMS = tuple(TERM_FUNCTIONS)
 #: The terms the compiled route computes in one kernel, in this order.
 COMPILED_TERMS = ("formation", "progress", "tilt", "collision", "toppled", "control", "success")
@@ -191,27 +222,68 @@ class RewardWeights:
     control: float = -0.01
     success: float = 10.0
     climb: float = 0.0
+    extra: tuple[tuple[str, float], ...] = ()
+    """Weights of user terms (``@reward_term`` from your own code), as ``(name, weight)``
+    pairs in the order given: the env computes exactly these user terms. A mapping given
+    to :meth:`from_any` puts its user-term keys here."""
 
     def __post_init__(self) -> None:
         for name in REWARD_TERMS:
             set_field(self, name, check_real("RewardWeights", name, getattr(self, name)))
+        extra = self.extra.items() if isinstance(self.extra, Mapping) else self.extra
+        try:
+            pairs = [(k, w) for k, w in extra]
+        except (TypeError, ValueError):
+            raise ValueError(f"RewardWeights.extra must be (name, weight) pairs, got {self.extra!r}") from None
+        seen: set[str] = set()
+        out = []
+        for name, w in pairs:
+            if name in REWARD_TERMS or name in seen:
+                raise ValueError(f"RewardWeights.extra names {name!r} twice or as a built-in term")
+            _check_user_term(name)
+            seen.add(name)
+            out.append((name, check_real("RewardWeights", name, w)))
+        set_field(self, "extra", tuple(out))
 
     @classmethod
     def from_any(cls, value: Any) -> RewardWeights:
+        """From None (the defaults), a RewardWeights, or a mapping of term name to weight
+        (built-in terms and registered user terms alike)."""
         if value is None:
             return cls()
         if isinstance(value, cls):
             return value
         if isinstance(value, Mapping):
-            return from_mapping(cls, value)
+            values = dict(value)
+            extra = [(k, values.pop(k)) for k in list(values) if k not in REWARD_TERMS and k != "extra"]
+            if "extra" in values:  # the dataclass's own field, as dataclasses.asdict writes it
+                extra = [*(tuple(p) for p in values.pop("extra")), *extra]
+            for k, _ in extra:
+                _check_user_term(k)
+            return from_mapping(cls, values, extra=tuple(extra))
         raise ValueError(f"reward_weights must be a RewardWeights or a mapping, got {value!r}")
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The terms an env with these weights computes: the built-in ones, then the user
+        terms of :attr:`extra`."""
+        return REWARD_TERMS + tuple(k for k, _ in self.extra)
+
     def as_dict(self) -> dict[str, float]:
-        return {name: getattr(self, name) for name in REWARD_TERMS}
+        """Every term's weight by name, in :attr:`names` order."""
+        return {**{name: getattr(self, name) for name in REWARD_TERMS}, **dict(self.extra)}
+
+
+def _check_user_term(name: Any) -> None:
+    if not isinstance(name, str) or name not in TERM_FUNCTIONS or name in REWARD_TERMS:
+        raise ValueError(
+            f"unknown reward term {name!r}; built-in terms: {list(REWARD_TERMS)}; registered user terms: "
+            f"{list(user_terms())}. Register your own with @undulating_marl.core.rewards.reward_term({name!r}) "
+            "before building the env (the training scripts and the evaluation import its module with --import)")
 
 
 def _check_registry() -> None:
-    fields = tuple(f.name for f in dataclasses.fields(RewardWeights))
+    fields = tuple(f.name for f in dataclasses.fields(RewardWeights) if f.name != "extra")
     if fields != REWARD_TERMS:
         raise ImportError(f"undulating_marl.core.rewards: RewardWeights fields {fields} must be the registered reward "
                           f"terms {REWARD_TERMS}, in order: a term is one @reward_term function and one weight")
@@ -220,6 +292,7 @@ def _check_registry() -> None:
 
 
 _check_registry()
+_BUILTIN_DONE = True
 
 
 def compute_terms(inputs: TermInputs, alive: np.ndarray | np.floating, out: np.ndarray,
@@ -227,7 +300,26 @@ def compute_terms(inputs: TermInputs, alive: np.ndarray | np.floating, out: np.n
     """Write each term of ``names`` times ``alive`` into the rows of ``out`` (len(names),
     B, n) float32, computed in the state's dtype and rounded once to float32."""
     for row, name in zip(out, names, strict=True):
-        np.multiply(TERM_FUNCTIONS[name](inputs), alive, out=row)
+        value = TERM_FUNCTIONS[name](inputs)
+        if name not in REWARD_TERMS:  # a user term: its shape and values, checked and named
+            value = _checked_user_value(name, value, row.shape)
+        np.multiply(value, alive, out=row)
+
+
+def _checked_user_value(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"user reward term {name!r} must return numbers, (B, n) = {shape}, got "
+                         f"{type(value).__name__}") from exc
+    try:
+        np.broadcast_to(arr, shape)
+    except ValueError:
+        raise ValueError(f"user reward term {name!r} returned shape {arr.shape}; it must return (B, n) = {shape} "
+                         "(or a shape that broadcasts to it, e.g. (B, 1))") from None
+    if not np.isfinite(arr).all():
+        raise ValueError(f"user reward term {name!r} returned a NaN or an infinite value; a reward must be finite")
+    return arr
 
 
 def combine(terms: Mapping[str, np.ndarray], weights: Mapping[str, float]) -> np.ndarray:

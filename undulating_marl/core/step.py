@@ -43,7 +43,6 @@ from undulating_marl.core.formation import Formation
 from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals, team_slot_distances
 from undulating_marl.core.rewards import (
     COMPILED_TERMS,
-    REWARD_TERMS,
     TermInputs,
     compute_terms,
     formation_term,
@@ -81,12 +80,18 @@ class Params:
     task: TaskConfig
     """The task, its waypoints in the simulation's frame."""
     weights32: np.ndarray
-    """The reward weights, float32, in ``REWARD_TERMS`` order."""
+    """The reward weights, float32, in :attr:`term_names` order."""
     difficulty: float = 1.0
     """With a bank: resets draw among the fields of difficulty at most this (the
     curriculum knob, ``World.set_difficulty``)."""
     min_difficulty: float = 0.0
     """With a bank: ... and at least this (``terrain_params['min_difficulty']``)."""
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        """The reward terms of every step, in the rows' order: the built-in terms, then
+        the user terms the config's ``reward_weights`` name."""
+        return self.config.reward_weights.names  # type: ignore[no-any-return]
 
     @property
     def sim(self) -> SimConfig:
@@ -120,7 +125,7 @@ def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
         task = dataclasses.replace(task, waypoints=task.waypoints - np.asarray(first.bounds.center))
     w = config.reward_weights.as_dict()
     # float32 weights for the compiled sum: numpy rounds a Python float so against a float32 term
-    weights32 = np.array([w[k] for k in REWARD_TERMS], dtype=np.float32)
+    weights32 = np.array([w[k] for k in config.reward_weights.names], dtype=np.float32)
     return Params(config=config, terrain=local, origin=origin, task=task, weights32=weights32,
                   difficulty=config.difficulty,
                   min_difficulty=float((config.terrain_params or {}).get("min_difficulty", 0.0)))
@@ -150,7 +155,7 @@ class WorldState:
     """(B, n) bool: robots whose episode ended by termination (not the time limit)."""
     terms: np.ndarray
     """(terms, B, n) float32: the reward terms of the step that led here, in
-    ``REWARD_TERMS`` order (zeros after a reset)."""
+    ``Params.term_names`` order (zeros after a reset)."""
     goals: np.ndarray
     """(B, n, 2): every robot's steering goal (``guidance.steering_goals``)."""
     potential: np.ndarray
@@ -252,7 +257,7 @@ def initial_state(rng: np.random.Generator, params: Params, count: int,
     return WorldState(robots=robots, task=task, pose=pose(robots, params.robot),
                       steps=np.zeros(count, dtype=np.int64), alive=np.ones(shape, dtype=bool),
                       terminated=np.zeros(shape, dtype=bool),
-                      terms=np.zeros((len(REWARD_TERMS),) + shape, dtype=np.float32), field=field, key=key,
+                      terms=np.zeros((len(params.term_names),) + shape, dtype=np.float32), field=field, key=key,
                       **_derived(robots, task, params))
 
 
@@ -326,12 +331,13 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
                         effort=effort)
     # One fresh float32 block (terms, B, n) per step; each term is a row of it,
     # computed in the state's dtype and rounded once to float32 on the way in.
-    block = np.empty((len(REWARD_TERMS),) + was_alive.shape, dtype=np.float32)
+    names = params.term_names
+    block = np.empty((len(names),) + was_alive.shape, dtype=np.float32)
     k = len(COMPILED_TERMS)
     _compiled_terms(inputs, p, was_alive, block[:k])
-    if len(REWARD_TERMS) > k:  # terms added to the registry: their Python functions
+    if len(names) > k:  # the built-in terms after the compiled ones, then user terms: their Python functions
         alive_f = was_alive.astype(np.float32) if not was_alive.all() else np.float32(1.0)
-        compute_terms(inputs, alive_f, block[k:], REWARD_TERMS[k:])
+        compute_terms(inputs, alive_f, block[k:], names[k:])
     rewards = _combine(block, params)
     term, trunc = _done_flags(new, new_task, steps, params)
     term &= was_alive

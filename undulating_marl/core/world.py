@@ -23,7 +23,7 @@ from undulating_marl.core import step as core
 from undulating_marl.core._validation import check_field_indices, check_int, check_range
 from undulating_marl.core.config import DISCRETE_ACTIONS, SHORTHANDS, EnvConfig
 from undulating_marl.core.formation import Formation
-from undulating_marl.core.rewards import REWARD_TERMS, combine
+from undulating_marl.core.rewards import combine
 from undulating_marl.core.robot import Pose, RobotConfig, RobotState, SimConfig, pose
 from undulating_marl.core.task import TaskConfig, TaskState
 from undulating_marl.core.terrain import Terrain
@@ -182,13 +182,19 @@ class World:
 
     @property
     def terms_block(self) -> np.ndarray:
-        """(terms, B, n) float32: the last step's terms in ``REWARD_TERMS`` order."""
+        """(terms, B, n) float32: the last step's terms in :attr:`term_names` order."""
         return self._state().terms
 
     @property
     def last_terms(self) -> dict[str, np.ndarray]:
         """The last step's terms by name, each (B, n) (rows of :attr:`terms_block`)."""
-        return dict(zip(REWARD_TERMS, self._state().terms, strict=True))
+        return dict(zip(self.term_names, self._state().terms, strict=True))
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        """The env's reward terms in order: the built-in ones (``rewards.REWARD_TERMS``),
+        then the user terms its ``reward_weights`` name."""
+        return self.params.term_names
 
     # ------------------------------------------------------------------ reset
     def seed(self, seed: int | None) -> None:

@@ -30,7 +30,6 @@ import numpy as np
 
 from undulating_marl.core import spaces
 from undulating_marl.core._actions import check_continuous, check_discrete
-from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig, World
 from undulating_marl.envs.rendering import RenderMixin
@@ -73,7 +72,7 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
         w = self.world
         alive = w.alive[0, self.cols]
         idx = self.cols[alive] if alive.any() else self.cols
-        terms = {k: float(w.last_terms[k][0, idx].mean()) for k in REWARD_TERMS}
+        terms = {k: float(w.last_terms[k][0, idx].mean()) for k in w.term_names}
         return {"reward_terms": terms, **w.measures_of(0)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -30,7 +30,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from undulating_marl.core._actions import check_continuous, check_discrete
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
-from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.task import DONE
 from undulating_marl.core.world import World
 from undulating_marl.envs.gymnasium_env import centralised_spaces
@@ -62,7 +61,7 @@ class CentralisedFormationVectorEnv(VectorEnv):
         alive = w.alive[:, self.cols]
         weight = np.where(alive.any(axis=1, keepdims=True), alive, True).astype(np.float64)
         weight /= weight.sum(axis=1, keepdims=True)
-        terms = {k: (w.last_terms[k][:, self.cols] * weight).sum(axis=1) for k in REWARD_TERMS}
+        terms = {k: (w.last_terms[k][:, self.cols] * weight).sum(axis=1) for k in w.term_names}
         return {"reward_terms": terms, **w.measures()}
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):

@@ -70,7 +70,6 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from undulating_marl.core import spaces
-from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig, World
 from undulating_marl.envs.rendering import RenderMixin
 
@@ -105,8 +104,11 @@ class FormationEnv(RenderMixin, ParallelEnv):
         """Weight of each named reward term; the reward is their weighted sum."""
         return self.config.reward_weights.as_dict()
 
-    #: Names of the terms in ``info[agent]["reward_terms"]``.
-    reward_terms = REWARD_TERMS
+    @property
+    def reward_terms(self) -> tuple[str, ...]:
+        """Names of the terms in ``info[agent]["reward_terms"]``: the built-in ones
+        (``rewards.REWARD_TERMS``), then the user terms ``reward_weights`` names."""
+        return self.world.term_names
 
     def observation_space(self, agent: str) -> gymnasium.Space:
         return self.observation_spaces[agent]
@@ -222,7 +224,7 @@ class FormationEnv(RenderMixin, ParallelEnv):
     def _infos(self) -> dict[str, dict]:
         w = self.world
         m = w.measures_of(0)
-        names = REWARD_TERMS
+        names = w.term_names
         cols = w.terms_block[:, 0].T.astype(np.float64).tolist()  # (n, terms)
         return {a: {"reward_terms": dict(zip(names, cols[i], strict=True)), **m}
                 for a, i in zip(self.agents, self._live_index(), strict=True)}

@@ -39,9 +39,8 @@ except ImportError as exc:  # pragma: no cover - depends on the install
     ) from exc
 
 from undulating_marl.core._actions import check_continuous, check_discrete
-from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig
-from undulating_marl.envs.vector import FormationVecEnv
+from undulating_marl.envs.vector import FormationVecEnv, refuse_env_object
 
 __all__ = ["SB3VecEnv"]
 
@@ -50,6 +49,7 @@ class SB3VecEnv(VecEnv):
     """``num_envs`` environments x controlled robots as SB3 slots (parameter sharing)."""
 
     def __init__(self, num_envs: int = 16, config: EnvConfig | None = None, **settings: Any):
+        refuse_env_object("SB3VecEnv", num_envs)
         self.vec = FormationVecEnv(num_envs, config=config, **settings)
         self.config = self.vec.config
         self.cols = np.flatnonzero(self.vec.agent_mask)
@@ -130,7 +130,7 @@ class SB3VecEnv(VecEnv):
         obs, rew, _term, _trunc, info = self.vec.step(self._full_actions(self._actions))
         self._actions = None
         dones = np.repeat(info["_final"], self.n_agents)
-        names = list(REWARD_TERMS)
+        names = list(self.vec.world.term_names)
         term_rows = np.stack([self._flat(info["terms"][k]) for k in names], axis=-1).astype(np.float64).tolist()
         infos: list[dict[str, Any]] = [{"terms": dict(zip(names, row, strict=True))} for row in term_rows]
         if dones.any():

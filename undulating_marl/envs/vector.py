@@ -43,12 +43,27 @@ from undulating_marl.core.world import DISCRETE_ACTIONS, EnvConfig, World
 __all__ = ["FormationVecEnv"]
 
 
+def refuse_env_object(owner: str, value: Any) -> None:
+    """``ValueError`` when a batched entry point is handed an env (a PettingZoo env or one
+    of its wrappers) where it takes a batch size: it builds its own batch from settings,
+    and a wrapper's per-agent Python reward would not reach it. The message says how to
+    get the same reward instead."""
+    if hasattr(value, "possible_agents") or hasattr(value, "step") and hasattr(value, "reset"):
+        raise ValueError(
+            f"{owner} takes a batch size and env settings, and builds its own batched env: it cannot run "
+            f"{type(value).__name__}, a wrapped env (a reward wrapper's per-agent hook would not reach the batch). "
+            "For your own reward term, register it with @undulating_marl.core.rewards.reward_term('name') and "
+            f"give its weight in the settings: {owner}(num_envs, reward_weights={{'name': -0.1}}, ...) "
+            "(docs/tutorials/extending.md); ReweightTerms' weights go in reward_weights the same way")
+
+
 class FormationVecEnv:
     """B environments of one :class:`~undulating_marl.core.config.EnvConfig`; see the module docstring."""
 
     render_mode = None
 
     def __init__(self, num_envs: int = 64, config: EnvConfig | None = None, **settings: Any):
+        refuse_env_object("FormationVecEnv", num_envs)
         self.config = EnvConfig.resolve(config, settings)
         self.num_envs = check_int("FormationVecEnv", "num_envs", num_envs, minimum=1)
         if self.config.terrain_randomize and num_envs > 1:

@@ -79,7 +79,6 @@ from undulating_marl.core import spaces
 from undulating_marl.core._actions import check_continuous, check_discrete
 from undulating_marl.core._validation import check_int
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
-from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.world import World
 
 __all__ = ["FormationTorchRLEnv", "GROUP_MAPS", "MAX_TOTAL_ROBOTS", "RESERVED_KEYS"]
@@ -133,6 +132,9 @@ class FormationTorchRLEnv(EnvBase):
     def __init__(self, num_envs: int = 64, device: Any = "cpu", seed: int | None = None,
                  config: EnvConfig | None = None, group: str = "robots", group_map: str = "one",
                  **settings: Any):
+        from undulating_marl.envs.vector import refuse_env_object
+
+        refuse_env_object("FormationTorchRLEnv", num_envs)
         cfg = EnvConfig.resolve(config, settings)
         num_envs = check_int("FormationTorchRLEnv", "num_envs", num_envs, minimum=1)
         if num_envs * cfg.n_robots > MAX_TOTAL_ROBOTS:
@@ -173,7 +175,8 @@ class FormationTorchRLEnv(EnvBase):
             m = len(cols)
             low = torch.as_tensor(np.broadcast_to(ospace.low, (b, m) + ospace.shape).copy())
             high = torch.as_tensor(np.broadcast_to(ospace.high, (b, m) + ospace.shape).copy())
-            info = Composite({k: Unbounded((b, m), dtype=torch.float32, device=dev) for k in REWARD_TERMS},
+            info = Composite({k: Unbounded((b, m), dtype=torch.float32, device=dev)
+                              for k in self.world.term_names},
                              shape=(b, m), device=dev)
             obs[g] = Composite({"observation": Bounded(low, high, (b, m) + ospace.shape, dtype=torch.float32,
                                                        device=dev),
@@ -222,7 +225,7 @@ class FormationTorchRLEnv(EnvBase):
             agents: dict[str, Any] = {
                 "observation": self._t(obs[:, gcols]),
                 "mask": self._t(alive),
-                "info": TensorDict({k: self._t(terms[i]) for i, k in enumerate(REWARD_TERMS)}, batch_size=(b, m),
+                "info": TensorDict({k: self._t(terms[i]) for i, k in enumerate(w.term_names)}, batch_size=(b, m),
                                    device=self.device),
                 "done": self._t(done[..., None]),
                 "terminated": self._t(terminated[..., None]),

@@ -369,8 +369,9 @@ def _check_reward_terms(make_env: Callable[..., Any], steps: int) -> str:
         _, rew, _, _, infos = env.step(_random_actions(env, rng))
         for a, r in rew.items():
             terms = infos[a].get("reward_terms")
-            if not isinstance(terms, dict) or set(terms) != set(REWARD_TERMS):
-                raise AssertionError(f"info[{a!r}]['reward_terms'] must hold {list(REWARD_TERMS)}, got {terms!r}")
+            names = tuple(getattr(env, "reward_terms", REWARD_TERMS))
+            if not isinstance(terms, dict) or set(terms) != set(names):
+                raise AssertionError(f"info[{a!r}]['reward_terms'] must hold {list(names)}, got {terms!r}")
             if weights is not None:
                 want = sum(w * terms[k] for k, w in weights.items())
                 if not math.isclose(r, want, rel_tol=1e-4, abs_tol=1e-5):

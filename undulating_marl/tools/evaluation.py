@@ -178,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from undulating_marl.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS, parse_settings, scenario_settings
     from undulating_marl.envs.tasks import TASKS, task_name, task_settings
+    from undulating_marl.tools.plugins import add_import_argument, import_plugins
     from undulating_marl.tools.seeds import SEED_SETS
 
     ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
@@ -213,8 +214,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overwrite", action="store_true",
                     help="replace report files already in --out (nothing else there is touched)")
     ap.add_argument("--no-gif", action="store_true", help="skip the per-policy GIFs")
+    add_import_argument(ap)
     args = ap.parse_args(argv)
     try:
+        import_plugins(args.imports)  # a user's terms, terrains and robot models, before the settings are read
         overrides = parse_settings(args.set)
         fields = None
         if args.task is not None:

@@ -114,7 +114,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     headings = [w.robots.psi[0].astype(float).copy()] if keep_positions else []
     thetas: list[float] = []
     ret = 0.0
-    terms = dict.fromkeys(REWARD_TERMS, 0.0)
+    terms = dict.fromkeys(env.reward_terms, 0.0)
     collisions, done_step = 0, None
     cross: list[float] = []
     r2 = 2.0 * env.config.robot.body_radius
@@ -129,7 +129,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
         theta_trace.append(float(np.mean(th)) if th else math.nan)
         if acted:
             ret += float(np.mean([rew[a] for a in acted]))
-            for t in REWARD_TERMS:
+            for t in terms:
                 terms[t] += float(np.mean([info[a]["reward_terms"][t] for a in acted]))
         collisions += int(Q[-1] < r2)
         phases.append(int(w.task.phase[0]))
@@ -173,11 +173,17 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     return out
 
 
+def term_keys(episodes: list[dict[str, Any]]) -> list[str]:
+    """The ``term/<name>`` keys of ``episodes`` (every one holds the same: the env's
+    built-in terms, then its user terms), in the env's order."""
+    return [k for k in episodes[0] if k.startswith("term/")] if episodes else [f"term/{t}" for t in REWARD_TERMS]
+
+
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float | int]]:
     """:func:`~undulating_marl.tools.stats.mean_ci` of every measure and every reward
     term's episode sum over ``episodes``; success, a proportion, also gets its 95% Wilson
     interval (``low``, ``high``), which the reports show instead of the t-interval."""
-    keys = [*MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
+    keys = [*MEASURES, *term_keys(episodes)]
     out = {k: mean_ci([e[k] for e in episodes]) for k in keys}
     wins = [e["success"] for e in episodes if e["success"] is not None]
     out["success"]["low"], out["success"]["high"] = wilson(int(round(sum(wins))), len(wins))
@@ -197,3 +203,9 @@ class EvalResult:
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
     """What the report names: ``name`` (the task or scenario), ``split``, ``overrides``,
     ``command``, ``version`` (the package's), ``env_id``."""
+
+    @property
+    def term_names(self) -> list[str]:
+        """The reward terms of the evaluated env, in its order (user terms after the built-in ones)."""
+        first = next(iter(self.summary.values()), {})
+        return [k[5:] for k in first if k.startswith("term/")] or list(REWARD_TERMS)

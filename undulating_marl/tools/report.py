@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.tools.measures import MEASURES, EvalResult, run_episode
 
 __all__ = ["TABLE", "REPORT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir", "check_out_path",
@@ -72,6 +71,7 @@ def markdown_table(result: EvalResult, title: str) -> str:
     n = len(result.seeds)
     cols = [c for c in TABLE if any(result.summary[p][c[0]]["n"] for p in result.summary)]
     unit = "episodes" if result.fields is not None else "seeds"
+    terms = result.term_names
     lines = [f"# {title}", "", *_about(result),
              f"{n} {unit} ({_seed_text(result.seeds)}); mean ± 95% t-interval over {unit}, success: rate "
              "[95% Wilson interval]; (n=k): the measure exists in k episodes only.", "",
@@ -79,10 +79,10 @@ def markdown_table(result: EvalResult, title: str) -> str:
     for p, summ in result.summary.items():
         lines.append(f"| {p} | " + " | ".join(format_stat(summ[c[0]], c[2], n) for c in cols) + " |")
     lines += ["", "Reward terms (episode sums, mean over agents):", "",
-              "| policy | " + " | ".join(REWARD_TERMS) + " |", "|---|" + "---:|" * len(REWARD_TERMS)]
+              "| policy | " + " | ".join(terms) + " |", "|---|" + "---:|" * len(terms)]
     for p, summ in result.summary.items():
         lines.append(f"| {p} | " + " | ".join(format_stat(summ[f"term/{t}"], "{:.2f}", n)
-                                                      for t in REWARD_TERMS) + " |")
+                                                      for t in terms) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -186,7 +186,7 @@ def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequenc
                    "seeds": list(result.seeds), "fields": None if result.fields is None else list(result.fields),
                    "meta": result.meta, "policies": result.specs, "summary": result.summary,
                    "episodes": slim}, f, indent=1, default=repr)
-    keys = ["policy", "seed", "field", "steps", *MEASURES, *(f"term/{t}" for t in REWARD_TERMS)]
+    keys = ["policy", "seed", "field", "steps", *MEASURES, *(f"term/{t}" for t in result.term_names)]
     with open(paths["csv"], "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(keys)

@@ -47,7 +47,7 @@ from undulating_marl.core.terrain import DEFAULT_BOUNDS, ProceduralTerrain
 from undulating_marl.core.terrain_bank import TerrainBank
 
 __all__ = ["SPLITS", "SPLITS_VERSION", "TRAIN_SEEDS", "TEST_SEEDS", "difficulty_params", "split_bank",
-           "fingerprint"]
+           "crops_of", "fingerprint"]
 
 #: The splits' version: a change to any field of a split bumps it.
 SPLITS_VERSION = 1
@@ -115,38 +115,91 @@ def _dem() -> np.ndarray:
     return raw[::-1].astype(np.float64), dx, dy, lat
 
 
-@functools.lru_cache(maxsize=1)
-def _real() -> TerrainBank:
+def crops_of(dem: Any, cell_size: Any = None, *, crop: int = _REAL_CROP, side: float | None = None,
+             max_slope: float = REAL_MAX_SLOPE, name: str = "crop", notes: str | None = None) -> TerrainBank:
+    """Cut a DEM of your own into a bank of crops, by the rules of the ``real`` split.
+
+    ``dem``: a :class:`~undulating_marl.core.terrain.HeightmapTerrain` (its cells and
+    heights as loaded, e.g. ``HeightmapTerrain.from_geotiff(path)``), the path of a
+    GeoTIFF / ``.npy`` / ``.npz`` (loaded unscaled), or a 2-D array of heights in metres
+    whose rows run south to north (``HeightmapTerrain``'s convention: a GeoTIFF's rows run
+    north to south, so flip them) with ``cell_size`` (metres, one number or (x, y)).
+
+    The crops are ``crop`` x ``crop`` samples that do not overlap, in rows from the south-
+    west corner (names ``<name>_r<row>c<col>_flat<factor>``). Each has its mean height
+    removed and every axis (x, y and z) scaled alike so that its longer side spans
+    ``side`` metres (default: the default field's 200 m square): slopes stay the DEM's
+    own. A crop steeper than ``max_slope`` degrees at its 99th percentile then has its
+    heights scaled down to that (the factor is in its name). Its difficulty is that
+    slope over the default robot's tipping angle (26.6 degrees), capped at 1. The bank
+    is centred on (0, 0); pass it as ``terrain=`` to any env, or over a task with
+    ``task_settings(name, "real", terrain=bank)``. ``split_bank("real")`` is this
+    function on the Jacksboro DEM."""
+    from undulating_marl.core._validation import check_positive
     from undulating_marl.core.terrain import HeightmapTerrain, _surface_slopes
 
-    z, dx_deg, dy_deg, lat = _dem()
-    # cell size in metres (a degree of latitude is 111.32 km; of longitude, times cos(lat))
-    cx = dx_deg * 111_320.0 * np.cos(np.radians(lat))
-    cy = dy_deg * 111_320.0
-    n = _REAL_CROP
-    side = DEFAULT_BOUNDS.xmax - DEFAULT_BOUNDS.xmin
+    if isinstance(dem, str) or hasattr(dem, "__fspath__"):
+        dem = HeightmapTerrain.from_file(dem)
+    if isinstance(dem, HeightmapTerrain):
+        if cell_size is not None:
+            raise ValueError("crops_of: a HeightmapTerrain carries its own cell size; give cell_size only with "
+                             "an array")
+        z, (cx, cy) = np.asarray(dem.heights, dtype=np.float64), dem.cell_size
+    else:
+        if cell_size is None:
+            raise ValueError("crops_of: an array of heights needs cell_size (metres per sample, one number or "
+                             "(x, y))")
+        z = np.asarray(dem, dtype=np.float64)
+        if z.ndim != 2:
+            raise ValueError(f"crops_of: the heights must be a 2-D array, got shape {z.shape}")
+        cs = np.broadcast_to(np.asarray(cell_size, dtype=np.float64), (2,))
+        cx = check_positive("crops_of", "cell_size", float(cs[0]))
+        cy = check_positive("crops_of", "cell_size", float(cs[1]))
+    if not np.isfinite(z).all():
+        raise ValueError("crops_of: the heights hold NaN or infinite values (nodata holes): fill them first")
+    n = check_int("crops_of", "crop", crop, minimum=3)
+    if z.shape[0] < n or z.shape[1] < n:
+        raise ValueError(f"crops_of: the DEM is {z.shape[0]} x {z.shape[1]} samples, smaller than one crop of "
+                         f"{n} x {n}")
+    side = DEFAULT_BOUNDS.xmax - DEFAULT_BOUNDS.xmin if side is None else check_positive("crops_of", "side", side)
+    max_slope = check_range("crops_of", "max_slope", max_slope, 0.0, 80.0)
+    if max_slope <= 0.0:
+        raise ValueError(f"crops_of.max_slope must be in (0, 80] degrees, got {max_slope}")
     scale = side / ((n - 1) * max(cx, cy))  # every axis alike: the longer side fits the square
     cell = (cx * scale, cy * scale)
     fields, names, diffs = [], [], []
     for j in range(0, z.shape[0] - n + 1, n):
         for i in range(0, z.shape[1] - n + 1, n):
-            crop = (z[j:j + n, i:i + n] - z[j:j + n, i:i + n].mean()) * scale
-            hm = HeightmapTerrain(heights=crop, cell_size=cell)
+            part = (z[j:j + n, i:i + n] - z[j:j + n, i:i + n].mean()) * scale
+            hm = HeightmapTerrain(heights=part, cell_size=cell)
             p99 = float(np.degrees(np.arctan(np.percentile(_surface_slopes(hm), 99.0))))
             flat = 1.0
-            if p99 > REAL_MAX_SLOPE:
-                flat = float(np.tan(np.radians(REAL_MAX_SLOPE)) / np.tan(np.radians(p99)))
-                crop = crop * flat
-                p99 = REAL_MAX_SLOPE
-            fields.append(crop)
-            names.append(f"real_r{j // n}c{i // n}_flat{flat:.2f}")  # rows from the south
+            if p99 > max_slope:
+                flat = float(np.tan(np.radians(max_slope)) / np.tan(np.radians(p99)))
+                part = part * flat
+                p99 = max_slope
+            fields.append(part)
+            names.append(f"{name}_r{j // n}c{i // n}_flat{flat:.2f}")  # rows from the south
             diffs.append(min(p99 / _TIP_DEG, 1.0))
-    origin = (DEFAULT_BOUNDS.xmin, DEFAULT_BOUNDS.ymin)
+    origin = (-0.5 * (n - 1) * cell[0], -0.5 * (n - 1) * cell[1])
+    if notes is None:
+        notes = (f"{len(fields)} crops of {n} x {n} samples, every axis scaled by 1/{1 / scale:.1f}, flattened to "
+                 f"a 99th-percentile slope of {max_slope:g} degrees where steeper")
     return TerrainBank(heights=np.stack(fields), cell_size=cell, origin=origin, names=names,
-                       difficulty=np.array(diffs),
-                       notes=(f"real split v{SPLITS_VERSION}: {len(fields)} crops of {n} x {n} samples of the "
-                              f"Jacksboro fault DEM (matplotlib), every axis scaled by 1/{1 / scale:.1f}, "
-                              f"flattened to a 99th-percentile slope of {REAL_MAX_SLOPE:g} degrees where steeper"))
+                       difficulty=np.array(diffs), notes=notes)
+
+
+@functools.lru_cache(maxsize=1)
+def _real() -> TerrainBank:
+    z, dx_deg, dy_deg, lat = _dem()
+    # cell size in metres (a degree of latitude is 111.32 km; of longitude, times cos(lat))
+    cx = dx_deg * 111_320.0 * np.cos(np.radians(lat))
+    cy = dy_deg * 111_320.0
+    scale = (DEFAULT_BOUNDS.xmax - DEFAULT_BOUNDS.xmin) / ((_REAL_CROP - 1) * max(cx, cy))
+    return crops_of(z, (cx, cy), crop=_REAL_CROP, max_slope=REAL_MAX_SLOPE, name="real",
+                    notes=(f"real split v{SPLITS_VERSION}: 56 crops of {_REAL_CROP} x {_REAL_CROP} samples of the "
+                           f"Jacksboro fault DEM (matplotlib), every axis scaled by 1/{1 / scale:.1f}, "
+                           f"flattened to a 99th-percentile slope of {REAL_MAX_SLOPE:g} degrees where steeper"))
 
 
 def split_bank(name: str, size: int | None = None, seed: int = 0) -> TerrainBank:

@@ -111,6 +111,22 @@ class Params:
         return min(max(self.config.n_neighbours, 1), self.config.n_robots - 1)
 
 
+def check_waypoints_on_map(task: TaskConfig, bounds: Any) -> None:
+    """``ValueError`` naming the first waypoint of a mission that lies off the map
+    (``bounds``, map coordinates): the leader would drive off the terrain."""
+    wp = task.route if task.waypoints is not None else task.route + np.asarray(bounds.center)  # the default: centred
+    off = ~((wp[:, 0] >= bounds.xmin) & (wp[:, 0] <= bounds.xmax) & (wp[:, 1] >= bounds.ymin)
+            & (wp[:, 1] <= bounds.ymax))
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
+        given = "waypoints" if task.waypoints is not None else "the default route (8 on a 40 m circle)"
+        raise ValueError(
+            f"TaskConfig.waypoints: waypoint {i} of {given} at ({wp[i, 0]:.6g}, {wp[i, 1]:.6g}) lies off the map, "
+            f"x in [{bounds.xmin:.6g}, {bounds.xmax:.6g}], y in [{bounds.ymin:.6g}, {bounds.ymax:.6g}] "
+            f"({int(off.sum())} of {len(wp)} off it). Waypoints are in the map's coordinates: a heightmap loaded "
+            "with scale s has its file's coordinates times s (GeoTIFF UTM metres x s)")
+
+
 def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
     """Params of ``config`` on ``terrain`` (map coordinates; default the config's own).
     Waypoints given in map coordinates move into the simulation's frame with the map
@@ -119,6 +135,8 @@ def make_params(config: EnvConfig, terrain: Terrain | None = None) -> Params:
     first: Terrain | TerrainBank = config.terrain_obj  # type: ignore[attr-defined]
     local, origin = local_frame(first if terrain is None else terrain)
     task: TaskConfig = config.task
+    if task.kind == "mission":
+        check_waypoints_on_map(task, first.bounds)
     if task.waypoints is None:
         task = dataclasses.replace(task, waypoints=task.route)
     elif first.bounds.center != (0.0, 0.0):

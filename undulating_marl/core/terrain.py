@@ -655,8 +655,12 @@ class HeightmapTerrain(Terrain):
         (truncated, say) raises ``ValueError`` naming it.
 
         ``scale`` shrinks every axis alike (x, y and z: slopes are kept), for fitting a
-        landscape to the robot; ``vertical_scale`` (default ``scale``) scales heights
-        alone instead, flattening (below ``scale``) or exaggerating the relief."""
+        landscape to the robot: the map's coordinates are the file's times ``scale``
+        (UTM metres x ``scale``; waypoints are given in these). ``vertical_scale``
+        (default ``scale``) is the heights' factor *in place of* ``scale``, not on top of
+        it: below ``scale`` it flattens the relief, above it exaggerates it, and
+        ``vertical_scale=1`` keeps the file's heights whatever ``scale`` is. To cut a
+        DEM into a bank of crops, see :func:`undulating_marl.core.splits.crops_of`."""
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise ValueError(f"GeoTIFF not found: {path!r}")

@@ -396,7 +396,7 @@ def _pct(x: Any) -> str:
 
 def good_up_to(slope: list[dict[str, Any]], axle: str, direction: str) -> float | None:
     """The steepest slope up to which every run of ``axle`` and ``direction`` meets the
-    targets: pitch and roll RMSE under 2 degrees, one-step path error under 5%, tracked."""
+    thresholds: pitch and roll RMSE under 2 degrees, one-step path error under 5%, tracked."""
     best = None
     for r in sorted((r for r in slope if r["axle"] == axle and r["direction"] == direction),
                     key=lambda r: r["angle_deg"]):
@@ -422,10 +422,10 @@ def report(results: list[dict[str, Any]], seconds: float, out: str, plots: bool 
           f"{tip['sideways']:.1f} degrees. Attitude: MuJoCo minus the core at MuJoCo's own pose, every 0.1 s. "
           "Path: one step, the core restarted from MuJoCo's state at every command (what a policy acting every "
           "step sees), and open loop, the end-point gap after all commands; both over the distance the core "
-          "drove. Targets: pitch and roll RMSE under 2 degrees, path error under 5%.", ""]
+          "drove. Thresholds: pitch and roll RMSE under 2 degrees, path error under 5%.", ""]
     if slope:
         md += ["## Where the kinematic model is good enough", "",
-               "The steepest plane on which every run met the targets (pitch and roll RMSE < 2 degrees, one-step "
+               "The steepest plane on which every run met the thresholds (pitch and roll RMSE < 2 degrees, one-step "
                "path error < 5%, no slide, no topple), by the place of the driven axle:", "",
                "| axle | uphill | downhill | across |", "|---|---:|---:|---:|"]
         for axle in sorted({r["axle"] for r in slope}, reverse=True):

@@ -29,8 +29,8 @@ task                      level    what makes it hard
 
 Every task starts robots on stable ground (``start_margin`` 0.3 for every heading), so
 no episode is lost at reset; success is the ``success`` term (the task's last phase
-reached), the same for every policy. A task named in the issue and not built yet:
-variable team size (n drawn per episode, padded agents masked).
+reached), the same for every policy. Not built yet: a task of variable team size (n
+drawn per episode, padded agents masked).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Compare policies on a fixed, named seed set: the main job.
 
-    python baselines/evaluate.py                      # quick: 10 seeds, default scenario
+    python baselines/evaluate.py                      # quick: 10 seeds, the default task (paper_gather)
     python baselines/evaluate.py --full               # the full 100-seed set
-    python baselines/evaluate.py --model runs/ppo/final_model.zip --scenario gathering
+    python baselines/evaluate.py --model runs/ppo/final_model.zip --task paper_gather
 
 Also ``undulating-marl evaluate ...`` and ``make demo``. Policies: random, the paper's
 controller with and without tilt stabilisation, the improved ``lookahead`` variant,

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.envs.scenarios import scenario_settings
+from undulating_marl.envs.tasks import task_settings
 from undulating_marl.tools.measures import mean_ci, run_episode
 from undulating_marl.tools.report import check_out_dir, format_stat
 from undulating_marl.tools.seeds import PAPER_SEEDS, SEED_SETS, parse_seeds
@@ -73,7 +73,7 @@ PAPER_MINUTES = {"paper": 188.0, "paper_no_tilt": 111.0}  # the paper's whole-op
 
 
 def experiment_settings(allocation: str = "swap", **overrides: Any) -> dict[str, Any]:
-    return scenario_settings("mission", controlled="all", allocation=allocation, **overrides)
+    return task_settings("paper_mission", controlled="all", allocation=allocation, **overrides)
 
 
 def _segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:

@@ -200,7 +200,7 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--seed must be in [0, 2**63), got {args.seed}")
     if not (args.time_budget >= 0.0 and math.isfinite(args.time_budget)):
         raise ValueError(f"--time-budget must be >= 0 seconds (0: no limit), got {args.time_budget}")
-    from undulating_marl.envs.scenarios import parse_json_settings
+    from undulating_marl.envs.settings import parse_json_settings
     from undulating_marl.envs.tasks import task_settings
     from undulating_marl.tools.plugins import import_plugins
 
@@ -228,7 +228,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     from undulating_marl.integrations.torchrl_native import FormationTorchRLEnv
 
     torch.manual_seed(args.seed)
-    from undulating_marl.envs.scenarios import parse_json_settings
+    from undulating_marl.envs.settings import parse_json_settings
     from undulating_marl.tools.plugins import import_plugins
 
     import_plugins(getattr(args, "imports", []))

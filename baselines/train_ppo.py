@@ -64,11 +64,13 @@ class Args:
     net_arch: str = dataclasses.field(default="64,64", metadata={
         "help": "hidden layer sizes of the policy and value MLPs, comma-separated"})
     seed: int = dataclasses.field(default=0, metadata={"help": "seeds PPO, torch and the env batch"})
-    scenario: str = dataclasses.field(default="gathering", metadata={
-        "help": "named scenario (undulating_marl.envs.scenarios): gathering, gathering_all or mission"})
-    task: str = dataclasses.field(default="", metadata={
-        "help": "a task of the benchmark suite (undulating_marl.envs.tasks) on its train split, instead of "
-                "--scenario: gather, gather_sparse, gather_lead, gather_steep, mission_lead, mission_steep"})
+    task: str = dataclasses.field(default="paper_gather", metadata={
+        "help": "a task (undulating_marl.envs.tasks): a suite task on its train split (gather, gather_sparse, "
+                "gather_alloc, gather_lead, gather_steep, mission_lead, mission_steep) or a paper task on the "
+                "paper's field (paper_gather, paper_gather_lead, paper_mission)"})
+    scenario: str = dataclasses.field(default="", metadata={
+        "help": "deprecated (goes in 1.0): a former scenario, i.e. the paper task it is now (gathering = "
+                "paper_gather, gathering_all = paper_gather_lead, mission = paper_mission)"})
     curriculum: str = dataclasses.field(default="", metadata={
         "help": "START,END: raise the terrain's difficulty linearly from START to END (in [0, 1]) over training, "
                 "through the env's set_difficulty (a terrain split or bank, e.g. with --task); each environment's "
@@ -183,16 +185,18 @@ def import_user_modules(args: Args) -> list[str]:
 
 
 def env_settings(args: Args) -> dict[str, Any]:
-    from undulating_marl.envs.scenarios import parse_json_settings
+    from undulating_marl.envs.settings import parse_json_settings
+    from undulating_marl.envs.tasks import task_settings
 
     extra = parse_json_settings(args.env)
-    if args.task:
-        from undulating_marl.envs.tasks import task_settings
+    task = args.task
+    if args.scenario:
+        from undulating_marl.envs.scenarios import scenario_task
 
-        return task_settings(args.task, "train", **extra)
-    from undulating_marl.envs.scenarios import scenario_settings
-
-    return scenario_settings(args.scenario, **extra)
+        if task != "paper_gather":
+            raise ValueError("give --task or --scenario (deprecated), not both")
+        task = scenario_task(args.scenario, "--scenario")
+    return task_settings(task, **extra)  # a suite task's train split, or a paper task's field
 
 
 def versions() -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""Multi-agent PPO with Ray RLlib on a named scenario, on this machine or a Ray cluster.
+"""Multi-agent PPO with Ray RLlib on a named task, on this machine or a Ray cluster.
 
     python baselines/train_rllib.py --iterations 50 --out runs/rllib              # local Ray
     RAY_ADDRESS=ray://head:10001 python baselines/train_rllib.py --num-env-runners 32 \\
@@ -30,10 +30,14 @@ def main(argv: list[str] | None = None) -> int:
                                  epilog="Warning: an RLlib checkpoint is unpickled when it is restored or "
                                         "evaluated (rllib:<folder>), which runs code it holds; load only "
                                         "checkpoints you trust.")
-    ap.add_argument("--scenario", default="gathering", help="named scenario (undulating_marl.envs.scenarios)")
-    ap.add_argument("--env", default="{}", help="EnvConfig settings over the scenario's, as JSON")
+    ap.add_argument("--task", default="paper_gather",
+                    help="a task (undulating_marl.envs.tasks): a suite task on its train split or a paper task")
+    ap.add_argument("--scenario", default=None,
+                    help="deprecated (goes in 1.0): a former scenario, i.e. the paper task it is now (gathering = "
+                         "paper_gather, gathering_all = paper_gather_lead, mission = paper_mission)")
+    ap.add_argument("--env", default="{}", help="EnvConfig settings over the task's, as JSON")
     ap.add_argument("--mapping", default="shared", choices=("shared", "leader_followers"),
-                    help="one policy for all robots, or leader and followers separately (needs gathering_all)")
+                    help="one policy for all robots, or leader and followers separately (needs a task where every robot is an agent, e.g. paper_gather_lead)")
     ap.add_argument("--iterations", type=int, default=20, help="RLlib training iterations")
     ap.add_argument("--num-env-runners", type=int, default=1, help="env runner actors (0: sample in the driver)")
     ap.add_argument("--num-envs-per-env-runner", type=int, default=8,
@@ -49,10 +53,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=10, help="iterations between checkpoints")
     ap.add_argument("--out", default="runs/rllib", help="output folder (must not hold a run)")
     args = ap.parse_args(argv)
-    from undulating_marl.envs.scenarios import parse_json_settings, scenario_settings
+    from undulating_marl.envs.scenarios import scenario_task
+    from undulating_marl.envs.settings import parse_json_settings
+    from undulating_marl.envs.tasks import task_settings
 
     try:
-        settings = scenario_settings(args.scenario, **parse_json_settings(args.env))
+        task = args.task
+        if args.scenario is not None:
+            if task != "paper_gather":
+                raise ValueError("give --task or --scenario (deprecated), not both")
+            task = scenario_task(args.scenario, "--scenario")
+        settings = task_settings(task, **parse_json_settings(args.env))
         if args.iterations < 1 or args.num_env_runners < 0 or args.num_envs_per_env_runner < 1:
             raise ValueError("--iterations and --num-envs-per-env-runner must be >= 1, --num-env-runners >= 0")
     except ValueError as exc:

@@ -197,9 +197,9 @@ def section_training(repeats: int) -> dict[str, Any]:
 
     def ours():
         from undulating_marl.envs.sb3 import SB3VecEnv
-        from undulating_marl.envs.scenarios import scenario_settings
+        from undulating_marl.envs.tasks import task_settings
 
-        return SB3VecEnv(8, **scenario_settings("gathering_all"))
+        return SB3VecEnv(8, **task_settings("paper_gather_lead"))
 
     def supersuit_mpe2():
         import mpe2.simple_spread_v3 as spread

@@ -30,7 +30,7 @@ STEPS = 40
 
 CONFIGS = {
     "default": {},
-    "mission_all_procedural": {"task": "mission", "controlled": "all", "terrain": "procedural",
+    "mission_all_procedural": {"kind": "mission", "controlled": "all", "terrain": "procedural",
                                "terrain_params": {"seed": 11}, "heightmap_patch": 3},
     "steep_topples": {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}},
     "ackermann_terraces": {"robot_model": "ackermann", "terrain": "terraces", "terrain_params": {"direction": 0.4}},

@@ -8,14 +8,14 @@ The package is in layers, each importing only from those below it:
                        batched ``world``, spaces: pure and batched over (B, n, ...)
 ``envs/``              the PettingZoo env (``parallel_env.py``, ``formation_v2.py``), the
                        vector env, the SB3 VecEnv, the Gymnasium env, wrappers,
-                       scenarios, rendering
+                       named tasks (``tasks.py``), rendering
 ``baselines/``         the paper's scripted controller and the policy classes
 ``integrations/``      Ray RLlib and TorchRL (optional extras)
 ``tools/``             evaluation (measures, reports), the check battery, seed sets, CLI
 =====================  ==============================================================
 
 The names most users need are here: ``parallel_env``, ``formation_v2``,
-``FormationVecEnv``, ``EnvConfig``, ...
+``FormationVecEnv``, ``EnvConfig``, ``make_task``, ``task_settings``, ...
 """
 
 from typing import Any
@@ -28,6 +28,7 @@ from undulating_marl.envs import formation_v2
 from undulating_marl.envs.gymnasium_env import ENV_ID, CentralisedFormationEnv
 from undulating_marl.envs.gymnasium_env import register as _register_gymnasium
 from undulating_marl.envs.parallel_env import FormationEnv
+from undulating_marl.envs.tasks import make_task, task_settings
 from undulating_marl.envs.vector import FormationVecEnv
 
 __version__ = "0.9.0"
@@ -48,6 +49,8 @@ __all__ = [
     "ENV_ID",
     "formation_v2",
     "parallel_env",
+    "make_task",
+    "task_settings",
     "Formation",
     "RobotConfig",
     "RobotState",

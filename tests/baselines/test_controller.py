@@ -57,7 +57,7 @@ def _run(variant, seed, steps=800, **settings):
 
 
 def test_flat_ground_reaches_formation_within_bound_and_stays():
-    env, _, P = _run("paper", seed=0, terrain="flat", task="mission",
+    env, _, P = _run("paper", seed=0, terrain="flat", kind="mission",
                      waypoints=[[80.0, 0.0], [80.0, 80.0]])
     steps_to = int(env.world.task.steps_to_formation[0])
     assert 0 < steps_to < 200
@@ -101,7 +101,7 @@ def test_scripted_policy_returns_actions_in_space_for_discrete_env():
 
 
 def test_leader_holds_still_while_the_mission_gathers():
-    env, _, _ = _run("paper", seed=1, steps=1, task="mission")
+    env, _, _ = _run("paper", seed=1, steps=1, kind="mission")
     start = env.world.robots.pos[0, 0].copy()
     pol = ScriptedPolicy(env, "paper")
     obs = {a: None for a in env.agents}

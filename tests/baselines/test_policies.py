@@ -36,7 +36,7 @@ def _drive(env, policy, seed=0):
 def test_readme_quick_start_settings_run_to_the_end():
     # the README's quick start used to raise "action for agent(s) ['robot_2'] whose episode has ended"
     # at step 15 on the v0 default procedural field; a steep field reproduces that situation in v1
-    env = um.parallel_env(task="mission", **STEEP)
+    env = um.parallel_env(kind="mission", **STEEP)
     steps, early = _drive(env, ScriptedPolicy(env, "paper"))
     assert early >= 1 and steps == env.config.max_cycles
 

@@ -103,7 +103,7 @@ def test_waiting_leader_and_arrived_followers_park_on_their_flattest_heading():
 def test_safe_keeps_every_pair_apart_while_gathering_on_its_own_seeds():
     """Own seeds of the reproduction (20000...), where its parameters were set; the
     held-out claim is the comparison table's, not this test's."""
-    venv = FormationVecEnv(6, controlled="all", task="gathering", max_cycles=200)
+    venv = FormationVecEnv(6, controlled="all", kind="gathering", max_cycles=200)
     policy = ScriptedPolicy(venv, "safe")
     world = World(venv.config, batch=6)  # no autoreset: a formed environment stays DONE
     world.reset(seed=20000)
@@ -148,7 +148,7 @@ def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
                                               "terrain_params": {"seed": 7, "steepness": 14.0}},
                   # steep enough that the margin floor acts
                   "steep": {"terrain": "procedural", "terrain_params": {"seed": 11, "steepness": 26.0}}}[terrain]
-    venv = FormationVecEnv(8, controlled="all", task="mission", max_cycles=400, **kwargs)
+    venv = FormationVecEnv(8, controlled="all", kind="mission", max_cycles=400, **kwargs)
     policy = ScriptedPolicy(venv, "safe")
     world = World(venv.config, batch=8)
     world.reset(seed=20003)
@@ -344,7 +344,7 @@ def test_a_batch_split_over_threads_takes_the_same_commands_to_the_bit(terrain):
     from undulating_marl.baselines.safe import safe_control
 
     kwargs = {"terrain": "train", "terrain_params": {"size": 8}} if terrain == "bank" else {}
-    venv = FormationVecEnv(12, controlled="all", task="mission", max_cycles=400, **kwargs)
+    venv = FormationVecEnv(12, controlled="all", kind="mission", max_cycles=400, **kwargs)
     venv.reset(seed=20007)
     if terrain == "bank":
         assert len(set(venv.world.current.field.tolist())) > 2

@@ -43,7 +43,7 @@ def test_env_config_nests_the_sim_task_and_robot_configs_instead_of_copying_thei
 def test_shorthands_set_the_nested_fields_and_equal_the_nested_form():
     from undulating_marl.core.world import SHORTHANDS
 
-    flat = EnvConfig.from_settings({"dt": 0.6, "substeps": 2, "task": "mission", "swap_neighbours": 3,
+    flat = EnvConfig.from_settings({"dt": 0.6, "substeps": 2, "kind": "mission", "swap_neighbours": 3,
                                     "waypoints": [[10.0, 0.0], [0.0, 10.0]], "topple": "penalty"})
     nested = EnvConfig(sim={"dt": 0.6, "substeps": 2},
                        task=TaskConfig(kind="mission", swap_neighbours=3, waypoints=[[10.0, 0.0], [0.0, 10.0]]),
@@ -65,8 +65,10 @@ def test_bad_nested_settings_are_named():
         EnvConfig.from_settings({"dtt": 0.6})
     with pytest.raises(ValueError, match="unknown SimConfig setting"):
         EnvConfig(sim={"step": 1.0})
-    with pytest.raises(ValueError, match="TaskConfig.kind"):
+    with pytest.raises(ValueError, match="task='patrol' is not a task kind"):
         EnvConfig(task="patrol")
+    with pytest.raises(ValueError, match="TaskConfig.kind"):
+        EnvConfig.from_settings({"kind": "patrol"})
     with pytest.raises(ValueError, match="EnvConfig.task must be a TaskConfig"):
         EnvConfig(task=3)
     with pytest.raises(ValueError, match="SimConfig.dt"):

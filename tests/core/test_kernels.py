@@ -59,7 +59,7 @@ def test_neighbour_search_equals_all_pairs(layout, dtype):
 
 @pytest.mark.parametrize("kwargs", [{}, {"n_robots": 30, "formation": "grid", "n_neighbours": 5, "start_spread": 80.0},
                                     {"n_robots": 60, "formation": "grid", "n_neighbours": 0, "start_spread": 40.0},
-                                    {"task": "mission", "controlled": "followers", "swap_neighbours": 4}])
+                                    {"kind": "mission", "controlled": "followers", "swap_neighbours": 4}])
 def test_rollout_is_identical_to_the_numpy_reference(monkeypatch, kwargs):
     def rollout():
         env = um.parallel_env(max_cycles=120, **kwargs)

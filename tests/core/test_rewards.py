@@ -65,9 +65,9 @@ def _team_return(spin_leader: bool, seed: int) -> tuple[float, float, bool]:
     the leader turns in place at full rate instead. Returns (team return, the progress
     part of it, success)."""
     from undulating_marl.baselines.policies import ScriptedPolicy
-    from undulating_marl.envs.scenarios import scenario_settings
+    from undulating_marl.envs.tasks import task_settings
 
-    env = um.parallel_env(**scenario_settings("gathering_all"))
+    env = um.parallel_env(**task_settings("paper_gather_lead"))
     obs, _ = env.reset(seed=seed)
     policy = ScriptedPolicy(env, "paper")
     total = progress = 0.0
@@ -94,7 +94,7 @@ def test_a_spinning_leader_cannot_be_farmed(seed):
 
 
 def test_progress_telescopes_to_the_distance_gained():
-    env = um.parallel_env(max_cycles=60, controlled="all", task="mission")
+    env = um.parallel_env(max_cycles=60, controlled="all", kind="mission")
     obs, _ = env.reset(seed=3)
     from undulating_marl.core.guidance import progress_potential
 

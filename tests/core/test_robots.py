@@ -76,10 +76,10 @@ def test_ackermann_cannot_turn_on_the_spot_and_keeps_its_turning_radius():
 def test_ackermann_env_passes_the_battery_and_the_scripted_controller_drives_it():
     report = run_checks(lambda **kw: um.parallel_env(**{"robot_model": "ackermann", **kw}), steps=2_000)
     report.raise_if_failed()
-    from undulating_marl.envs.scenarios import scenario_settings
+    from undulating_marl.envs.tasks import task_settings
     from undulating_marl.tools.evaluation import evaluate
 
-    res = evaluate(scenario_settings("gathering", robot_model="ackermann"), ["paper_no_tilt"], [0, 1, 2])
+    res = evaluate(task_settings("paper_gather", robot_model="ackermann"), ["paper_no_tilt"], [0, 1, 2])
     assert res.summary["paper_no_tilt"]["success"]["mean"] == 1.0
 
 

@@ -80,9 +80,9 @@ def test_bad_input_is_refused_by_name(args, kwargs, message):
 def test_a_mission_waypoint_off_the_map_is_refused_naming_it():
     utm = [[740_000.0, 4_030_000.0], [740_050.0, 4_030_000.0]]
     with pytest.raises(ValueError, match=r"waypoint 0 of waypoints at \(740000, 4\.03e\+06\) lies off the map"):
-        um.parallel_env(task="mission", waypoints=utm)
-    um.parallel_env(task="gathering", waypoints=utm)  # gathering follows no waypoint
-    um.parallel_env(task="mission", waypoints=[[30.0, 0.0], [0.0, 30.0]])
+        um.parallel_env(kind="mission", waypoints=utm)
+    um.parallel_env(kind="gathering", waypoints=utm)  # gathering follows no waypoint
+    um.parallel_env(kind="mission", waypoints=[[30.0, 0.0], [0.0, 30.0]])
     small = HeightmapTerrain(heights=np.zeros((11, 11)), cell_size=3.0, origin=(500.0, 500.0))
     with pytest.raises(ValueError, match="the default route"):
-        um.parallel_env(task="mission", terrain=small)
+        um.parallel_env(kind="mission", terrain=small)

@@ -24,7 +24,7 @@ def _arrays(state):
     return out
 
 
-@pytest.mark.parametrize("settings", [{}, {"controlled": "all", "task": "mission", "heightmap_patch": 2},
+@pytest.mark.parametrize("settings", [{}, {"controlled": "all", "kind": "mission", "heightmap_patch": 2},
                                       {"action_type": "discrete", "topple": "penalty"}])
 def test_step_is_pure_and_repeatable(settings):
     cfg = EnvConfig.from_settings({"max_cycles": 20, **settings})

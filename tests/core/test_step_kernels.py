@@ -165,7 +165,7 @@ CONFIGS = [
     {"dtype": "float64"},
     {"substeps": 2, "n_neighbours": 12},
     {"n_neighbours": 0, "heightmap_patch": 3},
-    {"task": "mission", "controlled": "followers", "swap_neighbours": 4},
+    {"kind": "mission", "controlled": "followers", "swap_neighbours": 4},
     {"action_type": "discrete", "allocation": "fixed"},
     {"boundary": "terminate", "start_spread": 195.0},
     {"terrain": "hills", "start_spread": 60.0,  # steep: robots topple
@@ -174,7 +174,7 @@ CONFIGS = [
      "terrain": "hills",
      "terrain_params": {"centers": [[0, 0], [20, 10], [-15, -20]], "heights": [25, -12, 18], "widths": [9, 8, 10]}},
     {"terrain": "sinusoid", "n_robots": 40, "formation": "grid", "start_spread": 90.0},
-    {"self_allocation": True, "task": "mission", "controlled": "all"},
+    {"self_allocation": True, "kind": "mission", "controlled": "all"},
 ]
 
 

@@ -11,7 +11,7 @@ import undulating_marl as um
 from undulating_marl.envs.gymnasium_env import ENV_ID, CentralisedFormationEnv
 
 
-@pytest.mark.parametrize("settings", [{}, {"action_type": "discrete"}, {"controlled": "followers", "task": "mission"}])
+@pytest.mark.parametrize("settings", [{}, {"action_type": "discrete"}, {"controlled": "followers", "kind": "mission"}])
 def test_registered_and_passes_gymnasium_and_sb3_checkers_without_warnings(settings):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 

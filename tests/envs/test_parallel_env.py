@@ -20,7 +20,7 @@ CONFIGS = {
     "all_agents": {"controlled": "all"},
     "terraces": {"terrain": "terraces", "terrain_params": {"direction": 0.5}},
     "heightmap": {"terrain": HeightmapTerrain.from_terrain(GaussianHillsTerrain(), 65)},
-    "mission": {"task": "mission", "heightmap_patch": 3},
+    "mission": {"kind": "mission", "heightmap_patch": 3},
     "small": {"n_robots": 3, "formation": "wedge", "n_neighbours": 4},
 }
 
@@ -193,9 +193,9 @@ def test_bare_entry_points_give_the_default_scenario():
     import gymnasium
 
     from undulating_marl.core.world import EnvConfig
-    from undulating_marl.envs.scenarios import scenario_settings
+    from undulating_marl.envs.tasks import task_settings
 
-    want = EnvConfig.from_settings(scenario_settings("gathering"))
+    want = EnvConfig.from_settings(task_settings("paper_gather"))
     env = um.parallel_env()
     assert env.possible_agents == [f"robot_{i}" for i in range(1, 10)]
     assert env.config.max_cycles == 300 == want.max_cycles and env.config.controlled == want.controlled
@@ -271,7 +271,7 @@ def test_a_dem_far_from_the_origin_is_simulated_in_a_local_frame():
     ref = _trajectory({**_dem((5e5, 4.5e6)), "dtype": "float64"})
     err = max(np.abs(a[0] - b[0]).max() for a, b in zip(far, ref, strict=True))
     assert err < 0.01, err  # float32 stays within a centimetre of float64 at these coordinates
-    env = um.parallel_env(task="mission", **_dem((5e5, 4.5e6)), waypoints=[(5e5 + 120, 4.5e6 + 100)])
+    env = um.parallel_env(kind="mission", **_dem((5e5, 4.5e6)), waypoints=[(5e5 + 120, 4.5e6 + 100)])
     assert env.world.origin == (5e5 + 100, 4.5e6 + 100)
     np.testing.assert_allclose(env.world.task_cfg.waypoints, [(20.0, 0.0)])
 

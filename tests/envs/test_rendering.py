@@ -59,7 +59,7 @@ def test_gif_of_thousands_of_frames_streams_with_flat_memory(tmp_path):
 
 
 def test_save_video_from_env_frames_and_no_overwrite(tmp_path):
-    env = um.parallel_env(render_mode="rgb_array", max_cycles=8, task="mission")
+    env = um.parallel_env(render_mode="rgb_array", max_cycles=8, kind="mission")
     obs, _ = env.reset(seed=1)
     frames = [env.render()]
     while env.agents:

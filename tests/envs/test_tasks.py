@@ -21,8 +21,45 @@ def test_there_are_six_graded_tasks_each_with_a_card_and_an_env_on_every_split()
     assert task_settings("gather", "real")["terrain"] == "real"
     with pytest.raises(ValueError, match="unknown task"):
         task_settings("gather_fast")
-    with pytest.raises(ValueError, match="split must be"):
+    with pytest.raises(ValueError, match=r"runs on split\(s\) \['train', 'test', 'real'\], not 'validation'"):
         task_settings("gather", "validation")
+
+
+def test_one_namespace_the_paper_tasks_are_tasks_and_the_scenarios_their_aliases():
+    import warnings
+
+    from undulating_marl.envs import scenarios
+    from undulating_marl.envs.tasks import ALL_TASKS, DEFAULT_TASK, PAPER_TASKS, task_fields
+
+    assert set(ALL_TASKS) == set(TASKS) | set(PAPER_TASKS) and not set(TASKS) & set(PAPER_TASKS)
+    assert DEFAULT_TASK == "paper_gather"
+    # the bare env is the default task
+    bare = um.parallel_env().config
+    assert bare == um.EnvConfig.from_settings(task_settings(DEFAULT_TASK))
+    for old, new in scenarios.SCENARIO_ALIASES.items():
+        with pytest.warns(FutureWarning, match=f"it is the task '{new}'"):
+            assert scenarios.scenario_settings(old, max_cycles=7) == task_settings(new, max_cycles=7)
+        assert "| terrain | the paper's default hills" in card(new)
+        assert task_settings(new, "paper") == task_settings(new) == task_settings(PAPER_TASKS[new].id)
+        with pytest.raises(ValueError, match=r"runs on split\(s\) \['paper'\], not 'test'"):
+            task_settings(new, "test")
+        with pytest.raises(ValueError, match="no fields to list"):
+            task_fields(new, "test")
+    with pytest.raises(ValueError, match="the former scenario 'mission' is the task 'paper_mission'"):
+        task_settings("mission")
+    assert make_task("paper_mission").config.task.kind == "mission"
+    # the kind is a setting of its own; task="mission" still works for a release, warned
+    assert um.parallel_env(kind="mission").config.task.kind == "mission"
+    with pytest.warns(FutureWarning, match="give kind='mission'"):
+        assert um.parallel_env(task="mission").config.task.kind == "mission"
+    with pytest.raises(ValueError, match="task_settings\\('gather_steep', split\\)"):
+        um.parallel_env(task="gather_steep")
+    with pytest.raises(ValueError, match="both name the task kind"):
+        um.EnvConfig.from_settings({"task": "mission", "kind": "gathering"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in ALL_TASKS:
+            make_task(name)  # no task of the package uses a deprecated form
 
 
 def _neighbour_block(obs, k):

@@ -19,7 +19,7 @@ from undulating_marl.integrations.torchrl_native import FormationTorchRLEnv  # n
 STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.0}}
 
 
-@pytest.mark.parametrize("settings", [{}, {"controlled": "all", "task": "mission"},
+@pytest.mark.parametrize("settings", [{}, {"controlled": "all", "kind": "mission"},
                                       {"action_type": "discrete"}, {"terrain": "train",
                                                                     "terrain_params": {"size": 4}}])
 def test_specs_pass_torchrls_own_check(settings):
@@ -108,7 +108,7 @@ def test_bad_actions_are_named():
 
 
 def test_leader_and_followers_groups_carry_the_one_groups_numbers():
-    lead = {"controlled": "all", "task": "mission", "max_cycles": 25}
+    lead = {"controlled": "all", "kind": "mission", "max_cycles": 25}
     two = FormationTorchRLEnv(num_envs=3, seed=4, group_map="leader_followers", **lead)
     one = FormationTorchRLEnv(num_envs=3, seed=4, **lead)
     check_env_specs(FormationTorchRLEnv(num_envs=3, seed=4, group_map="leader_followers", **lead))

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from undulating_marl.envs.scenarios import scenario_settings
+from undulating_marl.envs.tasks import task_settings
 from undulating_marl.tools.evaluation import (
     EVAL_SEEDS,
     QUICK_SEEDS,
@@ -25,7 +25,7 @@ def test_mean_ci_uses_the_t_interval_and_skips_missing():
 
 
 def test_episode_measures_on_flat_ground():
-    settings = scenario_settings("gathering", terrain="flat", max_cycles=300)
+    settings = task_settings("paper_gather", terrain="flat", max_cycles=300)
     ep = run_episode(settings, "paper_no_tilt", seed=EVAL_SEEDS[0])
     assert ep["success"] == 1.0 and ep["time_to_formation_s"] == ep["mission_time_s"] > 0
     assert ep["mean_theta"] == 0.0 and ep["topples"] == 0.0
@@ -37,7 +37,7 @@ def test_episode_measures_on_flat_ground():
 
 
 def test_mission_reports_cross_track():
-    settings = scenario_settings("mission", terrain="flat", max_cycles=120)
+    settings = task_settings("paper_mission", terrain="flat", max_cycles=120)
     ep = run_episode(settings, "paper_no_tilt", seed=1)
     assert ep["cross_track_m"] is not None and ep["cross_track_m"] >= 0
 
@@ -69,7 +69,7 @@ def test_evaluate_writes_every_output_and_refuses_to_overwrite(tmp_path, capsys)
     assert "term/collision" in data["summary"]["random"]
     marl = json.loads((out / "marl_eval.json").read_text())
     # marl-eval's layout: runs are training runs (a fixed policy is one), episodes sit inside a run
-    run = marl["undulating_marl"]["gathering"]["random"]
+    run = marl["undulating_marl"]["paper_gather-v1"]["random"]
     assert list(run) == ["seed_0"] and len(run["seed_0"]["absolute_metrics"]["success"]) == 2
     csv_head = (out / "episodes.csv").read_text().splitlines()[0].split(",")
     assert csv_head[:4] == ["policy", "seed", "field", "steps"]
@@ -81,7 +81,7 @@ def test_evaluate_writes_every_output_and_refuses_to_overwrite(tmp_path, capsys)
 
 
 def test_evaluate_is_independent_of_the_other_policies():
-    settings = scenario_settings("gathering", max_cycles=30)
+    settings = task_settings("paper_gather", max_cycles=30)
     a = evaluate(settings, ["paper"], [5])
     b = evaluate(settings, ["random", "paper"], [5])
     assert a.episodes["paper"][0]["trace"] == b.episodes["paper"][0]["trace"]
@@ -92,7 +92,7 @@ STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.
 
 def test_evaluation_runs_through_topples_and_counts_toppled_robots(tmp_path):
     # v0 crashed on the first topple ("action for agent(s) [...] whose episode has ended") and wrote nothing
-    settings = scenario_settings("gathering", **STEEP, max_cycles=80)
+    settings = task_settings("paper_gather", **STEEP, max_cycles=80)
     result = evaluate(settings, ["paper", "random"], [0, 1, 2])
     topples = [e["topples"] for eps in result.episodes.values() for e in eps]
     assert all(e["steps"] == 80 or e["success"] for eps in result.episodes.values() for e in eps)
@@ -210,7 +210,7 @@ def test_two_models_of_one_name_are_two_rows(tmp_path):
     data = json.loads((out / "results.json").read_text())
     assert set(data["summary"]) == {"run_a", "run_b"}
     assert (out / "episode_run_a_seed10000.gif").exists() and (out / "episode_run_b_seed10000.gif").exists()
-    marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]["gathering"]
+    marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]["paper_gather-v1"]
     assert set(marl) == {"run_a", "run_b"}
     assert main(["--policies", f"{tmp_path}/run_a/final_model.zip,{tmp_path}/run_a/final_model.zip",
                  "--seeds", "1", "--out", str(tmp_path / "ev2")]) == 2
@@ -255,7 +255,7 @@ def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
         assert main(["--task", "gather_steep", "--out", str(tmp_path / "no"), *argv]) == 2
         assert message in capsys.readouterr().err
     assert main(["--fields", "3", "--out", str(tmp_path / "no")]) == 2
-    assert "--fields needs --task" in capsys.readouterr().err
+    assert "--fields is for a suite task; paper_gather-v1 runs on the paper's one field" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
 
 

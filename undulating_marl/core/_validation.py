@@ -206,3 +206,15 @@ def check_field_indices(option: str, value: Any, count: int, n_fields: int) -> n
             raise ValueError(f"reset option {option!r}: field index {int(v)} is outside [0, {n_fields})")
         out[i] = int(v)
     return out
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` for ``warnings.warn`` called here that names the first frame
+    outside this package: the user's line that caused the warning."""
+    import sys
+
+    frame, level = sys._getframe(1), 1
+    # by module name, not file: dataclasses' generated __init__ runs with its module's globals
+    while frame is not None and str(frame.f_globals.get("__name__", "")).split(".")[0] == "undulating_marl":
+        frame, level = frame.f_back, level + 1
+    return level

@@ -97,23 +97,26 @@ class EnvConfig:
     drawn; the other parameters stay). Any other terrain is refused at construction."""
     task: Any = None
     """The task: a :class:`~undulating_marl.core.task.TaskConfig`, a mapping of its fields,
-    or its ``kind`` alone: ``"gathering"`` (None; reach the formation around a waiting
+    with its ``kind``: ``"gathering"`` (the default; reach the formation around a waiting
     leader) or ``"mission"`` (gather, then follow the waypoints; Figure 2). Its waypoints
     are in map coordinates; None: 8 on a 40 m circle around the map's centre. The
-    keyword shorthands ``allocation``, ``swap_neighbours``, ``formation_tolerance``,
-    ``waypoint_radius`` and ``waypoints`` set its fields (see :meth:`from_settings`)."""
+    keyword shorthands ``kind``, ``allocation``, ``swap_neighbours``,
+    ``formation_tolerance``, ``waypoint_radius``, ``waypoints`` and ``self_allocation``
+    set its fields (see :meth:`from_settings`): ``kind="mission"``. The kind alone as
+    ``task="mission"`` still works in 0.10 with a ``FutureWarning`` and goes in 1.0; the
+    benchmark's named tasks are :mod:`undulating_marl.envs.tasks`."""
     sim: Any = None
     """How motion is integrated: a :class:`~undulating_marl.core.robot.SimConfig` or a
     mapping of its fields (``dt`` 1.2 s, the paper's sampling interval; ``substeps``;
     ``boundary``; ``dtype``). Its ``freeze_toppled`` always follows :attr:`topple`. The
     keyword shorthands ``dt``, ``substeps``, ``boundary`` and ``dtype`` set its fields."""
     controlled: str = "followers"
-    """``"followers"`` (the default scenario: the leader runs the paper's leader law) or
+    """``"followers"`` (the default task: the leader runs the paper's leader law) or
     ``"all"`` robots, the leader included, are agents."""
     action_type: str = "continuous"
     """``"continuous"`` (Box(-1, 1, (2,))) or ``"discrete"`` (Discrete(9))."""
     max_cycles: int = 300
-    """Steps before truncation (the default scenario's 300 steps are 6 minutes at dt 1.2 s)."""
+    """Steps before truncation (the default task's 300 steps are 6 minutes at dt 1.2 s)."""
     topple: str = "terminate"
     """A toppled robot ends its agent's episode (``"terminate"``) or is only penalised
     and keeps driving (``"penalty"``)."""
@@ -174,6 +177,8 @@ class EnvConfig:
         set_field(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
         set_field(self, "robot_model", make_robot_model(self.robot_model))
         set_field(self, "robot", _nested("robot", RobotConfig, self.robot))
+        if isinstance(self.task, str):
+            _warn_kind_string(self.task)
         task = TaskConfig(kind=self.task) if isinstance(self.task, str) else self.task
         set_field(self, "task", _nested("task", TaskConfig, task))
         sim = _nested("sim", SimConfig, self.sim)
@@ -287,8 +292,25 @@ class EnvConfig:
 SHORTHANDS: dict[str, str] = {
     "dt": "sim", "substeps": "sim", "boundary": "sim", "dtype": "sim",
     "allocation": "task", "swap_neighbours": "task", "formation_tolerance": "task",
-    "waypoint_radius": "task", "waypoints": "task", "self_allocation": "task",
+    "waypoint_radius": "task", "waypoints": "task", "self_allocation": "task", "kind": "task",
 }
+
+_KIND_STRING = ("EnvConfig: task={!r} (a task kind given as task=) is deprecated since 0.10.0 and will be refused "
+                "in 1.0: give kind={!r}. task= takes a TaskConfig or a mapping of its fields; the benchmark's named "
+                "tasks are undulating_marl.envs.tasks (task_settings, make_task, evaluate --task)")
+
+
+def _warn_kind_string(value: str) -> None:
+    import warnings
+
+    if value not in ("gathering", "mission"):
+        raise ValueError(f"EnvConfig: task={value!r} is not a task kind ('gathering' or 'mission', given as kind=); "
+                         "a named benchmark task's settings come from undulating_marl.envs.tasks: "
+                         f"task_settings({value!r}, split) or make_task({value!r}, split)")
+
+    from undulating_marl.core._validation import user_stacklevel
+
+    warnings.warn(_KIND_STRING.format(value, value), FutureWarning, stacklevel=user_stacklevel())
 
 
 def _nested(name: str, cls: type, value: Any) -> Any:
@@ -308,6 +330,10 @@ def _merge(owner: str, base: Any, extra: dict[str, Any]) -> Any:
     if base is None:
         return extra
     if isinstance(base, str) and owner == "task":
+        if "kind" in extra:
+            raise ValueError(f"EnvConfig: task={base!r} and kind={extra['kind']!r} both name the task kind; give "
+                             "kind= alone")
+        _warn_kind_string(base)
         return {"kind": base, **extra}
     given = set(base) if isinstance(base, Mapping) else (
         {f.name for f in dataclasses.fields(base)} if dataclasses.is_dataclass(base) else set())

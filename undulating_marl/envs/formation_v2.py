@@ -2,7 +2,7 @@
 :mod:`undulating_marl.envs.parallel_env`).
 
     from undulating_marl.envs import formation_v2
-    env = formation_v2.parallel_env(n_robots=10, task="mission")   # ParallelEnv
+    env = formation_v2.parallel_env(n_robots=10, kind="mission")   # ParallelEnv
     aec = formation_v2.env()                                       # AEC, by conversion
 
 ``raw_env`` is the ParallelEnv class itself (the env is parallel-native).

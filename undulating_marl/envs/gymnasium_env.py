@@ -3,7 +3,7 @@
 Registered on import of :mod:`undulating_marl` as ``"UndulatingFormation-v2"``::
 
     import gymnasium, undulating_marl
-    env = gymnasium.make("UndulatingFormation-v2", n_robots=5, task="mission")
+    env = gymnasium.make("UndulatingFormation-v2", n_robots=5, kind="mission")
 
 Settings are the fields of :class:`~undulating_marl.core.config.EnvConfig` and its
 shorthands (see ``EnvConfig.from_settings``; unknown ones raise ``ValueError``).

@@ -5,7 +5,7 @@ paper's leader law. With ``controlled="all"`` the leader is an agent too. Build 
 ``undulating_marl.parallel_env(**settings)`` or ``formation_v2.parallel_env(...)``;
 every setting is a field of :class:`undulating_marl.core.config.EnvConfig` or one of its
 shorthands (``dt=0.6`` for ``sim={"dt": 0.6}``, see ``EnvConfig.from_settings``) and
-unknown ones raise ``ValueError``. With no settings it is the default scenario, ``gathering`` (10
+unknown ones raise ``ValueError``. With no settings it is the default task, ``paper_gather`` (10
 robots, the paper's formation, the default hills, followers controlled, 300 steps).
 
 Action space

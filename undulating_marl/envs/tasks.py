@@ -1,6 +1,14 @@
-"""The benchmark's task suite: named tasks of graded difficulty, each with a card.
+"""Named tasks: the benchmark's suite of graded difficulty, and the paper's own settings.
 
-A task is a scenario on the terrain splits (:mod:`undulating_marl.core.splits`): train on
+One namespace: every named set of env settings is a task here, with a versioned id
+(``gather_steep-v1``), a card and a success test. :data:`TASKS` is the benchmark's suite,
+on the terrain splits; :data:`PAPER_TASKS` are the paper's Section 4 settings on its
+default hills, which the main job, the paper reproduction and the shipped PPO model use.
+The kind of a task (``"gathering"`` or ``"mission"``) is a field of its settings
+(``kind=``, i.e. ``TaskConfig.kind``). The former named scenarios are these paper tasks
+(``envs.scenarios`` keeps their old names as aliases for the 0.10 release).
+
+A suite task is a set of settings on the terrain splits (:mod:`undulating_marl.core.splits`): train on
 ``split="train"``, evaluate on ``"test"`` (frozen fields never used in training) and
 ``"real"`` (crops of a real DEM). :func:`task_settings` gives the env settings of a task
 on a split; :func:`make_task` builds its PettingZoo env, and every other entry point
@@ -31,6 +39,21 @@ Every task starts robots on stable ground (``start_margin`` 0.3 for every headin
 no episode is lost at reset; success is the ``success`` term (the task's last phase
 reached), the same for every policy. Not built yet: a task of variable team size (n
 drawn per episode, padded agents masked).
+
+========================  ==========================================================
+paper task                settings (on the paper's default hills, one field; seeds
+                          draw the start poses; split ``"paper"``)
+========================  ==========================================================
+``paper_gather``          the paper's Section 4 gathering: 10 robots, the paper's
+                          formation, random start poses, dt 1.2 s; the leader runs the
+                          paper's leader law (no goal while gathering: it holds still)
+                          and the policy drives the nine followers; 300 steps. The
+                          default env and the main job.
+``paper_gather_lead``     the same with every robot, the leader included, an agent.
+``paper_mission``         gathering, then path following along 8 waypoints on a 40 m
+                          circle (Figure 2's two phases), followers controlled; 1,500
+                          steps.
+========================  ==========================================================
 """
 
 from __future__ import annotations
@@ -39,7 +62,8 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["Task", "TASKS", "task_name", "task_settings", "task_fields", "make_task", "card"]
+__all__ = ["Task", "TASKS", "PAPER_TASKS", "ALL_TASKS", "DEFAULT_TASK", "task_name", "task_settings", "task_fields",
+           "make_task", "card", "splits_of"]
 
 #: The train split's curriculum level of the gentle tasks: fields up to about 10 degrees.
 GENTLE = 0.35
@@ -71,6 +95,9 @@ class Task:
     version: int = 1
     """The task's own version, bumped when its settings, terrain range or success test
     change (docs/versioning.md); reports name the task as :attr:`id`."""
+    terrain: str = "splits"
+    """``"splits"``: a suite task on the terrain splits (train, test, real); ``"paper"``:
+    the paper's default hills (one field; its only split is ``"paper"``)."""
 
     @property
     def id(self) -> str:
@@ -80,38 +107,67 @@ class Task:
 
 TASKS: dict[str, Task] = {t.name: t for t in (
     Task("gather", "easy", "the nine followers reach their slots around the scripted leader, who waits",
-         {"task": "gathering", "controlled": "followers", "max_cycles": 300}, GENTLE, 0.0,
+         {"kind": "gathering", "controlled": "followers", "max_cycles": 300}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps", "paper_no_tilt"),
     Task("gather_sparse", "medium", "gather with limited sensing: neighbours only within 15 m, each lost "
-         "20% of steps", {"task": "gathering", "controlled": "followers", "max_cycles": 300,
+         "20% of steps", {"kind": "gathering", "controlled": "followers", "max_cycles": 300,
                           "sensing_range": 15.0, "sensing_dropout": 0.2}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps (sensing limits the observations only)",
          "paper_no_tilt"),
     Task("gather_alloc", "medium", "gather with no slot allocated by the env: each follower sees every slot "
          "and the team's formation reward, and the nine must share the slots out themselves",
-         {"task": "gathering", "controlled": "followers", "max_cycles": 300, "self_allocation": True}, GENTLE, 0.0,
+         {"kind": "gathering", "controlled": "followers", "max_cycles": 300, "self_allocation": True}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps, the slots allocated by the env's eq. (4) "
          "to the robots' positions (not by the agents' own choice)",
          "paper_no_tilt", ("`formation_v2` (0.5.0): introduced, with `TaskConfig.self_allocation`; no other "
                            "task's observations or rewards changed.",)),
     Task("gather_lead", "medium", "all ten robots are agents; the leader must hold still while the team forms",
-         {"task": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
+         {"kind": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps (the slots move with the leader)",
          "paper_no_tilt"),
     Task("gather_steep", "hard", "gather on steep fields (99th-percentile slope 16-24 degrees) with a 5 x 5 "
-         "height patch observed; a toppled robot is out", {"task": "gathering", "controlled": "followers",
+         "height patch observed; a toppled robot is out", {"kind": "gathering", "controlled": "followers",
                                                           "max_cycles": 300, "heightmap_patch": 5}, 1.0, 0.6,
          "mean follower distance to its slot below 1 m within 300 steps; a toppled robot ends the team's "
          "chance (its slot stays empty)", "paper"),
     Task("mission_lead", "hard", "all ten robots are agents: gather, then follow 8 waypoints on a 40 m circle",
-         {"task": "mission", "controlled": "all", "max_cycles": 1500}, GENTLE, 0.0,
+         {"kind": "mission", "controlled": "all", "max_cycles": 1500}, GENTLE, 0.0,
          "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps",
          "paper_no_tilt"),
     Task("mission_steep", "hard", "the mission with every robot an agent on steep fields, height patch observed",
-         {"task": "mission", "controlled": "all", "max_cycles": 1500, "heightmap_patch": 5}, 1.0, 0.6,
+         {"kind": "mission", "controlled": "all", "max_cycles": 1500, "heightmap_patch": 5}, 1.0, 0.6,
          "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps; a "
          "toppled robot leaves the team", "paper"),
 )}
+
+
+#: The paper's own settings as tasks (see the module docstring): the former named scenarios.
+PAPER_TASKS: dict[str, Task] = {t.name: t for t in (
+    Task("paper_gather", "paper", "the paper's gathering: the nine followers reach their slots around the scripted "
+         "leader, who waits, on the default hills", {"kind": "gathering", "controlled": "followers", "max_cycles": 300},
+         0.0, 0.0, "mean follower distance to its slot below 1 m within 300 steps", "paper",
+         ("0.10.0: the named scenario `gathering` (0.2.0) as a task.",), terrain="paper"),
+    Task("paper_gather_lead", "paper", "the paper's gathering with all ten robots agents; the leader should hold "
+         "still", {"kind": "gathering", "controlled": "all", "max_cycles": 300}, 0.0, 0.0,
+         "mean follower distance to its slot below 1 m within 300 steps (the slots move with the leader)", "paper",
+         ("0.10.0: the named scenario `gathering_all` (0.2.0) as a task.",), terrain="paper"),
+    Task("paper_mission", "paper", "the paper's mission: gather, then the leader (scripted) follows 8 waypoints on a "
+         "40 m circle with the nine followers in formation", {"kind": "mission", "controlled": "followers",
+                                                                "max_cycles": 1500}, 0.0, 0.0,
+         "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps", "paper",
+         ("0.10.0: the named scenario `mission` (0.2.0) as a task.",), terrain="paper"),
+)}
+
+#: Every named task, the suite's and the paper's: the one namespace of ``--task``.
+ALL_TASKS: dict[str, Task] = {**TASKS, **PAPER_TASKS}
+#: The default env's settings and the main job's task.
+DEFAULT_TASK = "paper_gather"
+
+
+def splits_of(name: str) -> tuple[str, ...]:
+    """The terrain splits task ``name`` runs on: ``("train", "test", "real")`` for the
+    suite, ``("paper",)`` for a paper task."""
+    return ("paper",) if ALL_TASKS[task_name(name)].terrain == "paper" else ("train", "test", "real")
 
 
 def task_name(name: str) -> str:
@@ -120,26 +176,42 @@ def task_name(name: str) -> str:
     if not isinstance(name, str):
         raise ValueError(f"a task name must be a string, got {name!r}")
     base, sep, ver = name.rpartition("-v")
-    if sep and base in TASKS and ver.isdigit():
-        t = TASKS[base]
+    if sep and base in ALL_TASKS and ver.isdigit():
+        t = ALL_TASKS[base]
         if int(ver) != t.version:
             raise ValueError(f"task {base!r} is at version {t.version} ({t.id}) in this release, not v{ver}; "
                              "install the release that has it to reproduce its numbers")
         return base
-    if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; known: {sorted(TASKS)} (or their ids: "
-                         f"{', '.join(t.id for t in TASKS.values())})")
+    if name not in ALL_TASKS:
+        from undulating_marl.envs.scenarios import SCENARIO_ALIASES
+
+        hint = (f"; the former scenario {name!r} is the task {SCENARIO_ALIASES[name]!r}"
+                if name in SCENARIO_ALIASES else "")
+        raise ValueError(f"unknown task {name!r}{hint}; known: {sorted(ALL_TASKS)} (or their ids: "
+                         f"{', '.join(t.id for t in ALL_TASKS.values())})")
     return name
 
 
-def task_settings(name: str, split: str = "train", **overrides: Any) -> dict[str, Any]:
-    """The env settings of task ``name`` on terrain ``split`` (``"train"``, ``"test"`` or
-    ``"real"``), with ``overrides`` on top. On ``train`` and ``test`` resets draw among
-    the fields at most as hard as the task; ``real`` has one difficulty for all."""
+def task_settings(name: str, split: str | None = None, **overrides: Any) -> dict[str, Any]:
+    """The env settings of task ``name`` on terrain ``split``, with ``overrides`` on top.
+    A suite task's splits are ``"train"`` (the default), ``"test"`` and ``"real"``: on
+    ``train`` and ``test`` resets draw among the fields at most as hard as the task;
+    ``real`` has one difficulty for all. A paper task's only split is ``"paper"`` (the
+    default hills)."""
     name = task_name(name)
-    if split not in ("train", "test", "real"):
-        raise ValueError(f"split must be 'train', 'test' or 'real', got {split!r}")
-    t = TASKS[name]
+    t = ALL_TASKS[name]
+    splits = splits_of(name)
+    split = splits[0] if split is None else split
+    if split not in splits:
+        raise ValueError(f"task {name!r} runs on split(s) {list(splits)}, not {split!r}"
+                         + (" (a paper task is the paper's one field; its episodes differ by seed)"
+                            if t.terrain == "paper" else ""))
+    if t.terrain == "paper":
+        settings = {**t.settings, **overrides}
+        from undulating_marl.core.config import EnvConfig
+
+        EnvConfig.from_settings(settings)
+        return settings
     terrain_params: dict[str, Any] = ({"difficulty": t.difficulty, "min_difficulty": t.min_difficulty}
                                       if split != "real" else {})
     settings = {**t.settings, "terrain": split, "terrain_params": terrain_params, **overrides}
@@ -159,6 +231,9 @@ def task_fields(name: str, split: str = "test", count: int | None = None) -> Any
     from undulating_marl.core._validation import check_int
     from undulating_marl.core.splits import split_bank
 
+    if ALL_TASKS[task_name(name)].terrain == "paper":
+        raise ValueError(f"task {name!r} runs on the paper's one field: it has no fields to list (its episodes "
+                         "differ by seed)")
     task_settings(name, split)  # the name and split, checked
     bank = split_bank(split)
     if split == "real":
@@ -171,7 +246,7 @@ def task_fields(name: str, split: str = "test", count: int | None = None) -> Any
     return pool[np.round(np.linspace(0, len(pool) - 1, count)).astype(int)]
 
 
-def make_task(name: str, split: str = "train", render_mode: str | None = None, **overrides: Any) -> Any:
+def make_task(name: str, split: str | None = None, render_mode: str | None = None, **overrides: Any) -> Any:
     """The PettingZoo env of task ``name`` on ``split``."""
     from undulating_marl.envs.parallel_env import FormationEnv
 
@@ -185,8 +260,8 @@ def card(name: str) -> str:
     from undulating_marl.core.config import EnvConfig
     from undulating_marl.core.splits import difficulty_params
 
-    t = TASKS[task_name(name)]
-    cfg = EnvConfig.from_settings(task_settings(name, "train"))
+    t = ALL_TASKS[task_name(name)]
+    cfg = EnvConfig.from_settings(task_settings(name))
     agents = "robots 1-9 (the leader is scripted)" if cfg.controlled == "followers" else "robots 0-9"
     sensing = ""
     if cfg.sensing_range is not None:
@@ -209,7 +284,9 @@ def card(name: str) -> str:
         ("success", t.success),
         ("episode", f"{cfg.max_cycles} steps of {cfg.sim.dt:g} s; an agent ends when it topples "
                     f"(topple='{cfg.topple}') or the task is done"),
-        ("terrain", f"train: procedural fields of difficulty {t.min_difficulty:g}-{t.difficulty:g} "
+        ("terrain", "the paper's default hills (14 Gaussian hills over 200 m x 200 m, -6 to 10 m): one field, "
+                    "every seed draws new start poses" if t.terrain == "paper" else
+                    f"train: procedural fields of difficulty {t.min_difficulty:g}-{t.difficulty:g} "
                     f"(99th-percentile slope {lo['steepness']:.0f}-{dp['steepness']:.0f} degrees); evaluated on the "
                     "frozen test fields of that range and on the real DEM crops"),
         ("scripted baseline", f"`{t.scripted}`"),

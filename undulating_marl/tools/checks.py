@@ -9,7 +9,7 @@ Run it on any env you build (another config, a wrapper, a new terrain) from Pyth
 
 or from the command line::
 
-    undulating-marl check --set terrain=procedural --set task=mission --wrapper cost
+    undulating-marl check --set terrain=procedural --set kind=mission --wrapper cost
 
 ``make_env(**kwargs)`` must build a fresh PettingZoo ParallelEnv; the battery passes
 ``max_cycles`` and ``render_mode`` as keywords. The checks:

@@ -1,7 +1,8 @@
 """Command line: ``undulating-marl <command>`` (also ``python -m undulating_marl.tools.cli``).
 
 ``evaluate``
-    The main job: compare policies on a fixed seed set of a named scenario and write
+    The main job: compare policies on a task (by default ``paper_gather``, the paper's
+    gathering, on a fixed seed set; a suite task on its pinned fields) and write
     tables, plots and GIFs (:mod:`undulating_marl.tools.evaluation`; ``--help`` for options).
 ``train``
     The PPO training baseline, ``baselines/train_ppo.py`` (needs the repository
@@ -15,7 +16,7 @@
     ``--set key=value`` settings and ``--wrapper`` reward wrappers; exits 1 if a check
     failed::
 
-        undulating-marl check --set task=mission --set terrain=procedural \\
+        undulating-marl check --set kind=mission --set terrain=procedural \\
             --wrapper reweight:tilt=-2 --wrapper cost:collision,toppled --wrapper team
 """
 
@@ -28,7 +29,7 @@ import runpy
 import sys
 from typing import Any
 
-from undulating_marl.envs.scenarios import parse_settings
+from undulating_marl.envs.settings import parse_settings
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

@@ -111,11 +111,13 @@ def evaluate(settings: dict[str, Any], policies: Sequence[str] | dict[str, str],
                       labels, None if fields is None else tuple(pinned), dict(meta or {}))
 
 
-def default_policies() -> list[str]:
+def default_policies(task: str | None = None) -> list[str]:
     """random, the paper's controller with and without tilt stabilisation, the
-    ``lookahead``, ``safe_lookahead`` and ``safe`` variants, and the shipped PPO model when present."""
+    ``lookahead``, ``safe_lookahead`` and ``safe`` variants, and the shipped PPO model when
+    present and ``task`` is the one it was trained on (:data:`SHIPPED_MODEL_TASK`; None
+    counts as that task): its observations fit no other task's."""
     pols = ["random", "paper_no_tilt", "paper", "lookahead", "safe_lookahead", "safe"]
-    if os.path.exists(SHIPPED_MODEL):
+    if os.path.exists(SHIPPED_MODEL) and task in (None, SHIPPED_MODEL_TASK):
         try:
             import stable_baselines3  # noqa: F401
 
@@ -168,6 +170,8 @@ def task_field_list(task: str, split: str, spec: str | None) -> list[int]:
 #: The PPO model trained by ``baselines/train_ppo.py`` with its defaults, if shipped.
 SHIPPED_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                              "baselines", "models", "ppo_gathering.zip")
+#: The task the shipped model was trained on (its config.json: the former scenario ``gathering``).
+SHIPPED_MODEL_TASK = "paper_gather"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,27 +180,38 @@ def main(argv: list[str] | None = None) -> int:
     import sys
     import time
 
-    from undulating_marl.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS, parse_settings, scenario_settings
-    from undulating_marl.envs.tasks import TASKS, task_name, task_settings
+    from undulating_marl.envs.scenarios import SCENARIO_ALIASES, scenario_task
+    from undulating_marl.envs.settings import parse_settings
+    from undulating_marl.envs.tasks import (
+        ALL_TASKS,
+        DEFAULT_TASK,
+        PAPER_TASKS,
+        TASKS,
+        task_name,
+        task_settings,
+    )
     from undulating_marl.tools.plugins import add_import_argument, import_plugins
     from undulating_marl.tools.seeds import SEED_SETS
 
     ap = argparse.ArgumentParser(prog="undulating-marl evaluate",
-                                 description="Compare policies on a fixed seed set of a named scenario, or on the "
-                                             "pinned fields of a task's split.",
+                                 description="Compare policies on a task: on the pinned fields of a suite task's "
+                                             "split, or on a fixed seed set of a paper task.",
                                  epilog=f"Warning: {TRUST_WARNING}.")
-    ap.add_argument("--scenario", default=None, choices=sorted(SCENARIOS),
-                    help=f"a named scenario (default {DEFAULT_SCENARIO}); not with --task")
     ap.add_argument("--task", default=None,
-                    help="a task of the benchmark suite (" + ", ".join(t.id for t in TASKS.values()) + "; the "
-                         "plain name takes this release's version): every policy meets the same pinned fields "
-                         "of --split, one episode per field, whose seed is the field's index")
-    ap.add_argument("--split", default="test", choices=("train", "test", "real"),
-                    help="with --task: the terrain split (test and real are held out; default test)")
+                    help=f"a task (default {DEFAULT_TASK}). A suite task (" + ", ".join(t.id for t in TASKS.values())
+                         + "): every policy meets the same pinned fields of --split, one episode per field, whose "
+                         "seed is the field's index. A paper task (" + ", ".join(t.id for t in PAPER_TASKS.values())
+                         + "): the paper's one field, one episode per seed of --seeds. The plain name takes this "
+                         "release's version")
+    ap.add_argument("--scenario", default=None, choices=sorted(SCENARIO_ALIASES),
+                    help="deprecated (goes in 1.0): a former scenario, i.e. the paper task it is now ("
+                         + ", ".join(f"{k} = {v}" for k, v in SCENARIO_ALIASES.items()) + ")")
+    ap.add_argument("--split", default=None, choices=("train", "test", "real"),
+                    help="with a suite task: the terrain split (test and real are held out; default test)")
     ap.add_argument("--fields", default=None,
-                    help="with --task: N (N fields spread evenly over the task's range), a-b or a,b,c (those "
-                         "field indices of the split, each in the task's range; one field k is k-k); default: "
-                         "every field of the range")
+                    help="with a suite task: N (N fields spread evenly over the task's range), a-b or a,b,c "
+                         "(those field indices of the split, each in the task's range; one field k is k-k); "
+                         "default: every field of the range")
     ap.add_argument("--policies", default=None,
                     help="comma-separated policies (default: random, paper_no_tilt, paper, lookahead, "
                          "safe_lookahead, safe and the shipped PPO model); a .zip path is an SB3 model, "
@@ -220,25 +235,30 @@ def main(argv: list[str] | None = None) -> int:
         import_plugins(args.imports)  # a user's terms, terrains and robot models, before the settings are read
         overrides = parse_settings(args.set)
         fields = None
-        if args.task is not None:
-            if args.scenario is not None:
-                raise ValueError("give --task or --scenario, not both")
-            if args.seeds is not None or args.full:
-                raise ValueError("with --task the episodes are the fields (--fields): the episode on field f "
-                                 "starts from seed f; --seeds and --full are for scenarios")
-            settings = task_settings(args.task, args.split, **overrides)
-            fields = task_field_list(args.task, args.split, args.fields)
-            seeds = list(fields)
-            name = TASKS[task_name(args.task)].id
-        else:
-            for flag, given in (("--fields", args.fields is not None), ("--split", args.split != "test")):
+        if args.task is not None and args.scenario is not None:
+            raise ValueError("give --task or --scenario, not both")
+        task = task_name(args.task if args.task is not None else
+                         scenario_task(args.scenario, "--scenario") if args.scenario is not None else DEFAULT_TASK)
+        t = ALL_TASKS[task]
+        if t.terrain == "paper":
+            for flag, given in (("--fields", args.fields is not None), ("--split", args.split is not None)):
                 if given:
-                    raise ValueError(f"{flag} needs --task")
-            name = args.scenario or DEFAULT_SCENARIO
-            settings = scenario_settings(name, **overrides)
+                    raise ValueError(f"{flag} is for a suite task; {t.id} runs on the paper's one field, one "
+                                     "episode per seed (--seeds, --full)")
+            settings = task_settings(task, **overrides)
             default = EVAL_SEEDS if args.full else QUICK_SEEDS
             seeds = parse_seeds(args.seeds, EVAL_SEEDS) if args.seeds is not None else default
-        specs = args.policies.split(",") if args.policies else default_policies()
+            split = None
+        else:
+            if args.seeds is not None or args.full:
+                raise ValueError(f"on the suite task {t.id} the episodes are the fields (--fields): the episode on "
+                                 "field f starts from seed f; --seeds and --full are for the paper tasks")
+            split = args.split or "test"
+            settings = task_settings(task, split, **overrides)
+            fields = task_field_list(task, split, args.fields)
+            seeds = list(fields)
+        name = t.id
+        specs = args.policies.split(",") if args.policies else default_policies(task)
         labels = policy_labels([*specs, *args.model])
         import undulating_marl as um
 
@@ -269,12 +289,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from undulating_marl.envs.gymnasium_env import PETTINGZOO_ID
 
-    meta = {"name": name, "kind": "task" if args.task else "scenario", "split": args.split if args.task else None,
+    meta = {"name": name, "kind": "task", "split": split,
             "overrides": overrides, "version": um.__version__, "env_id": PETTINGZOO_ID,
             "command": "undulating-marl evaluate " + shlex.join(argv if argv is not None else sys.argv[1:])}
     result = evaluate(settings, labels, seeds, progress, fields=fields, meta=meta)
-    title = (f"Evaluation: task `{name}`, {args.split} split" if args.task else
-             f"Evaluation: scenario `{name}`")
+    title = f"Evaluation: task `{name}`" + (f", {split} split" if split else " (the paper's field)")
     paths = write_report(result, args.out, title, gifs, overwrite=args.overwrite)
     print(markdown_table(result, title))
     print("wrote " + ", ".join(sorted(paths.values())))

@@ -201,7 +201,7 @@ class EvalResult:
     fields: tuple[int, ...] | None = None
     """The field of each episode, pinned (one per seed), or None where resets drew them."""
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
-    """What the report names: ``name`` (the task or scenario), ``split``, ``overrides``,
+    """What the report names: ``name`` (the task's id), ``split``, ``overrides``,
     ``command``, ``version`` (the package's), ``env_id``."""
 
     @property

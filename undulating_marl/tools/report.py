@@ -55,7 +55,8 @@ def _about(result: EvalResult) -> list[str]:
     m = result.meta
     if not m:
         return []
-    what = f"{m.get('kind', 'scenario')} `{m.get('name')}`" + (f", {m['split']} split" if m.get("split") else "")
+    what = f"{m.get('kind', 'task')} `{m.get('name')}`" + (f", {m['split']} split" if m.get("split") else
+                                                           ", the paper's field (seeds draw the starts)")
     over = ", ".join(f"`{k}={v!r}`" for k, v in (m.get("overrides") or {}).items()) or "none"
     lines = [f"- what: {what}; env `{m.get('env_id')}`, undulating_marl {m.get('version')}",
              f"- overrides: {over}"]
@@ -196,7 +197,7 @@ def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequenc
     # marl-eval's raw layout: env -> task -> algorithm -> run -> {"absolute_metrics": {metric: [one value per
     # evaluation episode]}}. Runs are training runs: a policy evaluated here is one run ("seed_0"), and its
     # episodes are the entries of each list (a measure missing in an episode is left out of that list).
-    task = str(result.meta.get("name") or result.settings.get("task", "gathering"))
+    task = str(result.meta.get("name") or result.settings.get("kind", "gathering"))
     metrics = keys[4:]
     marl = {"undulating_marl": {task: {p: {"seed_0": {"absolute_metrics": {
         k.replace("/", "_"): [float(e[k]) for e in eps if e.get(k) is not None] for k in metrics}}}

@@ -7,8 +7,8 @@
 Also ``undulating-marl evaluate ...`` and ``make demo``. Policies: random, the paper's
 controller with and without tilt stabilisation, the improved ``lookahead`` variant,
 the shipped PPO model and any SB3 model given. Writes results.md/json, episodes.csv,
-marl_eval.json, measures.png, traces.png and one GIF per policy to ``--out``. The
-logic lives in :mod:`undulating_marl.tools.evaluation`.
+marl_eval.json, measures.png/.pdf, traces.png/.pdf and one GIF per policy (cropped to
+the team) to ``--out``. The logic lives in :mod:`undulating_marl.tools.evaluation`.
 """
 
 from undulating_marl.tools.evaluation import main

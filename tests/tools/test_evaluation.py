@@ -61,7 +61,7 @@ def test_evaluate_writes_every_output_and_refuses_to_overwrite(tmp_path, capsys)
                "--set", "max_cycles=40"])
     assert rc == 0
     for name in ("results.md", "results.json", "episodes.csv", "marl_eval.json", "measures.png", "traces.png",
-                 "episode_random_seed10000.gif", "episode_paper_no_tilt_seed10000.gif"):
+                 "measures.pdf", "traces.pdf", "episode_random_seed10000.gif", "episode_paper_no_tilt_seed10000.gif"):
         assert (out / name).exists(), name
     data = json.loads((out / "results.json").read_text())
     assert data["seeds"] == [10000, 10001]

@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 from typing import Any
 
 import numpy as np
@@ -45,7 +46,8 @@ from undulating_marl.baselines.policies import Policy, RandomPolicy, SB3Policy, 
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.tools.stats import mean_ci, wilson
 
-__all__ = ["MEASURES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "EvalResult"]
+__all__ = ["MEASURES", "TRACES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "trace_band",
+           "trace_bands", "EvalResult"]
 
 #: The measures of one episode, in the tables' order.
 MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "max_theta", "min_Q_m",
@@ -92,14 +94,18 @@ def _cross_track(p: np.ndarray, waypoints: np.ndarray) -> float:
 
 
 def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: bool = False,
-                keep_positions: bool = False, field: int | None = None) -> dict[str, Any]:
+                keep_positions: bool = False, field: int | None = None,
+                render_options: dict[str, Any] | None = None) -> dict[str, Any]:
     """One episode of ``policy_spec`` on ``parallel_env(**settings)`` from ``seed``, on
     field ``field`` of a terrain bank or split when given (``reset(options={"field": ...})``;
     else the reset draws one). ``out["field"]`` is the episode's field (None without a bank).
 
     Returns the measures, the reward-term sums, traces of P, Q, mean theta, phase and
     waypoint per step, with ``keep_positions`` the robots' positions and headings
-    (steps + 1, n, ...) from the start on, and with ``render`` the RGB frames."""
+    (steps + 1, n, ...) from the start on, and with ``render`` the RGB frames: the env's
+    ``render()`` (the whole map), or with ``render_options`` those of a
+    :class:`~undulating_marl.envs.rendering.Renderer` made with them (``view``, ``legend``,
+    ``title``, ``size``). Rendering changes nothing of the episode."""
     import undulating_marl as um
     from undulating_marl.core.task import DONE, PATH_FOLLOWING
 
@@ -108,7 +114,16 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     obs, info = env.reset(seed=seed, options=None if field is None else {"field": field})
     w = env.world
     on_field = w.measures_of(0).get("field")  # the one pinned, or the one the reset drew
-    frames = [env.render()] if render else []
+    draw = None
+    if render:
+        if render_options is None:
+            draw = env.render
+        else:
+            from undulating_marl.envs.rendering import Renderer
+
+            renderer = Renderer(w, **render_options)
+            draw = renderer.draw
+    frames = [draw()] if draw is not None else []
     P, Q, theta_trace, phases, wps = [], [], [], [], []
     positions = [w.robots.pos[0].astype(float).copy()] if keep_positions else []
     headings = [w.robots.psi[0].astype(float).copy()] if keep_positions else []
@@ -141,11 +156,13 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
             cross.append(_cross_track(w.robots.pos[0, 0].astype(float), w.task_cfg.waypoints))
         if done_step is None and int(w.task.phase[0]) == DONE:
             done_step = k + 1
-        if render:
-            frames.append(env.render())
+        if draw is not None:
+            frames.append(draw())
         if not env.agents:
             break
     env.close()
+    if render and render_options is not None:
+        renderer.close()
     dt = env.config.sim.dt
     stf = int(w.task.steps_to_formation[0])
     n_f = max(env.config.n_robots - 1, 1)
@@ -171,6 +188,48 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
     if render:
         out["frames"] = frames
     return out
+
+
+#: The per-step traces of an episode (``run_episode(...)["trace"]``) that are numbers to
+#: summarise over episodes: P(k), Q(k) and the mean tilt theta.
+TRACES = ("P", "Q", "theta")
+
+
+def trace_band(traces: list[Any], ended: str = "hold", q: tuple[float, float] = (25.0, 75.0)) -> dict[str, Any]:
+    """Median and the ``q`` percentiles, step by step, of per-step traces (one sequence
+    per episode, of any lengths), for the traces plot.
+
+    Episodes end at different steps. ``ended="hold"``: an episode that has ended holds its
+    last value to the last step of the longest (its robots stay where they stopped), so
+    every step summarises every episode; ``ended="drop"``: an ended episode leaves the
+    band, which then summarises the episodes still running. NaN values (a step at which no
+    agent acted) are left out. Returns ``step`` (1..longest), ``median``, ``low``,
+    ``high`` (arrays, NaN where no value), ``running`` (episodes still running at each
+    step) and ``n`` (episodes)."""
+    if ended not in ("hold", "drop"):
+        raise ValueError(f"trace_band: ended must be 'hold' or 'drop', got {ended!r}")
+    lengths = np.array([len(t) for t in traces], dtype=int)
+    steps = int(lengths.max()) if len(traces) else 0
+    grid = np.full((len(traces), steps), np.nan)
+    for i, t in enumerate(traces):
+        if len(t):
+            grid[i, :len(t)] = np.asarray(t, dtype=float)
+            if ended == "hold":
+                grid[i, len(t):] = float(t[-1])
+    running = (lengths[:, None] > np.arange(steps)[None, :]).sum(axis=0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():  # a step with no value at all gives NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        median = np.nanmedian(grid, axis=0) if steps else np.zeros(0)
+        low, high = (np.nanpercentile(grid, q, axis=0) if steps else np.zeros((2, 0)))
+    return {"step": np.arange(1, steps + 1), "median": median, "low": low, "high": high,
+            "running": running, "n": len(traces)}
+
+
+def trace_bands(result: EvalResult, key: str, ended: str = "hold",
+                q: tuple[float, float] = (25.0, 75.0)) -> dict[str, dict[str, Any]]:
+    """:func:`trace_band` of trace ``key`` (:data:`TRACES`) over every episode of each
+    policy of ``result``, by label."""
+    return {label: trace_band([e["trace"][key] for e in eps], ended, q) for label, eps in result.episodes.items()}
 
 
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float | int]]:

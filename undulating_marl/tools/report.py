@@ -1,5 +1,11 @@
 """Reports of an evaluation: Markdown, JSON, CSV and marl-eval tables, plots and GIFs.
 
+The figures (each as PNG and PDF) name the task and split (or the scenario) and the
+episodes (:func:`figure_heading`): ``measures`` has a bar per policy with its 95%
+interval, ``traces`` the median and interquartile band of P(k), Q(k) and the mean tilt
+over every episode (:func:`~undulating_marl.tools.measures.trace_band`). The GIFs
+(:func:`write_gif`) are cropped to the team, with a scale bar and the tilt colour bar.
+
 :func:`write_report` writes them into a folder and refuses, before writing anything,
 to replace a file that is already there unless asked (:func:`check_out_dir`, which the
 command lines also call before the first episode).
@@ -15,11 +21,10 @@ from typing import Any
 import numpy as np
 
 from undulating_marl.core.rewards import REWARD_TERMS
-from undulating_marl.tools.measures import MEASURES, EvalResult, run_episode
+from undulating_marl.tools.measures import MEASURES, TRACES, EvalResult, run_episode, trace_bands
 
-__all__ = ["TABLE", "REPORT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir", "check_out_path",
-           "check_out_file",
-           "write_report"]
+__all__ = ["TABLE", "REPORT_FILES", "PLOT_FILES", "format_stat", "markdown_table", "gif_name", "report_paths", "check_out_dir", "check_out_path",
+           "check_out_file", "figure_heading", "write_report", "write_gif"]
 
 #: Columns of the Markdown table: (measure, header, format).
 TABLE = (("success", "success", "{:.2f}"), ("time_to_formation_s", "time to formation (s)", "{:.1f}"),
@@ -86,9 +91,32 @@ def markdown_table(result: EvalResult, title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-#: The files :func:`write_report` writes besides the GIFs, by kind.
+#: The files :func:`write_report` writes besides the GIFs, by kind: each figure as PNG
+#: and as PDF (vector, for a paper).
 REPORT_FILES = {"markdown": "results.md", "json": "results.json", "csv": "episodes.csv",
-                "marl_eval": "marl_eval.json", "measures_plot": "measures.png", "traces_plot": "traces.png"}
+                "marl_eval": "marl_eval.json", "measures_plot": "measures.png", "measures_pdf": "measures.pdf",
+                "traces_plot": "traces.png", "traces_pdf": "traces.pdf"}
+#: The kinds of :data:`REPORT_FILES` that are figures (left out where matplotlib is missing).
+PLOT_FILES = ("measures_plot", "measures_pdf", "traces_plot", "traces_pdf")
+
+
+def _what(result: EvalResult, title: str | None = None) -> str:
+    m = result.meta
+    if m.get("name"):
+        return f"{m.get('kind', 'scenario')} {m['name']}" + (f", {m['split']} split" if m.get("split") else "")
+    return (title or "evaluation").replace("`", "")
+
+
+def figure_heading(result: EvalResult, title: str | None = None) -> str:
+    """What every figure of a report names: the task and split (or the scenario) and the
+    episodes, e.g. ``task gather_steep-v1, test split: 4 episodes per policy on pinned
+    fields 0, 9, 18, 27``. Without ``result.meta`` (an ``evaluate`` from Python) the
+    ``title`` stands for the task."""
+    what = _what(result, title)
+    n = len(result.seeds)
+    if result.fields is not None:
+        return f"{what}: {n} episode{'s' * (n != 1)} per policy on pinned fields {_seed_text(result.fields)}"
+    return f"{what}: {n} episode{'s' * (n != 1)} per policy, seeds {_seed_text(result.seeds)}"
 
 
 def gif_name(label: str, seed: int) -> str:
@@ -204,30 +232,71 @@ def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequenc
     with open(paths["marl_eval"], "w") as f:
         json.dump(marl, f, indent=1)
     try:
-        _plots(result, out)
+        _plots(result, out, title)
     except ImportError as exc:
         print(f"no plots: {exc} (pip install 'undulating_marl[render]')")
-        del paths["measures_plot"], paths["traces_plot"]
+        for kind in PLOT_FILES:
+            del paths[kind]
     for label in gif_policies:
-        from undulating_marl.envs.rendering import save_video
-
-        ep = run_episode(result.settings, result.specs.get(label, label), seed, render=True)
-        paths[f"gif_{label}"] = save_video(ep["frames"][::2], os.path.join(out, gif_name(label, seed)), fps=8,
-                                           overwrite=overwrite)
+        paths[f"gif_{label}"] = write_gif(result, label, seed, os.path.join(out, gif_name(label, seed)),
+                                          overwrite=overwrite)
     return paths
 
 
-def _plots(result: EvalResult, out: str) -> dict[str, str]:
+def write_gif(result: EvalResult, label: str, seed: int, path: str, overwrite: bool = False,
+              every: int = 2, size: int = 512) -> str:
+    """The GIF of policy ``label`` of ``result`` on ``seed`` (on the seed's pinned field
+    for a task): cropped to the team and with a legend.
+
+    The episode runs twice, the same both times (one seed, one episode): first without
+    drawing, to find the window that holds every robot over the whole episode
+    (:func:`~undulating_marl.envs.rendering.team_view`), then drawn in that window with
+    the legend strip (scale bar, tilt colour bar, what was run); every ``every``-th frame
+    and the last go into the GIF (8 frames a second)."""
+    import undulating_marl as um
+    from undulating_marl.envs.rendering import Renderer, save_video, team_view
+
+    spec = result.specs.get(label, label)
+    field = None
+    if result.fields is not None and seed in result.seeds:
+        field = result.fields[result.seeds.index(seed)]
+    first = run_episode(result.settings, spec, seed, keep_positions=True, field=field)
+    env = um.parallel_env(**result.settings)  # the terrain of that episode, for its bounds
+    env.reset(seed=seed, options=None if field is None else {"field": field})
+    bounds = env.world.terrain.bounds
+    env.close()
+    where = f"seed {seed}" + ("" if first.get("field") is None else f", field {first['field']}")
+    title = f"{label}  |  {_what(result) + ', ' if result.meta.get('name') else ''}{where}"
+    view = team_view(first["positions"], bounds)
+    ep = run_episode(result.settings, spec, seed, render=True, field=field,
+                     render_options={"view": view, "legend": True, "title": title, "size": size})
+    frames = ep["frames"]
+    keep = frames[::every] + ([frames[-1]] if (len(frames) - 1) % every else [])
+    return save_video(keep, path, fps=8, overwrite=overwrite, keep_colors=Renderer.legend_colors())
+
+
+def _save(fig: Any, png: str, pdf: str) -> None:
+    """A figure as PNG and as PDF (TrueType fonts, no creation date: the same run gives
+    the same bytes)."""
+    import matplotlib
+
+    fig.savefig(png, dpi=100)
+    with matplotlib.rc_context({"pdf.fonttype": 42}):
+        fig.savefig(pdf, metadata={"CreationDate": None})
+
+
+def _plots(result: EvalResult, out: str, title: str | None = None) -> dict[str, str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    paths = {}
+    paths = {k: os.path.join(out, REPORT_FILES[k]) for k in PLOT_FILES}
+    heading = figure_heading(result, title)
     main = [("success", "success rate"), ("time_to_formation_s", "time to formation (s)"),
             ("mean_theta", "mean theta"), ("min_Q_m", "min Q (m)"), ("collision_steps", "collision steps"),
             ("final_formation_error_m", "final formation error (m)")]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.8))
     names = list(result.summary)
     for ax, (key, label) in zip(axes.ravel(), main, strict=True):
         means = [result.summary[p][key]["mean"] for p in names]
@@ -240,31 +309,37 @@ def _plots(result: EvalResult, out: str) -> dict[str, str]:
             errs = [0.0 if math.isnan(e) else e for e in errs]
         ax.bar(range(len(names)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
         ax.set_xticks(range(len(names)), [p for p in names], rotation=25, ha="right", fontsize=8)
-        ax.set_title(label, fontsize=9)
-    unit = "episodes on pinned fields" if result.fields is not None else "seeds"
-    fig.suptitle(f"{len(result.seeds)} {unit}, mean and 95% interval (success: Wilson)", fontsize=10)
+        ax.set_title(label + (" (95% Wilson interval)" if key == "success" else ""), fontsize=9)
+    fig.suptitle(f"{heading}\nmean and 95% t-interval over episodes; success: rate and 95% Wilson interval",
+                 fontsize=10)
     fig.tight_layout()
-    paths["measures_plot"] = os.path.join(out, REPORT_FILES["measures_plot"])
-    fig.savefig(paths["measures_plot"], dpi=100)
+    _save(fig, paths["measures_plot"], paths["measures_pdf"])
     plt.close(fig)
 
-    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    fig, (a1, a2, a3, a4) = plt.subplots(4, 1, figsize=(7, 10), sharex=True,
+                                         gridspec_kw={"height_ratios": (3, 3, 3, 1.6)})
     dt = float(result.settings.get("dt", 1.2))
+    bands = {key: trace_bands(result, key) for key in TRACES}
     for i, p in enumerate(names):
-        tr = result.episodes[p][0]["trace"]
-        t = np.arange(1, len(tr["P"]) + 1) * dt
-        a1.plot(t, tr["P"], color=f"C{i}", label=p)
-        a2.plot(t, tr["Q"], color=f"C{i}")
-        a3.plot(t, tr["theta"], color=f"C{i}")
+        for ax, key in ((a1, "P"), (a2, "Q"), (a3, "theta")):
+            b = bands[key][p]
+            t = b["step"] * dt
+            ax.fill_between(t, b["low"], b["high"], color=f"C{i}", alpha=0.18, lw=0)
+            ax.plot(t, b["median"], color=f"C{i}", lw=1.3, label=p if key == "P" else None)
+        b = bands["P"][p]
+        a4.plot(b["step"] * dt, 100.0 * b["running"] / max(b["n"], 1), color=f"C{i}", lw=1.3)
     a1.set_ylabel("P(k): formation error (m)")
     a2.set_ylabel("Q(k): shortest distance (m)")
     a2.axhline(2.0, color="r", lw=0.8, ls="--")
     a3.set_ylabel("mean theta")
-    a3.set_xlabel("time (s)")
+    a4.set_ylabel("episodes\nrunning (%)")
+    a4.set_ylim(-3, 103)
+    a4.set_xlabel("time (s)")
     a1.legend(fontsize=8)
-    a1.set_title(f"seed {result.seeds[0]}", fontsize=9)
+    n = len(result.seeds)
+    fig.suptitle(f"{heading}\nmedian (line) and interquartile range (band) over the {n} episodes of each policy;\n"
+                 "an episode that has ended holds its last value (bottom: the share still running)", fontsize=9)
     fig.tight_layout()
-    paths["traces_plot"] = os.path.join(out, REPORT_FILES["traces_plot"])
-    fig.savefig(paths["traces_plot"], dpi=100)
+    _save(fig, paths["traces_plot"], paths["traces_pdf"])
     plt.close(fig)
     return paths

@@ -241,55 +241,27 @@ def learned_rows(task: Any, models: list[str], count: int, algo: str = "IPPO") -
 
 
 def plot_curves(runs: str, tasks: list[str], seeds: int, path: str) -> str | None:
-    """Learning curves over training runs: per task, IPPO's mean episode return and
-    MAPPO's mean reward per robot-step against robot-steps, the median over seeds with
-    the band from the lowest to the highest run. Returns the PNG's path (None without
-    matplotlib or runs)."""
+    """Learning curves over training runs (``undulating_marl.tools.curves``): per task,
+    the success rate and the episode return per robot against robot-steps, IPPO and
+    MAPPO on the same axes, the median over runs with the band from the lowest to the
+    highest run; PNG and PDF. Returns the PNG's path (None without matplotlib or runs).
+    A MAPPO run from before 0.10 has no episode return: it shows in the success row only."""
     from undulating_marl.envs.tasks import TASKS
+    from undulating_marl.tools.curves import plot_curves as draw
+    from undulating_marl.tools.curves import read_curve
 
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
-    series: dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]] = {}
+    groups: dict[str, dict[str, list[dict[str, np.ndarray]]]] = {}
     for task in tasks:
-        for algo, col_x, col_y, scale in (("ippo", "timesteps", "mean_return", 1), ("mappo", "frames", "mean_reward",
-                                                                                       None)):
+        agents = 9 if TASKS[task].settings.get("controlled") == "followers" else 10
+        for algo in ("ippo", "mappo"):
             for seed in range(seeds):
                 f = os.path.join(runs, task, f"{algo}_seed{seed}", "learning_curve.csv")
-                if not os.path.exists(f):
-                    continue
-                data = np.genfromtxt(f, delimiter=",", names=True)
-                if data.size < 2:
-                    continue
-                agents = 9 if TASKS[task].settings.get("controlled") == "followers" else 10
-                x = data[col_x] * (scale or agents)  # MAPPO counts frames: every robot steps in one
-                series.setdefault(task, {}).setdefault(algo, []).append((x, data[col_y]))
-    if not series:
-        return None
-    fig, axes = plt.subplots(2, len(series), figsize=(3.2 * len(series), 5.5), squeeze=False)
-    for c, (task, algos) in enumerate(series.items()):
-        for r, algo in enumerate(("ippo", "mappo")):
-            ax = axes[r, c]
-            curves = algos.get(algo, [])
-            if curves:
-                grid = np.linspace(0, min(x[-1] for x, _ in curves), 100)
-                ys = np.array([np.interp(grid, x, y) for x, y in curves])
-                ax.plot(grid / 1e6, np.median(ys, axis=0), color="C0" if algo == "ippo" else "C1")
-                ax.fill_between(grid / 1e6, ys.min(axis=0), ys.max(axis=0), alpha=0.3,
-                                color="C0" if algo == "ippo" else "C1")
-            ax.set_title(f"{task}: {algo.upper()}", fontsize=9)
-            ax.set_xlabel("robot-steps (M)", fontsize=8)
-            ax.set_ylabel("episode return" if algo == "ippo" else "reward per robot-step", fontsize=8)
-            ax.tick_params(labelsize=7)
-    fig.suptitle(f"Learning curves: median over {seeds} training runs, band = lowest to highest run", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+                curve = read_curve(f, agents) if os.path.exists(f) else None
+                if curve is not None:
+                    groups.setdefault(task, {}).setdefault(algo.upper(), []).append(curve)
+    made = draw(groups, path, f"Learning curves: median over up to {seeds} training runs per algorithm, band = "
+                              "lowest to highest run")
+    return made[0] if made else None
 
 
 ALGO_TEXT = {
@@ -317,7 +289,8 @@ def check_outputs(out: str, learned: bool, overwrite: bool, runs: str) -> dict[s
         check_out_path(runs, "--runs")
         paths.update(runs_json=os.path.join(results, "baselines_runs.json"),
                      marl_eval_json=os.path.join(results, "marl_eval_baselines.json"),
-                     curves_png=os.path.join(results, "learning_curves.png"))
+                     curves_png=os.path.join(results, "learning_curves.png"),
+                     curves_pdf=os.path.join(results, "learning_curves.pdf"))
     dirs = [p for p in paths.values() if os.path.isdir(p)]
     if dirs:
         raise ValueError(f"{dirs[0]!r} is a folder where the benchmark writes a file")

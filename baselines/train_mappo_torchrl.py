@@ -17,8 +17,10 @@ What differs from the tutorial, and why:
   train the policy nor the critic. Per-robot ``done``/``terminated`` keys come from the
   env itself, so GAE stops at each robot's own end.
 
-Outputs under ``--out``: ``learning_curve.csv`` (frames, mean reward per robot-step,
-success rate of the episodes that ended, seconds), ``timing.json``, ``policy.pt``
+Outputs under ``--out``: ``learning_curve.csv`` (per batch: frames, mean reward per
+robot-step, episodes ended, their success rate, seconds, robot-steps, and their mean
+episode return per robot: the last three are the columns IPPO's curve has too, so
+``baselines/benchmark.py`` plots both algorithms on the same axes), ``timing.json``, ``policy.pt``
 (the actor's state dict), ``policy_net.pt`` (its network with its sizes, for
 :func:`load_actor`). ``--time-budget`` stops after that many seconds of wall clock.
 """
@@ -32,6 +34,7 @@ import sys
 import time
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -171,6 +174,28 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 RUN_FILES = ("learning_curve.csv", "timing.json", "policy.pt", "policy_net.pt")
 
 
+class EpisodeReturns:
+    """Each robot's return over its episode, summed across the collector's batches (an
+    episode spans several): ``add`` takes one batch's (B, T, m) rewards and masks and
+    (B, T) done flags and returns the episodes that ended in it, each as the mean over
+    its robots of their returns. The same quantity as IPPO's curve (SB3's per-slot
+    episode return, averaged over slots), so both algorithms share one axis."""
+
+    def __init__(self, num_envs: int, n_agents: int):
+        self.running = torch.zeros(num_envs, n_agents)
+
+    def add(self, reward: Any, mask: Any, done: Any) -> list[float]:
+        ended: list[float] = []
+        reward = torch.where(mask, reward, torch.zeros_like(reward))  # a robot out of its episode earns nothing
+        for t in range(reward.shape[1]):
+            self.running += reward[:, t]
+            d = done[:, t]
+            if d.any():
+                ended += self.running[d].mean(dim=-1).tolist()
+                self.running[d] = 0.0
+        return ended
+
+
 def check_args(args: argparse.Namespace) -> None:
     """Refuse bad arguments before any set-up, by the rules of ``train_ppo.py``
     (``ValueError`` naming the flag)."""
@@ -265,10 +290,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         run = wandb.init(project=args.wandb, dir=args.out, mode=args.wandb_mode, config=vars(args),
                          name=os.path.basename(os.path.abspath(args.out)))
     curve = open(os.path.join(args.out, "learning_curve.csv"), "w")
-    curve.write("frames,mean_reward,episodes,success_rate,seconds\n")
+    curve.write("frames,mean_reward,episodes,success_rate,seconds,robot_steps,episode_return\n")
     t0 = time.perf_counter()
     frames = 0
     stopped = "completed"
+    returns = EpisodeReturns(args.num_envs, m)
     for data in collector:
         with torch.no_grad():
             loss_module.value_estimator(data, params=loss_module.critic_network_params,
@@ -291,9 +317,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         done = data["next", "done"][..., 0]
         succ = data["next", "robots", "info", "success"].amax(-1)[done]
         reward = masked_mean(data["next", "robots", "reward"], data["robots", "mask"]).item()
+        ended = returns.add(data["next", "robots", "reward"][..., 0], data["robots", "mask"], done)
         seconds = time.perf_counter() - t0
         curve.write(f"{frames},{reward:.5f},{int(done.sum())},"
-                    f"{float(succ.float().mean()) if succ.numel() else float('nan'):.4f},{seconds:.2f}\n")
+                    f"{float(succ.float().mean()) if succ.numel() else float('nan'):.4f},{seconds:.2f},"
+                    f"{frames * m},{float(np.mean(ended)) if ended else float('nan'):.4f}\n")
         curve.flush()
         if run is not None:
             run.log({"frames": frames, "mean_reward": reward, "episodes": int(done.sum()),

@@ -9,9 +9,10 @@ them). Outputs, under ``--out``:
 * ``tb/``: TensorBoard logs (``tensorboard --logdir <out>/tb``);
 * ``checkpoints/ppo_<steps>_steps.zip``: periodic checkpoints;
 * ``final_model.zip``: the final model (the config travels with it in ``config.json``);
-* ``learning_curve.csv`` / ``.png``: timesteps, mean episode return and mean final
-  formation error (mean follower distance to its slot, m) of the episodes ending in
-  each rollout.
+* ``learning_curve.csv`` / ``.png`` / ``.pdf``: per rollout, timesteps (robot-steps),
+  the episodes that ended, their mean episode return, mean final formation error (mean
+  follower distance to its slot, m) and success rate, and seconds; the figure shows
+  success and return on the axes ``baselines/benchmark.py`` uses for every algorithm.
 
 * ``timing.json``: timesteps trained, seconds, rate, and why training stopped
   (``completed``, ``time_budget`` or ``interrupted``).
@@ -151,7 +152,8 @@ def check_sb3_zip(path: str, flag: str) -> None:
 
 
 #: What a run writes into its folder (``check_out`` refuses a folder holding any of them).
-RUN_FILES = ("config.json", "final_model.zip", "timing.json", "learning_curve.csv", "learning_curve.png")
+RUN_FILES = ("config.json", "final_model.zip", "timing.json", "learning_curve.csv", "learning_curve.png",
+             "learning_curve.pdf")
 RUN_FOLDERS = ("checkpoints", "tb")
 
 
@@ -286,27 +288,35 @@ def make_callbacks(args: Args, out: str, n_slots: int, n_robots: int):
             super().__init__()
             self.returns: list[float] = []
             self.errors: list[float] = []
+            self.wins: list[float] = []
+            self.t0 = time.perf_counter()
             self.path = os.path.join(out, "learning_curve.csv")
             if not os.path.exists(self.path):
                 with open(self.path, "w") as f:
-                    f.write("timesteps,episodes,mean_return,mean_final_formation_error_m\n")
+                    f.write("timesteps,episodes,mean_return,mean_final_formation_error_m,success_rate,seconds\n")
 
         def _on_step(self) -> bool:
+            from undulating_marl.core.task import DONE
+
             for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
                 if done:
                     self.returns.append(info["episode"]["r"])
                     # mean follower distance to its slot at the episode's end
                     self.errors.append(info["final_measures"]["P"] / n_followers)
+                    self.wins.append(float(info["final_measures"]["phase"] == DONE))
             return True
 
         def _on_rollout_end(self) -> None:
             if self.returns:
                 r, e = float(np.mean(self.returns)), float(np.mean(self.errors))
+                w = float(np.mean(self.wins))
                 self.logger.record("rollout/ep_return_mean", r)
                 self.logger.record("rollout/final_formation_error_m", e)
+                self.logger.record("rollout/success_rate", w)
                 with open(self.path, "a") as f:
-                    f.write(f"{self.num_timesteps},{len(self.returns)},{r:.4f},{e:.4f}\n")
-            self.returns, self.errors = [], []
+                    f.write(f"{self.num_timesteps},{len(self.returns)},{r:.4f},{e:.4f},{w:.4f},"
+                            f"{time.perf_counter() - self.t0:.2f}\n")
+            self.returns, self.errors, self.wins = [], [], []
 
     n_followers = max(n_robots - 1, 1)
     every = max(args.checkpoint_every // n_slots, 1)
@@ -314,26 +324,15 @@ def make_callbacks(args: Args, out: str, n_slots: int, n_robots: int):
     return CallbackList([Curve(), ckpt])
 
 
-def plot_curve(csv_path: str, png_path: str) -> None:
-    """Learning curve (mean return and final formation error per rollout) as a PNG."""
-    import matplotlib
+def plot_curve(csv_path: str, png_path: str, task: str = "") -> list[str]:
+    """This run's learning curve (success rate and mean episode return per robot, per
+    rollout) as a PNG and a PDF beside it (``undulating_marl.tools.curves``, the axes
+    ``baselines/benchmark.py`` draws every algorithm's runs on)."""
+    from undulating_marl.tools.curves import plot_curves, read_curve
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    data = np.genfromtxt(csv_path, delimiter=",", names=True)
-    if data.size == 0:
-        return
-    data = np.atleast_1d(data)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
-    a1.plot(data["timesteps"], data["mean_return"])
-    a1.set_ylabel("mean episode return")
-    a2.plot(data["timesteps"], data["mean_final_formation_error_m"])
-    a2.set_ylabel("final formation error (m)")
-    a2.set_xlabel("timesteps (robot-steps)")
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=100)
-    plt.close(fig)
+    curve = read_curve(csv_path)
+    return [] if curve is None else plot_curves({task or "this run": {"IPPO": [curve]}}, png_path,
+                                                "IPPO learning curve")
 
 
 def train(args: Args) -> str:
@@ -410,10 +409,8 @@ def train(args: Args) -> str:
     with open(os.path.join(out, "timing.json"), "w") as f:
         json.dump({"timesteps": trained, "seconds": seconds, "timesteps_per_s": trained / max(seconds, 1e-9),
                    "stopped": stopped, "total_timesteps": model.num_timesteps}, f, indent=2)
-    try:
-        plot_curve(os.path.join(out, "learning_curve.csv"), os.path.join(out, "learning_curve.png"))
-    except ImportError:
-        print("matplotlib missing: no learning_curve.png (pip install 'undulating_marl[render]')")
+    if not plot_curve(os.path.join(out, "learning_curve.csv"), os.path.join(out, "learning_curve.png"), args.task):
+        print("no learning_curve.png: matplotlib missing (pip install 'undulating_marl[render]') or no episode ended")
     if run is not None:
         run.summary.update({"timesteps": trained, "seconds": seconds, "stopped": stopped})
         run.finish()

@@ -14,8 +14,8 @@ import benchmark  # noqa: E402
 def test_learned_outputs_go_beside_out_not_into_the_checkout(tmp_path):
     out = tmp_path / "tables" / "B.md"
     paths = benchmark.check_outputs(str(out), True, False, str(tmp_path / "runs"))
-    assert set(paths) == {"table", "runs_json", "marl_eval_json", "curves_png"}
-    for key in ("runs_json", "marl_eval_json", "curves_png"):
+    assert set(paths) == {"table", "runs_json", "marl_eval_json", "curves_png", "curves_pdf"}
+    for key in ("runs_json", "marl_eval_json", "curves_png", "curves_pdf"):
         assert os.path.dirname(paths[key]) == str(tmp_path / "tables" / "results")
     assert not (tmp_path / "tables").exists()  # nothing is made by the check
     default = benchmark.check_outputs(os.path.join(ROOT, "benchmarks", "BASELINES.md"), True, True,

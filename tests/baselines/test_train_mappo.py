@@ -23,6 +23,21 @@ def test_masked_mean_ignores_finished_robots():
     assert mappo.masked_mean(x, torch.zeros_like(mask)).item() == 0.0
 
 
+def test_episode_returns_sum_each_robots_rewards_across_batches():
+    acc = mappo.EpisodeReturns(num_envs=2, n_agents=2)
+    mask = torch.ones(2, 3, 2, dtype=torch.bool)
+    mask[1, 2, 1] = False  # robot 1 of env 1 has left its episode: its reward does not count
+    reward = torch.arange(12, dtype=torch.float32).reshape(2, 3, 2)
+    done = torch.zeros(2, 3, dtype=torch.bool)
+    done[0, 1] = True  # env 0's episode ends at the second step of this batch
+    assert acc.add(reward, mask, done) == [pytest.approx(((0 + 2) + (1 + 3)) / 2)]
+    done2 = torch.zeros(2, 3, dtype=torch.bool)
+    done2[1, 0] = True  # env 1's episode spans both batches
+    ended = acc.add(torch.ones(2, 3, 2), torch.ones(2, 3, 2, dtype=torch.bool), done2)
+    assert ended == [pytest.approx(((6 + 8 + 10 + 1) + (7 + 9 + 1)) / 2)]
+    assert acc.running[0].tolist() == [7.0, 8.0]  # env 0's new episode: its last step (4, 5), then 3 ones
+
+
 def test_a_short_run_trains_and_writes_its_outputs(tmp_path):
     out = tmp_path / "mappo"
     args = mappo.parse_args(["--task", "gather_steep", "--num-envs", "8", "--frames", "512",
@@ -32,6 +47,7 @@ def test_a_short_run_trains_and_writes_its_outputs(tmp_path):
     assert timing["frames"] == 512 and timing["timesteps"] == 512 * 9
     lines = (out / "learning_curve.csv").read_text().splitlines()
     assert lines[0].startswith("frames,mean_reward") and len(lines) == 3
+    assert lines[0].endswith(",robot_steps,episode_return")  # the columns IPPO's curve has too
     assert json.loads((out / "timing.json").read_text())["stopped"] == "completed"
     assert (out / "policy.pt").exists()
     with pytest.raises(SystemExit):

@@ -1,0 +1,121 @@
+"""Learning curves of training runs, on the same axes for every algorithm.
+
+Both training scripts write ``learning_curve.csv`` in their run folder, one row per
+rollout or batch, and both rows carry the same three quantities:
+
+* robot-steps trained so far (``timesteps`` in ``train_ppo.py``, ``robot_steps`` in
+  ``train_mappo_torchrl.py``; frames times the agents where a run predates that column);
+* the mean episode return per robot of the episodes that ended (``mean_return`` /
+  ``episode_return``: SB3's per-slot return, and the same sum per robot in MAPPO);
+* their success rate (``success_rate``: the task completed).
+
+:func:`read_curve` reads either file into those three, :func:`curve_band` gives the
+median and the band (lowest to highest run) over runs on a common grid, and
+:func:`plot_curves` draws success and return per task, every algorithm on the same
+axes, as PNG and PDF. ``baselines/benchmark.py`` and ``train_ppo.py`` use them.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["QUANTITIES", "read_curve", "curve_band", "plot_curves"]
+
+#: What a curve holds, with its axis label.
+QUANTITIES = {"success_rate": "success rate", "episode_return": "episode return per robot"}
+
+
+def read_curve(path: str | os.PathLike, agents: int | None = None) -> dict[str, np.ndarray] | None:
+    """``{"robot_steps", "episode_return", "success_rate"}`` (arrays; NaN where a row has
+    no value, e.g. no episode ended in it) from a run's ``learning_curve.csv`` of either
+    training script; ``agents`` converts an old MAPPO file's frames to robot-steps. None
+    for a file with fewer than two rows."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    if data.size < 2:
+        return None
+    data = np.atleast_1d(data)
+    names = data.dtype.names or ()
+
+    def col(*options: str) -> np.ndarray:
+        for o in options:
+            if o in names:
+                return np.asarray(data[o], dtype=np.float64)
+        return np.full(len(data), np.nan)
+
+    if "timesteps" in names or "robot_steps" in names:
+        steps = col("robot_steps", "timesteps")
+    elif "frames" in names and agents:
+        steps = np.asarray(data["frames"], dtype=np.float64) * agents
+    else:
+        raise ValueError(f"{os.fspath(path)!r}: no robot-step column (timesteps, robot_steps, or frames with agents)")
+    return {"robot_steps": steps, "episode_return": col("episode_return", "mean_return"),
+            "success_rate": col("success_rate")}
+
+
+def curve_band(curves: Sequence[Mapping[str, np.ndarray]], key: str, points: int = 100) -> dict[str, np.ndarray]:
+    """Median, lowest and highest of quantity ``key`` over ``curves`` (runs), step by
+    step on ``points`` robot-steps up to where the shortest run ends; rows without a value
+    are left out of each run's interpolation. Empty arrays when no run has the quantity."""
+    usable = []
+    for c in curves:
+        ok = np.isfinite(c[key]) & np.isfinite(c["robot_steps"])
+        if ok.sum() >= 2:
+            usable.append((c["robot_steps"][ok], c[key][ok]))
+    if not usable:
+        empty = np.zeros(0)
+        return {"x": empty, "median": empty, "low": empty, "high": empty, "runs": 0}
+    end = min(x[-1] for x, _ in usable)
+    start = max(x[0] for x, _ in usable)
+    grid = np.linspace(start, end, points) if end > start else np.array([end])
+    ys = np.array([np.interp(grid, x, y) for x, y in usable])
+    return {"x": grid, "median": np.median(ys, axis=0), "low": ys.min(axis=0), "high": ys.max(axis=0),
+            "runs": len(usable)}
+
+
+def plot_curves(groups: Mapping[str, Mapping[str, Sequence[Mapping[str, np.ndarray]]]], path: str,
+                title: str) -> list[str]:
+    """One column per group (a task), two rows (success rate, episode return per robot),
+    every algorithm of a group on the same axes: the median over its runs and the band
+    from the lowest to the highest run. Writes ``path`` (PNG) and the same figure as PDF
+    beside it; returns both paths ([] without matplotlib or curves)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    groups = {g: algos for g, algos in groups.items() if any(algos.values())}
+    if not groups:
+        return []
+    fig, axes = plt.subplots(2, len(groups), figsize=(3.3 * len(groups) + 0.6, 5.6), squeeze=False)
+    for c, (group, algos) in enumerate(groups.items()):
+        for r, (key, label) in enumerate(QUANTITIES.items()):
+            ax = axes[r, c]
+            for i, (algo, curves) in enumerate(algos.items()):
+                b = curve_band(curves, key)
+                if not b["runs"]:
+                    continue
+                color = f"C{i}"
+                ax.plot(b["x"] / 1e6, b["median"], color=color, label=f"{algo} ({b['runs']} run{'s' * (b['runs'] != 1)})")
+                if b["runs"] > 1:
+                    ax.fill_between(b["x"] / 1e6, b["low"], b["high"], color=color, alpha=0.25, linewidth=0)
+            if key == "success_rate":
+                ax.set_ylim(-0.03, 1.03)
+                ax.set_title(group, fontsize=9)
+            ax.set_ylabel(label, fontsize=8)
+            ax.set_xlabel("robot-steps (M)", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if ax.lines:
+                ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    pdf = os.path.splitext(path)[0] + ".pdf"
+    fig.savefig(pdf, metadata={"CreationDate": None})
+    plt.close(fig)
+    return [path, pdf]
+

@@ -253,12 +253,17 @@ def task_page(name: str) -> str:
 
 
 def tasks_index() -> str:
-    from undulating_marl.envs.tasks import TASKS
+    from undulating_marl.envs.tasks import LEVELS, PAPER_TASKS, TASKS
 
     rows = ["| task | id | level | agents | what the agents must do |", "|---|---|---|---|---|"]
     for t in TASKS.values():
         agents = "9 followers" if t.settings.get("controlled") == "followers" else "all 10"
         rows.append(f"| [`{t.name}`]({t.name}.md) | `{t.id}` | {t.level} | {agents} | {md_escape(t.summary)} |")
+    paper = ["| task | id | agents | what the agents must do |", "|---|---|---|---|"]
+    for t in PAPER_TASKS.values():
+        agents = "9 followers" if t.settings.get("controlled") == "followers" else "all 10"
+        paper.append(f"| `{t.name}` | `{t.id}` | {agents} | {md_escape(t.summary)} |")
+    (easy, e), (medium, m), (hard, _) = LEVELS
     return "\n".join([
         "# Tasks", "",
         "The benchmark's tasks ({mod}`undulating_marl.envs.tasks`): each is trained on the `train` "
@@ -267,6 +272,15 @@ def tasks_index() -> str:
         "A page per task: its GIF, card, observation table, reward, settings, baseline tables and "
         "version history.", "",
         *rows, "",
+        f"Levels follow measured difficulty: the best learned baseline's mean success on the test fields at the "
+        f"benchmark's budget ([Baselines](../baselines.md)) is at least {e:g} for `{easy}`, at least {m:g} for "
+        f"`{medium}` and below that for `{hard}`. The scripted baselines solve every task with the privileged "
+        "state, so `hard` means not yet solved by the learned baselines at that budget. A test checks the "
+        "labels against the table's runs, and a level changes no task version.", "",
+        "The paper's own settings are tasks in the same namespace, on the paper's default hills (one field; "
+        "each seed draws the start poses), for the main job, the paper's reproduction and the shipped PPO "
+        "model. They are not graded; `evaluate --task paper_gather` runs them on a seed set.", "",
+        *paper, "",
         "```{toctree}", ":hidden:", "", *TASKS, "```", "",
     ])
 

@@ -112,6 +112,20 @@ def test_the_docs_have_pages_with_code():
             assert m.group(1) in ("skip", "slow", "requires"), f"{p}: unknown docs-test mark {m.group(1)!r}"
 
 
+def test_no_tutorial_block_is_skipped_but_an_install_line():
+    """A tutorial cannot rot: every Python and shell block of it runs in the suite, except
+    blocks that only install packages (``pip install ...``)."""
+    for page in sorted((DOCS / "tutorials").glob("*.md")):
+        text = page.read_text()
+        for m in _BLOCK.finditer(text):
+            if m.group("mark") != "skip":
+                continue
+            lines = [ln.split("#")[0].strip() for ln in m.group("code").splitlines()]
+            commands = [c for ln in lines if ln for c in ln.split("&&")]
+            assert commands and all(c.strip().startswith("pip install") for c in commands), (
+                f"{page.name}:{text.count(chr(10), 0, m.start()) + 1}: a skipped block that is not an install line")
+
+
 @pytest.fixture
 def workdir():
     """A short folder under /tmp: Ray's socket paths under it must stay within 107 bytes."""

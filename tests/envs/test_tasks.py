@@ -10,7 +10,7 @@ from undulating_marl.envs.vector import FormationVecEnv
 
 
 def test_there_are_six_graded_tasks_each_with_a_card_and_an_env_on_every_split():
-    assert len(TASKS) >= 6 and {t.level for t in TASKS.values()} == {"easy", "medium", "hard"}
+    assert len(TASKS) >= 6 and {"easy", "hard"} <= {t.level for t in TASKS.values()} <= {"easy", "medium", "hard"}
     for name in TASKS:
         text = card(name)
         for row in ("agents", "observation", "action", "reward", "success", "episode", "terrain"):
@@ -162,3 +162,23 @@ def test_the_privileged_scripted_policy_solves_gather_alloc_on_held_out_seeds():
             obs, _, _, _, infos = env.step(policy.act(env.agents, obs))
         solved += bool(env.unwrapped.world.task.phase[0] == DONE)
     assert solved == 3
+
+
+def test_levels_follow_the_measured_success_of_the_learned_baselines():
+    """The labels are read off the committed table's runs (benchmarks/results/
+    baselines_runs.json): a new table that moves a task across a threshold fails here
+    until the task is relabelled."""
+    import json
+    import os
+
+    from undulating_marl.envs.tasks import LEVELS, level_for
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "results", "baselines_runs.json")
+    with open(path) as f:
+        runs = json.load(f)["runs"]
+    assert set(runs) == set(TASKS)
+    for name, algos in runs.items():
+        best = max(float(np.mean([r["success_rate"] for r in by_split["test"]])) for by_split in algos.values())
+        assert TASKS[name].level == level_for(best), (name, best)
+    assert [lv for lv, _ in LEVELS] == ["easy", "medium", "hard"] and level_for(0.0) == "hard"
+    assert level_for(0.9) == "easy" and level_for(0.5) == "medium" and level_for(0.099) == "hard"

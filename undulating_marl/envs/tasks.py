@@ -22,18 +22,27 @@ task                      level    what makes it hard
 ========================  =======  ==========================================================
 ``gather``                easy     nothing in particular: followers reach their slots
                                    around a waiting scripted leader on gentle fields
-``gather_sparse``         medium   neighbours seen only within 15 m, each lost 20% of steps
-``gather_alloc``          medium   no slot allocated to anyone: every follower sees all nine
+``gather_sparse``         easy     neighbours seen only within 15 m, each lost 20% of steps
+``gather_alloc``          hard     no slot allocated to anyone: every follower sees all nine
                                    slots and the team's formation reward, so the agents must
                                    share the slots out (a coordination task)
-``gather_lead``           medium   the leader is an agent too: it must keep still while
+``gather_lead``           hard     the leader is an agent too: it must keep still while
                                    the team forms (its objective is the team's error)
-``gather_steep``          hard     fields of 16-24 degrees at the 99th percentile (difficulty
+``gather_steep``          easy     fields of 16-24 degrees at the 99th percentile (difficulty
                                    0.6-1): tilt and toppling matter, a 5 x 5 height patch
 ``mission_lead``          hard     gather, then follow 8 waypoints, the leader learned:
                                    1,500 steps of coordination
 ``mission_steep``         hard     the mission on steep fields, with the height patch
 ========================  =======  ==========================================================
+
+**Levels follow measured difficulty** (:data:`LEVELS`, :func:`level_for`): the best
+learned baseline's mean success on the task's test fields at the benchmark's budget
+(``benchmarks/BASELINES.md``; today 5 runs of 3 M robot-steps each): at least 0.9 is
+``easy``, at least 0.1 ``medium``, below that ``hard``. A test checks the labels against
+``benchmarks/results/baselines_runs.json``, so a new table relabels the tasks. A level
+is not part of a task's settings: it changes no task version. The scripted baselines
+solve every task (best scripted success 0.97-1.00 on test), so ``hard`` means not yet
+solved by the learned baselines at that budget, not unsolvable.
 
 Every task starts robots on stable ground (``start_margin`` 0.3 for every heading), so
 no episode is lost at reset; success is the ``success`` term (the task's last phase
@@ -62,7 +71,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["Task", "TASKS", "PAPER_TASKS", "ALL_TASKS", "DEFAULT_TASK", "task_name", "task_settings", "task_fields",
+__all__ = ["Task", "TASKS", "PAPER_TASKS", "ALL_TASKS", "DEFAULT_TASK", "LEVELS", "level_for", "task_name", "task_settings", "task_fields",
            "make_task", "card", "splits_of"]
 
 #: The train split's curriculum level of the gentle tasks: fields up to about 10 degrees.
@@ -76,7 +85,8 @@ class Task:
     name: str
     """The task's name."""
     level: str
-    """``"easy"``, ``"medium"`` or ``"hard"``."""
+    """``"easy"``, ``"medium"`` or ``"hard"`` from measured results (:func:`level_for`);
+    ``"paper"`` for the paper's own settings, which are not graded."""
     summary: str
     """One line: what the agents must do."""
     settings: Mapping[str, Any]
@@ -109,23 +119,23 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     Task("gather", "easy", "the nine followers reach their slots around the scripted leader, who waits",
          {"kind": "gathering", "controlled": "followers", "max_cycles": 300}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps", "paper_no_tilt"),
-    Task("gather_sparse", "medium", "gather with limited sensing: neighbours only within 15 m, each lost "
+    Task("gather_sparse", "easy", "gather with limited sensing: neighbours only within 15 m, each lost "
          "20% of steps", {"kind": "gathering", "controlled": "followers", "max_cycles": 300,
                           "sensing_range": 15.0, "sensing_dropout": 0.2}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps (sensing limits the observations only)",
          "paper_no_tilt"),
-    Task("gather_alloc", "medium", "gather with no slot allocated by the env: each follower sees every slot "
+    Task("gather_alloc", "hard", "gather with no slot allocated by the env: each follower sees every slot "
          "and the team's formation reward, and the nine must share the slots out themselves",
          {"kind": "gathering", "controlled": "followers", "max_cycles": 300, "self_allocation": True}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps, the slots allocated by the env's eq. (4) "
          "to the robots' positions (not by the agents' own choice)",
          "paper_no_tilt", ("`formation_v2` (0.5.0): introduced, with `TaskConfig.self_allocation`; no other "
                            "task's observations or rewards changed.",)),
-    Task("gather_lead", "medium", "all ten robots are agents; the leader must hold still while the team forms",
+    Task("gather_lead", "hard", "all ten robots are agents; the leader must hold still while the team forms",
          {"kind": "gathering", "controlled": "all", "max_cycles": 300}, GENTLE, 0.0,
          "mean follower distance to its slot below 1 m within 300 steps (the slots move with the leader)",
          "paper_no_tilt"),
-    Task("gather_steep", "hard", "gather on steep fields (99th-percentile slope 16-24 degrees) with a 5 x 5 "
+    Task("gather_steep", "easy", "gather on steep fields (99th-percentile slope 16-24 degrees) with a 5 x 5 "
          "height patch observed; a toppled robot is out", {"kind": "gathering", "controlled": "followers",
                                                           "max_cycles": 300, "heightmap_patch": 5}, 1.0, 0.6,
          "mean follower distance to its slot below 1 m within 300 steps; a toppled robot ends the team's "
@@ -139,6 +149,16 @@ TASKS: dict[str, Task] = {t.name: t for t in (
          "the leader reaches the last waypoint (within 3 m) after the team formed, within 1,500 steps; a "
          "toppled robot leaves the team", "paper"),
 )}
+
+
+#: Level thresholds, hardest last: a task is the first level whose threshold its best
+#: learned baseline's mean test success reaches (module docstring).
+LEVELS = (("easy", 0.9), ("medium", 0.1), ("hard", 0.0))
+
+
+def level_for(success: float) -> str:
+    """The level of a task whose best learned baseline has mean test success ``success``."""
+    return next(name for name, threshold in LEVELS if success >= threshold)
 
 
 #: The paper's own settings as tasks (see the module docstring): the former named scenarios.

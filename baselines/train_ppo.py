@@ -117,6 +117,12 @@ def parse_args(argv: list[str] | None = None) -> Args:
     ap.epilog = "Warning: a checkpoint given to --resume is unpickled, which runs code it holds; use only files you trust."
     ns = ap.parse_args(argv)
     ns.imports = ",".join(ns.imports)
+    if ns.scenario:  # deprecated: the task it names, recorded as --task in config.json
+        from undulating_marl.envs.scenarios import scenario_task
+
+        if ns.task != "paper_gather":
+            raise ValueError("give --task or --scenario (deprecated), not both")
+        ns.task = scenario_task(ns.scenario, "--scenario")
     args = Args(**vars(ns))
     import_user_modules(args)
     for name in ("total_timesteps", "num_envs", "n_steps", "n_minibatches", "n_epochs", "checkpoint_every"):
@@ -192,11 +198,9 @@ def env_settings(args: Args) -> dict[str, Any]:
 
     extra = parse_json_settings(args.env)
     task = args.task
-    if args.scenario:
+    if args.scenario and task == "paper_gather":  # an Args built in Python, not by parse_args
         from undulating_marl.envs.scenarios import scenario_task
 
-        if task != "paper_gather":
-            raise ValueError("give --task or --scenario (deprecated), not both")
         task = scenario_task(args.scenario, "--scenario")
     return task_settings(task, **extra)  # a suite task's train split, or a paper task's field
 

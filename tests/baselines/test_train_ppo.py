@@ -144,3 +144,16 @@ def test_out_under_a_file_and_a_resume_that_is_no_model_fail_before_any_work(tmp
     with pytest.raises(ValueError, match="lacks data, policy.pth"):
         train_ppo.parse_args(["--out", str(tmp_path / "new"), "--resume", str(tmp_path / "other.zip")])
     assert not (tmp_path / "new").exists()
+
+
+def test_a_deprecated_scenario_is_recorded_as_the_task_it_names(tmp_path):
+    sys.path.insert(0, BASELINES)
+    try:
+        import train_ppo
+    finally:
+        sys.path.remove(BASELINES)
+    with pytest.warns(FutureWarning, match="it is the task 'paper_mission'"):
+        args = train_ppo.parse_args(["--scenario", "mission", "--out", str(tmp_path / "r")])
+    assert args.task == "paper_mission" and train_ppo.env_settings(args)["kind"] == "mission"
+    with pytest.raises(ValueError, match="not both"):
+        train_ppo.parse_args(["--scenario", "mission", "--task", "gather", "--out", str(tmp_path / "r")])

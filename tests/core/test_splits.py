@@ -60,6 +60,32 @@ def test_a_bank_of_crops_runs_as_a_terrain_and_under_a_task(tmp_path):
     assert len(from_file) == 4
 
 
+def test_crops_of_reads_paths_with_their_cells(tmp_path):
+    z = _ridges().astype(np.float32)
+    np.save(tmp_path / "dem.npy", z)
+    np.savez(tmp_path / "dem.npz", heights=z, cell_size=30.0)
+    want = fingerprint(crops_of(z.astype(np.float64), 30.0))
+    assert fingerprint(crops_of(tmp_path / "dem.npy", 30.0)) == want
+    assert fingerprint(crops_of(str(tmp_path / "dem.npz"))) == want
+    with pytest.raises(ValueError, match="holds no cell size: give cell_size"):
+        crops_of(tmp_path / "dem.npy")
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", height=z.shape[0], width=z.shape[1], count=1,
+                       dtype="float32", crs="EPSG:32617", transform=from_origin(5e5, 4e6, 30.0, 30.0)) as dst:
+        dst.write(z[::-1], 1)  # a GeoTIFF's rows run north to south
+    assert fingerprint(crops_of(tmp_path / "dem.tif")) == want
+    with pytest.raises(ValueError, match="a GeoTIFF carries its own cell size"):
+        crops_of(tmp_path / "dem.tif", 30.0)
+
+
+@pytest.mark.parametrize("cell", [(30.0, 20.0, 10.0), "abc", True, [[1.0, 2.0]], (30.0, float("nan")), (0.0, 1.0)])
+def test_a_bad_cell_size_is_refused_by_name(cell):
+    with pytest.raises(ValueError, match="cell_size"):
+        crops_of(_ridges(), cell)
+
+
 @pytest.mark.parametrize("args, kwargs, message", [
     ((_ridges(),), {}, "needs cell_size"),
     ((np.zeros(50), 1.0), {}, "2-D array"),

@@ -115,12 +115,22 @@ def test_bad_registrations_are_refused(speed):
         reward_term("my term")
     with pytest.raises(ValueError, match="function"):
         reward_term("thing")(3.0)
+    for name in ("extra", "names", "as_dict", "_private"):
+        with pytest.raises(ValueError, match="cannot name a reward term"):
+            reward_term(name)
 
 
 @pytest.mark.parametrize("body, message", [
     ("return np.zeros((x.theta.shape[0], 3, 3))", r"'bad' returned shape \(1, 3, 3\)"),
+    ("return np.zeros(x.theta.shape[1])", r"'bad' returned shape \(10,\)"),  # never spread over the robots
     ("return x.theta * np.nan", "'bad' returned a NaN"),
+    ("return np.full(x.theta.shape, 1e39)", "'bad' returned 1e\\+39, beyond float32's range"),
     ("return 'fast'", "'bad' must return numbers"),
+    ("return '2'", "'bad' must return numbers"),
+    ("return x.theta * 1j", "'bad' must return numbers"),
+    ("return None", "'bad' must return numbers"),
+    ("return [[1.0, 2.0], [3.0]]", "'bad' must return numbers"),
+    ("x.pos_after[...] += 50.0\n    return x.theta", "'bad' wrote into its inputs, which are read-only"),
 ])
 def test_a_user_term_that_returns_a_bad_value_fails_naming_it(monkeypatch, body, message):
     monkeypatch.setattr(rewards, "TERM_FUNCTIONS", dict(rewards.TERM_FUNCTIONS))
@@ -131,6 +141,20 @@ def test_a_user_term_that_returns_a_bad_value_fails_naming_it(monkeypatch, body,
     env.reset(seed=0)
     with pytest.raises(ValueError, match=message):
         env.step({a: np.zeros(2, np.float32) for a in env.agents})
+
+
+def test_a_term_may_return_one_value_per_environment_or_everywhere(monkeypatch):
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    monkeypatch.setattr(rewards, "TERM_FUNCTIONS", dict(rewards.TERM_FUNCTIONS))
+    reward_term("env_index")(lambda x: np.arange(x.theta.shape[0], dtype=float)[:, None])
+    reward_term("one")(lambda x: 1)
+    reward_term("flag")(lambda x: x.theta > 10.0)  # bools count as numbers
+    vec = FormationVecEnv(10, reward_weights={"env_index": 0.0, "one": 0.0, "flag": 0.0}, max_cycles=5)
+    vec.reset(seed=0)
+    info = vec.step(np.zeros((10, 10, 2), np.float32))[4]
+    np.testing.assert_array_equal(info["terms"]["env_index"], np.repeat(np.arange(10.0)[:, None], 10, axis=1))
+    assert (info["terms"]["one"] == 1.0).all() and (info["terms"]["flag"] == 0.0).all()
 
 
 def test_a_wrapped_env_given_to_a_batched_entry_point_says_how_to_register_a_term():
@@ -188,3 +212,13 @@ def test_the_evaluation_reports_a_user_term_given_by_import(tmp_path):
                         'reward_weights={"speed": -0.1}', "--seeds", "0-0", "--policies", "paper", "--no-gif",
                         "--out", str(tmp_path / "ev2")], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 2 and "unknown reward term 'speed'" in r.stderr and "--import" in r.stderr
+
+
+def test_the_check_battery_runs_on_a_user_term_given_by_import(tmp_path):
+    f = tmp_path / "my_terms.py"
+    f.write_text(TERMS_FILE)
+    r = subprocess.run([sys.executable, "-m", "undulating_marl.tools.cli", "check", "--import", str(f),
+                        "--set", 'reward_weights={"speed": -0.1}', "--only", "reward_terms,parallel_api"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "reward_terms" in r.stdout

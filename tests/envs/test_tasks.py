@@ -52,7 +52,7 @@ def test_one_namespace_the_paper_tasks_are_tasks_and_the_scenarios_their_aliases
     assert um.parallel_env(kind="mission").config.task.kind == "mission"
     with pytest.warns(FutureWarning, match="give kind='mission'"):
         assert um.parallel_env(task="mission").config.task.kind == "mission"
-    with pytest.raises(ValueError, match="task_settings\\('gather_steep', split\\)"):
+    with pytest.raises(ValueError, match=r"task='gather_steep' is not a task kind.*task_settings\(name, split\)"):
         um.parallel_env(task="gather_steep")
     with pytest.raises(ValueError, match="both name the task kind"):
         um.EnvConfig.from_settings({"task": "mission", "kind": "gathering"})
@@ -60,6 +60,29 @@ def test_one_namespace_the_paper_tasks_are_tasks_and_the_scenarios_their_aliases
         warnings.simplefilter("error")
         for name in ALL_TASKS:
             make_task(name)  # no task of the package uses a deprecated form
+    # overrides: the kind as task= is the kind (warned); a terrain cannot stand in for a split
+    with pytest.warns(FutureWarning, match="give kind='mission'") as caught:
+        assert task_settings("paper_gather", task="mission")["kind"] == "mission"
+    assert caught[0].filename == __file__  # the warning names the user's line
+    with pytest.raises(ValueError, match="both name the task kind"):
+        task_settings("paper_gather", task="mission", kind="gathering")
+    with pytest.raises(ValueError, match="terrain='test' contradicts split 'train'"):
+        task_settings("gather_steep", "train", terrain="test")
+    with pytest.raises(ValueError, match="terrain='hills' replaces the test split.*split 'real'"):
+        task_settings("gather_steep", "test", terrain="hills")
+    assert task_settings("gather_steep", "real", terrain="hills")["terrain"] == "hills"
+
+
+def test_deprecation_warnings_name_the_users_line_through_other_libraries():
+    import gymnasium
+
+    with pytest.warns(FutureWarning, match="give kind='mission'") as caught:
+        gymnasium.make(um.ENV_ID, task="mission")
+    assert caught[0].filename == __file__
+    torchrl_native = pytest.importorskip("undulating_marl.integrations.torchrl_native")
+    with pytest.warns(FutureWarning, match="give kind='mission'") as caught:
+        torchrl_native.FormationTorchRLEnv(2, task="mission")
+    assert caught[0].filename == __file__
 
 
 def _neighbour_block(obs, k):

@@ -268,3 +268,12 @@ def test_evaluate_does_not_write_through_a_symbolic_link(tmp_path, capsys):
     assert main(["--policies", "random", "--seeds", "1", "--no-gif", "--set", "max_cycles=2", "--out", str(out),
                  "--overwrite"]) == 2
     assert "symbolic link" in capsys.readouterr().err and victim.read_text() == "mine"
+
+
+def test_a_paper_task_takes_its_own_split_by_name(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert main(["--task", "paper_gather", "--split", "paper", "--seeds", "0-0", "--policies", "paper", "--no-gif",
+                 "--set", "max_cycles=5", "--out", str(out)]) == 0
+    assert "task `paper_gather-v1`, the paper's field" in (out / "results.md").read_text()
+    assert main(["--task", "gather", "--split", "paper", "--out", str(tmp_path / "no")]) == 2
+    assert "runs on split(s) ['train', 'test', 'real'], not 'paper'" in capsys.readouterr().err

@@ -214,7 +214,12 @@ def user_stacklevel() -> int:
     import sys
 
     frame, level = sys._getframe(1), 1
-    # by module name, not file: dataclasses' generated __init__ runs with its module's globals
-    while frame is not None and str(frame.f_globals.get("__name__", "")).split(".")[0] == "undulating_marl":
+    # by module name, not file: dataclasses' generated __init__ runs with its module's globals;
+    # the libraries that build our envs for the user (gymnasium.make, TorchRL, ...) are skipped too
+    while frame is not None and str(frame.f_globals.get("__name__", "")).split(".")[0] in _LIBRARY_PACKAGES:
         frame, level = frame.f_back, level + 1
     return level
+
+
+_LIBRARY_PACKAGES = frozenset({"undulating_marl", "gymnasium", "pettingzoo", "torchrl", "tensordict", "torch",
+                               "stable_baselines3", "supersuit", "ray", "benchmarl", "hydra", "importlib"})

@@ -305,8 +305,8 @@ def _warn_kind_string(value: str) -> None:
 
     if value not in ("gathering", "mission"):
         raise ValueError(f"EnvConfig: task={value!r} is not a task kind ('gathering' or 'mission', given as kind=); "
-                         "a named benchmark task's settings come from undulating_marl.envs.tasks: "
-                         f"task_settings({value!r}, split) or make_task({value!r}, split)")
+                         "a named task's settings (gather_steep, paper_mission, ...) come from "
+                         "undulating_marl.envs.tasks: task_settings(name, split) or make_task(name, split)")
 
     from undulating_marl.core._validation import user_stacklevel
 

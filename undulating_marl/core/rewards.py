@@ -138,6 +138,9 @@ def reward_term(name: str) -> Callable[[Callable[[TermInputs], Any]], Callable[[
     if _BUILTIN_DONE and name in REWARD_TERMS:
         raise ValueError(f"{name!r} is a built-in reward term; give your term another name "
                          f"(built-in: {list(REWARD_TERMS)})")
+    if _BUILTIN_DONE and (name in _RESERVED or name.startswith("_")):
+        raise ValueError(f"{name!r} cannot name a reward term: it is a name of RewardWeights itself (or private); "
+                         "choose another")
 
     def register(fn: Callable[[TermInputs], Any]) -> Callable[[TermInputs], Any]:
         if not callable(fn):
@@ -292,6 +295,8 @@ def _check_registry() -> None:
 
 
 _check_registry()
+#: Names a user term cannot take: RewardWeights' own attributes (``extra``, ``names``, ...).
+_RESERVED = frozenset(n for n in dir(RewardWeights) if not n.startswith("_"))
 _BUILTIN_DONE = True
 
 
@@ -299,26 +304,57 @@ def compute_terms(inputs: TermInputs, alive: np.ndarray | np.floating, out: np.n
                   names: tuple[str, ...] = REWARD_TERMS) -> None:
     """Write each term of ``names`` times ``alive`` into the rows of ``out`` (len(names),
     B, n) float32, computed in the state's dtype and rounded once to float32."""
+    frozen: TermInputs | None = None
     for row, name in zip(out, names, strict=True):
-        value = TERM_FUNCTIONS[name](inputs)
-        if name not in REWARD_TERMS:  # a user term: its shape and values, checked and named
-            value = _checked_user_value(name, value, row.shape)
+        if name in REWARD_TERMS:
+            value = TERM_FUNCTIONS[name](inputs)
+        else:  # a user term: it reads read-only views, and its shape and values are checked and named
+            frozen = frozen or _read_only(inputs)
+            try:
+                raw = TERM_FUNCTIONS[name](frozen)
+            except ValueError as exc:
+                if "read-only" not in str(exc):
+                    raise
+                raise ValueError(f"user reward term {name!r} wrote into its inputs, which are read-only (a term "
+                                 "must not change the state): compute into a new array instead") from exc
+            value = _checked_user_value(name, raw, row.shape)
         np.multiply(value, alive, out=row)
 
 
+def _read_only(inputs: TermInputs) -> TermInputs:
+    """``inputs`` with every array a read-only view: a user term cannot move the robots."""
+    def view(a: Any) -> Any:
+        if isinstance(a, np.ndarray):
+            a = a.view()
+            a.flags.writeable = False
+        return a
+
+    return TermInputs(**{f.name: view(getattr(inputs, f.name)) for f in dataclasses.fields(TermInputs)})
+
+
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
 def _checked_user_value(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """A user term's value as float64, refused by name unless it is numbers (bool, int or
+    float), of shape (B, n), (B, 1) or () for one value everywhere, and finite in float32."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"user reward term {name!r} must return numbers, (B, n) = {shape}, got "
-                         f"{type(value).__name__}") from exc
-    try:
-        np.broadcast_to(arr, shape)
-    except ValueError:
-        raise ValueError(f"user reward term {name!r} returned shape {arr.shape}; it must return (B, n) = {shape} "
-                         "(or a shape that broadcasts to it, e.g. (B, 1))") from None
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged lists and the like
+        raise ValueError(f"user reward term {name!r} must return numbers of shape (B, n) = {shape}: {exc}") from exc
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"user reward term {name!r} must return numbers (bool, int or float) of shape (B, n) = "
+                         f"{shape}, got {type(value).__name__} of dtype {raw.dtype}")
+    if raw.shape not in (shape, (shape[0], 1), ()):
+        hint = " (a per-environment value: return it as (B, 1))" if raw.shape == (shape[0],) else ""
+        raise ValueError(f"user reward term {name!r} returned shape {raw.shape}; it must return (B, n) = {shape}, "
+                         f"(B, 1) = {(shape[0], 1)} or a scalar{hint}")
+    arr = raw.astype(np.float64, copy=False)
     if not np.isfinite(arr).all():
         raise ValueError(f"user reward term {name!r} returned a NaN or an infinite value; a reward must be finite")
+    if arr.size and np.abs(arr).max() > _F32_MAX:
+        raise ValueError(f"user reward term {name!r} returned {np.abs(arr).max():.3g}, beyond float32's range "
+                         f"({_F32_MAX:.3g}): the env's terms are float32")
     return arr
 
 

@@ -115,15 +115,29 @@ def _dem() -> np.ndarray:
     return raw[::-1].astype(np.float64), dx, dy, lat
 
 
+def _cells(cell_size: Any) -> tuple[float, float]:
+    """``cell_size`` as (x, y) metres: one positive number or two (not bools, strings or
+    anything else), ``ValueError`` naming it otherwise."""
+    from undulating_marl.core._validation import check_positive
+
+    values = (cell_size, cell_size) if np.ndim(cell_size) == 0 else tuple(np.asarray(cell_size, dtype=object).ravel())
+    if np.ndim(cell_size) > 1 or len(values) != 2 or any(isinstance(v, (bool, np.bool_, str, bytes)) for v in values):
+        raise ValueError(f"crops_of: cell_size must be a positive number of metres or two of them (x, y), got "
+                         f"{cell_size!r}")
+    return (check_positive("crops_of", "cell_size", values[0]), check_positive("crops_of", "cell_size", values[1]))
+
+
 def crops_of(dem: Any, cell_size: Any = None, *, crop: int = _REAL_CROP, side: float | None = None,
              max_slope: float = REAL_MAX_SLOPE, name: str = "crop", notes: str | None = None) -> TerrainBank:
     """Cut a DEM of your own into a bank of crops, by the rules of the ``real`` split.
 
     ``dem``: a :class:`~undulating_marl.core.terrain.HeightmapTerrain` (its cells and
-    heights as loaded, e.g. ``HeightmapTerrain.from_geotiff(path)``), the path of a
-    GeoTIFF / ``.npy`` / ``.npz`` (loaded unscaled), or a 2-D array of heights in metres
-    whose rows run south to north (``HeightmapTerrain``'s convention: a GeoTIFF's rows run
-    north to south, so flip them) with ``cell_size`` (metres, one number or (x, y)).
+    heights as loaded, e.g. ``HeightmapTerrain.from_geotiff(path)``); the path of a
+    GeoTIFF (``.tif``/``.tiff``, read unscaled with its own cells), a ``.npz`` (its
+    ``cell_size``, or ``cell_size`` here) or a ``.npy`` (``cell_size`` required: the file
+    holds none); or a 2-D array of heights in metres whose rows run south to north
+    (``HeightmapTerrain``'s convention: a GeoTIFF's rows run north to south, so flip them)
+    with ``cell_size`` (metres, one number or (x, y)).
 
     The crops are ``crop`` x ``crop`` samples that do not overlap, in rows from the south-
     west corner (names ``<name>_r<row>c<col>_flat<factor>``). Each has its mean height
@@ -139,7 +153,20 @@ def crops_of(dem: Any, cell_size: Any = None, *, crop: int = _REAL_CROP, side: f
     from undulating_marl.core.terrain import HeightmapTerrain, _surface_slopes
 
     if isinstance(dem, str) or hasattr(dem, "__fspath__"):
-        dem = HeightmapTerrain.from_file(dem)
+        import os
+
+        path = os.fspath(dem)
+        if path.lower().endswith((".tif", ".tiff")):
+            if cell_size is not None:
+                raise ValueError("crops_of: a GeoTIFF carries its own cell size; give cell_size only with an array, "
+                                 "a .npy or a .npz")
+            dem = HeightmapTerrain.from_geotiff(path)
+        else:
+            if path.endswith(".npy") and cell_size is None:
+                raise ValueError(f"crops_of: {path!r} is a .npy, which holds no cell size: give cell_size (metres "
+                                 "per sample)")
+            dem = HeightmapTerrain.from_file(path, cell_size=None if cell_size is None else _cells(cell_size))
+            cell_size = None
     if isinstance(dem, HeightmapTerrain):
         if cell_size is not None:
             raise ValueError("crops_of: a HeightmapTerrain carries its own cell size; give cell_size only with "
@@ -149,12 +176,13 @@ def crops_of(dem: Any, cell_size: Any = None, *, crop: int = _REAL_CROP, side: f
         if cell_size is None:
             raise ValueError("crops_of: an array of heights needs cell_size (metres per sample, one number or "
                              "(x, y))")
-        z = np.asarray(dem, dtype=np.float64)
+        try:
+            z = np.asarray(dem, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"crops_of: the heights must be a 2-D array of numbers: {exc}") from None
         if z.ndim != 2:
             raise ValueError(f"crops_of: the heights must be a 2-D array, got shape {z.shape}")
-        cs = np.broadcast_to(np.asarray(cell_size, dtype=np.float64), (2,))
-        cx = check_positive("crops_of", "cell_size", float(cs[0]))
-        cy = check_positive("crops_of", "cell_size", float(cs[1]))
+        cx, cy = _cells(cell_size)
     if not np.isfinite(z).all():
         raise ValueError("crops_of: the heights hold NaN or infinite values (nodata holes): fill them first")
     n = check_int("crops_of", "crop", crop, minimum=3)

@@ -212,6 +212,43 @@ def task_name(name: str) -> str:
     return name
 
 
+def _checked_overrides(t: Task, split: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """A task's overrides, with the deprecated kind-as-``task`` turned into ``kind`` and a
+    ``terrain`` that cannot stand in for the split refused by name."""
+    overrides = dict(overrides)
+    if isinstance(overrides.get("task"), str):
+        if "kind" in overrides:
+            raise ValueError(f"task {t.name!r}: overrides task={overrides['task']!r} and kind={overrides['kind']!r} "
+                             "both name the task kind; give kind= alone")
+        import warnings
+
+        from undulating_marl.core._validation import user_stacklevel
+
+        kind = overrides.pop("task")
+        if kind not in ("gathering", "mission"):
+            raise ValueError(f"task {t.name!r}: override task={kind!r} is not a task kind ('gathering' or "
+                             "'mission', given as kind=)")
+        warnings.warn(f"task {t.name!r}: the override task={kind!r} (a task kind) is deprecated since 0.10.0 and "
+                      f"will be refused in 1.0: give kind={kind!r}", FutureWarning, stacklevel=user_stacklevel())
+        overrides["kind"] = kind
+    if t.terrain == "splits" and "terrain" in overrides:
+        from undulating_marl.core.splits import SPLITS
+        from undulating_marl.core.terrain_bank import TerrainBank
+
+        terrain = overrides["terrain"]
+        if isinstance(terrain, str) and terrain in SPLITS:
+            if terrain != split:
+                raise ValueError(f"task {t.name!r}: terrain={terrain!r} contradicts split {split!r}; give the split "
+                                 f"as the split (task_settings({t.name!r}, {terrain!r}), evaluate --split {terrain})")
+        elif not isinstance(terrain, TerrainBank) and split != "real":
+            raise ValueError(f"task {t.name!r}: terrain={terrain!r} replaces the {split} split, whose resets draw "
+                             "fields by difficulty (the task's range), which only a bank of fields has. Put the "
+                             "task's settings on your own terrain with split 'real' (no difficulty draw): "
+                             f"task_settings({t.name!r}, 'real', terrain=...), or give a TerrainBank "
+                             "(splits.crops_of)")
+    return overrides
+
+
 def task_settings(name: str, split: str | None = None, **overrides: Any) -> dict[str, Any]:
     """The env settings of task ``name`` on terrain ``split``, with ``overrides`` on top.
     A suite task's splits are ``"train"`` (the default), ``"test"`` and ``"real"``: on
@@ -222,6 +259,7 @@ def task_settings(name: str, split: str | None = None, **overrides: Any) -> dict
     t = ALL_TASKS[name]
     splits = splits_of(name)
     split = splits[0] if split is None else split
+    overrides = _checked_overrides(t, split, overrides)
     if split not in splits:
         raise ValueError(f"task {name!r} runs on split(s) {list(splits)}, not {split!r}"
                          + (" (a paper task is the paper's one field; its episodes differ by seed)"

@@ -149,8 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=20_000, help="robot-steps of the random_steps check")
     ap.add_argument("--only", default=None, help="comma-separated check names (default: all)")
     ap.add_argument("--json", default=None, help="also write the report to this JSON file (never overwritten)")
+    from undulating_marl.tools.plugins import add_import_argument, import_plugins
+
+    add_import_argument(ap)
     args = ap.parse_args(rest)
     try:
+        import_plugins(args.imports)  # a user's reward terms, terrains or robot models, before the settings
         settings = parse_settings(args.set)
         return check(settings, args.wrapper, args.steps,
                      args.only.split(",") if args.only else None, args.json)

@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default=None, choices=sorted(SCENARIO_ALIASES),
                     help="deprecated (goes in 1.0): a former scenario, i.e. the paper task it is now ("
                          + ", ".join(f"{k} = {v}" for k, v in SCENARIO_ALIASES.items()) + ")")
-    ap.add_argument("--split", default=None, choices=("train", "test", "real"),
+    ap.add_argument("--split", default=None, choices=("train", "test", "real", "paper"),
                     help="with a suite task: the terrain split (test and real are held out; default test)")
     ap.add_argument("--fields", default=None,
                     help="with a suite task: N (N fields spread evenly over the task's range), a-b or a,b,c "
@@ -241,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
                          scenario_task(args.scenario, "--scenario") if args.scenario is not None else DEFAULT_TASK)
         t = ALL_TASKS[task]
         if t.terrain == "paper":
-            for flag, given in (("--fields", args.fields is not None), ("--split", args.split is not None)):
+            for flag, given in (("--fields", args.fields is not None),
+                                ("--split", args.split not in (None, "paper"))):
                 if given:
                     raise ValueError(f"{flag} is for a suite task; {t.id} runs on the paper's one field, one "
                                      "episode per seed (--seeds, --full)")

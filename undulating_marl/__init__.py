@@ -31,7 +31,7 @@ from undulating_marl.envs.parallel_env import FormationEnv
 from undulating_marl.envs.tasks import make_task, task_settings
 from undulating_marl.envs.vector import FormationVecEnv
 
-__version__ = "0.9.0"
+__version__ = "0.10.0"
 
 
 def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:

@@ -1,8 +1,8 @@
 """Named tasks: the benchmark's suite of graded difficulty, and the paper's own settings.
 
 One namespace: every named set of env settings is a task here, with a versioned id
-(``gather_steep-v1``), a card and a success test. :data:`TASKS` is the benchmark's suite,
-on the terrain splits; :data:`PAPER_TASKS` are the paper's Section 4 settings on its
+(``gather_steep-v1``), a card and a success test. ``TASKS`` is the benchmark's suite,
+on the terrain splits; ``PAPER_TASKS`` are the paper's Section 4 settings on its
 default hills, which the main job, the paper reproduction and the shipped PPO model use.
 The kind of a task (``"gathering"`` or ``"mission"``) is a field of its settings
 (``kind=``, i.e. ``TaskConfig.kind``). The former named scenarios are these paper tasks
@@ -35,7 +35,7 @@ task                      level    what makes it hard
 ``mission_steep``         hard     the mission on steep fields, with the height patch
 ========================  =======  ==========================================================
 
-**Levels follow measured difficulty** (:data:`LEVELS`, :func:`level_for`): the best
+**Levels follow measured difficulty** (``LEVELS``, :func:`level_for`): the best
 learned baseline's mean success on the task's test fields at the benchmark's budget
 (``benchmarks/BASELINES.md``; today 5 runs of 3 M robot-steps each): at least 0.9 is
 ``easy``, at least 0.1 ``medium``, below that ``hard``. A test checks the labels against

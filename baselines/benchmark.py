@@ -100,7 +100,7 @@ def mappo(policy_net: str) -> Any:
 def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0) -> dict[str, Any]:
     """One episode per field of ``fields`` with the policy ``act(vec, obs) -> actions`` on
     ``task`` (a scripted variant's name is accepted for ``act``)."""
-    from undulating_marl.core.task import DONE
+    from undulating_marl.core.task import DONE, PATH_FOLLOWING
     from undulating_marl.envs.tasks import task_settings
     from undulating_marl.envs.vector import FormationVecEnv
 
@@ -115,7 +115,10 @@ def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0)
     length = np.zeros(b)
     topples = np.zeros(b)
     collisions = np.zeros(b)
+    error = np.zeros(b)
+    passed = np.zeros(b)
     n = vec.n
+    route = len(vec.world.task_cfg.route)
     while not done.all():
         obs, rew, term, trunc, info = vec.step(act(vec, obs))
         live = ~done
@@ -124,13 +127,19 @@ def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0)
         topples[live] += info["terms"]["toppled"][live].sum(axis=1)
         ended = info["_final"] & live
         if ended.any():
-            phase = info["final_measures"]["phase"]
+            fm = info["final_measures"]
+            phase = fm["phase"]
             success[ended] = phase[ended] == DONE
             length[ended] = info["episode_length"][ended]
+            error[ended] = fm["P"][ended] / max(n - 1, 1)
+            # waypoints passed in formation: the current one's index while following, all once done
+            passed[ended] = np.where(phase[ended] == DONE, route, np.where(phase[ended] == PATH_FOLLOWING,
+                                                                             fm["waypoint"][ended], 0))
             done |= ended
     dt = vec.config.sim.dt
     return {"episodes": b, "success": success, "time": length * dt, "topples": topples,
-            "collision_steps": collisions / n, "return": returns}
+            "collision_steps": collisions / n, "return": returns, "final_formation_error_m": error,
+            "waypoints_passed": passed}
 
 
 def _fmt(r: dict[str, Any]) -> str:

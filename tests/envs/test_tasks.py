@@ -205,3 +205,37 @@ def test_levels_follow_the_measured_success_of_the_learned_baselines():
         assert TASKS[name].level == level_for(best), (name, best)
     assert [lv for lv, _ in LEVELS] == ["easy", "medium", "hard"] and level_for(0.0) == "hard"
     assert level_for(0.9) == "easy" and level_for(0.5) == "medium" and level_for(0.099) == "hard"
+
+
+def test_every_suite_task_has_score_references_on_its_held_out_splits():
+    from undulating_marl.envs.tasks import SCORE_MEASURES, score_refs, task_score
+
+    refs = score_refs()
+    assert set(refs) == {t.id for t in TASKS.values()}  # the current versions, every one
+    for name, t in TASKS.items():
+        key, higher = SCORE_MEASURES[t.settings["kind"]]
+        for split in ("test", "real"):
+            r = refs[t.id][split]
+            assert r["measure"] == key and r["fields"] == (40 if split == "test" else 56)
+            assert (r["scripted"] > r["random"]) if higher else (r["scripted"] < r["random"]), (name, split, r)
+            best = (max if higher else min)(r["scripted_all"].values())
+            assert r["scripted"] == best == r["scripted_all"][r["scripted_policy"]]
+            assert task_score(t.id, split, r["random"]) == 0.0 and task_score(name, split, r["scripted"]) == 1.0
+        assert task_score(name, "train", 1.0) is None and task_score(name, "test", None) is None
+
+
+def test_the_score_references_are_what_the_script_measures():
+    """Recompute one task's references (batched, seconds) and compare with the file."""
+    import os
+    import sys
+
+    from undulating_marl.envs.tasks import score_refs
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks"))
+    try:
+        import score_refs as script
+    finally:
+        sys.path.pop(0)
+    got = script.refs_of("gather", "test", log=lambda *a: None)
+    want = score_refs()["gather-v1"]["test"]
+    assert got["random"] == want["random"] and got["scripted_all"] == want["scripted_all"]

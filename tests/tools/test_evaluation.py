@@ -277,3 +277,24 @@ def test_a_paper_task_takes_its_own_split_by_name(tmp_path, capsys):
     assert "task `paper_gather-v1`, the paper's field" in (out / "results.md").read_text()
     assert main(["--task", "gather", "--split", "paper", "--out", str(tmp_path / "no")]) == 2
     assert "runs on split(s) ['train', 'test', 'real'], not 'paper'" in capsys.readouterr().err
+
+
+def test_a_task_evaluation_reports_the_normalised_score(tmp_path):
+    from undulating_marl.envs.tasks import score_refs
+
+    out = tmp_path / "score"
+    assert main(["--task", "gather", "--fields", "2", "--policies", "random,paper_no_tilt", "--no-gif",
+                 "--out", str(out)]) == 0
+    table = (out / "results.md").read_text()
+    assert "| policy | success | score |" in table and "- score: the task's normalised score, 0 at the random" in table
+    data = json.loads((out / "results.json").read_text())
+    ref = score_refs()["gather-v1"]["test"]
+    for e in data["episodes"]["paper_no_tilt"]:
+        want = (e["final_formation_error_m"] - ref["random"]) / (ref["scripted"] - ref["random"])
+        assert e["score"] == pytest.approx(want)
+    assert data["summary"]["paper_no_tilt"]["score"]["mean"] > 0.9 > data["summary"]["random"]["score"]["mean"]
+    assert "score" in (out / "episodes.csv").read_text().splitlines()[0].split(",")
+    # a paper task has no references: no score column
+    paper = tmp_path / "paper"
+    assert main(["--seeds", "0-0", "--policies", "paper", "--no-gif", "--set", "max_cycles=5", "--out", str(paper)]) == 0
+    assert "| score |" not in (paper / "results.md").read_text()

@@ -68,11 +68,12 @@ paper task                settings (on the paper's default hills, one field; see
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Mapping
 from typing import Any
 
 __all__ = ["Task", "TASKS", "PAPER_TASKS", "ALL_TASKS", "DEFAULT_TASK", "LEVELS", "level_for", "task_name", "task_settings", "task_fields",
-           "make_task", "card", "splits_of"]
+           "make_task", "card", "splits_of", "SCORE_MEASURES", "score_refs", "task_score"]
 
 #: The train split's curriculum level of the gentle tasks: fields up to about 10 degrees.
 GENTLE = 0.35
@@ -182,6 +183,44 @@ PAPER_TASKS: dict[str, Task] = {t.name: t for t in (
 ALL_TASKS: dict[str, Task] = {**TASKS, **PAPER_TASKS}
 #: The default env's settings and the main job's task.
 DEFAULT_TASK = "paper_gather"
+
+
+#: The measure behind a task's normalised score, by kind, and whether more is better. It
+#: is what the task asks, not the return (rewards are shaped: a learned policy already beats
+#: every scripted one on return on gather_steep): the mean follower distance to its slot
+#: at the episode's end when gathering (m), and the waypoints passed with the team in
+#: formation on a mission (the env counts a waypoint only then).
+SCORE_MEASURES: dict[str, tuple[str, bool]] = {"gathering": ("final_formation_error_m", False),
+                                                "mission": ("waypoints_passed", True)}
+#: Where the score's references live: per task id and split, the mean of the measure for
+#: the random policy (score 0) and the best scripted one (score 1) on the task's fields.
+SCORE_REFS_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "task_scores.json")
+
+
+def score_refs() -> dict[str, Any]:
+    """The references of the normalised score (:data:`SCORE_REFS_FILE`, written by
+    ``benchmarks/score_refs.py``): ``{task id: {split: {"random", "scripted",
+    "scripted_policy", "fields", "measure"}}}``; empty where the file is missing."""
+    import json
+
+    if not os.path.exists(SCORE_REFS_FILE):
+        return {}
+    with open(SCORE_REFS_FILE) as f:
+        return json.load(f)["refs"]  # type: ignore[no-any-return]
+
+
+def task_score(name: str, split: str | None, value: float | None) -> float | None:
+    """The normalised score of one episode of task ``name`` on ``split`` whose score
+    measure (:data:`SCORE_MEASURES`) is ``value``: 0 at the random policy's mean, 1 at
+    the best scripted policy's, linear between and beyond (a policy better than every
+    scripted one scores above 1). None where the task and split have no references or
+    the episode no value."""
+    t = ALL_TASKS[task_name(name)]
+    ref = score_refs().get(t.id, {}).get(split or "")
+    if ref is None or value is None:
+        return None
+    lo, hi = float(ref["random"]), float(ref["scripted"])
+    return (float(value) - lo) / (hi - lo) if hi != lo else None
 
 
 def splits_of(name: str) -> tuple[str, ...]:

@@ -19,6 +19,8 @@ Measures of one episode (:data:`MEASURES`), then every reward term's episode sum
 ``collision_steps``          steps with two robots closer than two body radii
 ``topples``                  robots toppled by the end
 ``final_formation_error_m``  mean follower distance to its slot at the end, P / (n - 1)
+``waypoints_passed``         mission only: waypoints passed with the team in formation (the
+                             env counts one only then); missing when gathering
 ``cross_track_m``            mission only: the leader's mean distance from the closed
                              polyline of waypoints while path following; missing otherwise
 ``return``                   sum over steps of the mean reward of the agents
@@ -51,7 +53,7 @@ __all__ = ["MEASURES", "TRACES", "make_policy", "model_spec", "run_episode", "me
 
 #: The measures of one episode, in the tables' order.
 MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "max_theta", "min_Q_m",
-            "collision_steps", "topples", "final_formation_error_m", "cross_track_m", "return")
+            "collision_steps", "topples", "final_formation_error_m", "waypoints_passed", "cross_track_m", "return")
 
 
 def make_policy(spec: str, env: Any, seed: int = 0) -> Policy:
@@ -177,6 +179,7 @@ def run_episode(settings: dict[str, Any], policy_spec: str, seed: int, render: b
         "collision_steps": float(collisions),
         "topples": float(w.robots.toppled[0].sum()),
         "final_formation_error_m": P[-1] / n_f if P else None,
+        "waypoints_passed": float(w.task.waypoints_passed[0]) if w.task_cfg.kind == "mission" else None,
         "cross_track_m": float(np.mean(cross)) if cross else None,
         "return": ret,
         **{f"term/{t}": v for t, v in terms.items()},
@@ -242,8 +245,8 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float | int
     """:func:`~undulating_marl.tools.stats.mean_ci` of every measure and every reward
     term's episode sum over ``episodes``; success, a proportion, also gets its 95% Wilson
     interval (``low``, ``high``), which the reports show instead of the t-interval."""
-    keys = [*MEASURES, *term_keys(episodes)]
-    out = {k: mean_ci([e[k] for e in episodes]) for k in keys}
+    keys = [*MEASURES, "score", *term_keys(episodes)]
+    out = {k: mean_ci([e.get(k) for e in episodes]) for k in keys}
     wins = [e["success"] for e in episodes if e["success"] is not None]
     out["success"]["low"], out["success"]["high"] = wilson(int(round(sum(wins))), len(wins))
     return out

@@ -26,11 +26,12 @@ __all__ = ["TABLE", "REPORT_FILES", "PLOT_FILES", "format_stat", "markdown_table
            "check_out_file", "figure_heading", "write_report", "write_gif"]
 
 #: Columns of the Markdown table: (measure, header, format).
-TABLE = (("success", "success", "{:.2f}"), ("time_to_formation_s", "time to formation (s)", "{:.1f}"),
+TABLE = (("success", "success", "{:.2f}"), ("score", "score", "{:.2f}"), ("time_to_formation_s", "time to formation (s)", "{:.1f}"),
          ("mission_time_s", "mission time (s)", "{:.1f}"), ("mean_theta", "mean theta", "{:.4f}"),
          ("max_theta", "max theta", "{:.3f}"), ("min_Q_m", "min Q (m)", "{:.2f}"),
          ("collision_steps", "collision steps", "{:.1f}"), ("topples", "topples", "{:.2f}"),
          ("final_formation_error_m", "final formation error (m)", "{:.2f}"),
+         ("waypoints_passed", "waypoints passed", "{:.1f}"),
          ("cross_track_m", "leader cross-track (m)", "{:.2f}"), ("return", "return", "{:.1f}"))
 
 
@@ -68,6 +69,16 @@ def _about(result: EvalResult) -> list[str]:
     if result.fields is not None:
         lines.append(f"- fields: {len(result.fields)} ({_seed_text(result.fields)}), one episode each, "
                      "pinned: every policy meets the same fields; the episode on field f starts from seed f")
+    if any(e.get("score") is not None for eps in result.episodes.values() for e in eps):
+        from undulating_marl.envs.tasks import ALL_TASKS, SCORE_MEASURES, score_refs, task_name
+
+        t = ALL_TASKS[task_name(m["name"])]
+        ref = score_refs()[t.id][m["split"]]
+        key = SCORE_MEASURES[t.settings.get("kind", "gathering")][0]
+        lines.append(f"- score: the task's normalised score, 0 at the random policy's mean {key} "
+                     f"({ref['random']:.3g}) and 1 at the best scripted policy's (`{ref['scripted_policy']}`, "
+                     f"{ref['scripted']:.3g}) on the task's {ref['fields']} {m['split']} fields "
+                     "(undulating_marl.envs.tasks.task_score)")
     if m.get("command"):
         lines.append(f"- command: `{m['command']}`")
     return [*lines, ""]
@@ -215,7 +226,7 @@ def write_report(result: EvalResult, out: str, title: str, gif_policies: Sequenc
                    "seeds": list(result.seeds), "fields": None if result.fields is None else list(result.fields),
                    "meta": result.meta, "policies": result.specs, "summary": result.summary,
                    "episodes": slim}, f, indent=1, default=repr)
-    keys = ["policy", "seed", "field", "steps", *MEASURES, *(f"term/{t}" for t in result.term_names)]
+    keys = ["policy", "seed", "field", "steps", *MEASURES, "score", *(f"term/{t}" for t in result.term_names)]
     with open(paths["csv"], "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(keys)

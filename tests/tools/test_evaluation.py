@@ -298,3 +298,23 @@ def test_a_task_evaluation_reports_the_normalised_score(tmp_path):
     paper = tmp_path / "paper"
     assert main(["--seeds", "0-0", "--policies", "paper", "--no-gif", "--set", "max_cycles=5", "--out", str(paper)]) == 0
     assert "| score |" not in (paper / "results.md").read_text()
+
+
+def test_a_model_is_evaluated_deterministic_and_stochastic_reproducibly(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    from undulating_marl.tools.evaluation import SHIPPED_MODEL
+
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        assert main(["--policies", "paper", "--model", f"ppo={SHIPPED_MODEL}", "--stochastic", "--seeds", "0-1",
+                     "--set", "max_cycles=20", "--no-gif", "--out", str(out)]) == 0
+        runs.append(json.loads((out / "results.json").read_text()))
+    a, b = runs
+    assert set(a["summary"]) == {"paper", "ppo", "ppo_stochastic"}
+    assert a["policies"]["ppo_stochastic"] == f"stochastic:{SHIPPED_MODEL}"
+    assert a["episodes"]["ppo_stochastic"] == b["episodes"]["ppo_stochastic"]  # seeded: the same samples
+    assert a["episodes"]["ppo_stochastic"] != a["episodes"]["ppo"]  # and not the deterministic action
+    assert "a `_stochastic` row samples" in (tmp_path / "a" / "results.md").read_text()
+    assert main(["--policies", "paper", "--stochastic", "--seeds", "0-0", "--out", str(tmp_path / "no")]) == 2
+    assert "--stochastic samples the actions of SB3 models" in capsys.readouterr().err

@@ -141,8 +141,11 @@ class SB3Policy(Policy):
     Loading unpickles the file, which runs code it holds: load only models you trust.
     """
 
-    def __init__(self, path: str, algo: str = "PPO", device: str = "cpu", env: Any = None):
+    def __init__(self, path: str, algo: str = "PPO", device: str = "cpu", env: Any = None,
+                 deterministic: bool = True, seed: int | None = None):
         super().__init__(env)
+        self.deterministic = bool(deterministic)
+        self.seed = seed
         if not os.path.isfile(path):
             raise ValueError(f"no model file at {path!r}" + (" (it is a folder)" if os.path.isdir(path) else ""))
         try:
@@ -166,5 +169,10 @@ class SB3Policy(Policy):
                              "evaluate it on the scenario it was trained on")
 
     def act(self, agents: list[str], observations: Mapping[str, Any]) -> dict[str, Any]:
-        acts, _ = self.model.predict(np.stack([observations[a] for a in agents]), deterministic=True)
+        if not self.deterministic and self.seed is not None:  # sampled actions, reproducible per episode
+            import torch
+
+            torch.manual_seed(self.seed)
+            self.seed = None  # once, at the episode's first step: the draws then follow
+        acts, _ = self.model.predict(np.stack([observations[a] for a in agents]), deterministic=self.deterministic)
         return {a: acts[i] for i, a in enumerate(agents)}

@@ -25,6 +25,7 @@ from typing import Any
 from undulating_marl.baselines.policies import TRUST_WARNING, SB3Policy
 from undulating_marl.tools.measures import (
     MEASURES,
+    STOCHASTIC,
     EvalResult,
     make_policy,
     mean_ci,
@@ -52,6 +53,8 @@ def _default_label(spec: str) -> str:
     ``rllib_<folder>`` for an RLlib checkpoint."""
     if spec.startswith("rllib:"):
         return "rllib_" + os.path.basename(os.path.normpath(spec[len("rllib:"):]))
+    if spec.startswith(STOCHASTIC) and spec.endswith(".zip"):
+        return _default_label(spec[len(STOCHASTIC):]) + "_stochastic"
     if not spec.endswith(".zip"):
         return spec
     path = os.path.normpath(os.path.abspath(model_spec(spec)[1]))
@@ -235,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
                          "rllib:<folder> an RLlib checkpoint, label=spec names a row")
     ap.add_argument("--model", action="append", default=[],
                     help="add a saved SB3 model (.zip, or label=path.zip), repeatable; load only models you trust")
+    ap.add_argument("--stochastic", action="store_true",
+                    help="evaluate every SB3 model twice: its deterministic action and actions sampled from its "
+                         "distribution (a row <label>_stochastic; torch seeded with each episode's seed)")
     ap.add_argument("--full", action="store_true", help=f"the full seed set ({len(EVAL_SEEDS)} seeds) "
                     f"instead of the quick one ({len(QUICK_SEEDS)})")
     ap.add_argument("--seeds", default=None,
@@ -278,6 +284,13 @@ def main(argv: list[str] | None = None) -> int:
         name = t.id
         specs = args.policies.split(",") if args.policies else default_policies(task)
         labels = policy_labels([*specs, *args.model])
+        if args.stochastic:
+            models = {k: v for k, v in labels.items() if v.endswith(".zip") and not v.startswith(STOCHASTIC)}
+            if not models:
+                raise ValueError("--stochastic samples the actions of SB3 models: give one (--model or a .zip policy)")
+            for k, v in models.items():
+                labels = policy_labels([*(f"{a}={b}" for a, b in labels.items()),
+                                        f"{k}_stochastic={STOCHASTIC}{v}"])
         import undulating_marl as um
 
         probe = um.parallel_env(**settings)

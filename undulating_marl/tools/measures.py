@@ -48,7 +48,7 @@ from undulating_marl.baselines.policies import Policy, RandomPolicy, SB3Policy, 
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.tools.stats import mean_ci, wilson
 
-__all__ = ["MEASURES", "TRACES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "trace_band",
+__all__ = ["MEASURES", "STOCHASTIC", "TRACES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "trace_band",
            "trace_bands", "EvalResult"]
 
 #: The measures of one episode, in the tables' order.
@@ -56,11 +56,17 @@ MEASURES = ("success", "time_to_formation_s", "mission_time_s", "mean_theta", "m
             "collision_steps", "topples", "final_formation_error_m", "waypoints_passed", "cross_track_m", "return")
 
 
+#: The spec prefix of a model evaluated with sampled actions (``stochastic:runs/a/final_model.zip``).
+STOCHASTIC = "stochastic:"
+
+
 def make_policy(spec: str, env: Any, seed: int = 0) -> Policy:
     """A policy for ``env`` by name: ``random``, a scripted variant
     (:data:`~undulating_marl.baselines.controller.CONTROLLER_VARIANTS`), the path of a saved SB3
-    model (``.zip``; PPO unless written ``a2c:path.zip`` and so on) or
-    ``rllib:<checkpoint folder>``. Model files are unpickled: load only models you trust."""
+    model (``.zip``; PPO unless written ``a2c:path.zip`` and so on; its deterministic
+    action, or with ``stochastic:path.zip`` actions sampled from its distribution, torch
+    seeded with the episode's ``seed``) or ``rllib:<checkpoint folder>``. Model files are
+    unpickled: load only models you trust."""
     if spec == "random":
         return RandomPolicy(env, seed=seed)
     if spec in CONTROLLER_VARIANTS:
@@ -69,6 +75,9 @@ def make_policy(spec: str, env: Any, seed: int = 0) -> Policy:
         from undulating_marl.integrations.rllib import RLlibPolicy
 
         return RLlibPolicy(spec[len("rllib:"):], env=env)
+    if spec.startswith(STOCHASTIC) and spec.endswith(".zip"):
+        algo, path = model_spec(spec[len(STOCHASTIC):])
+        return SB3Policy(path, algo, env=env, deterministic=False, seed=seed)
     if spec.endswith(".zip"):
         algo, path = model_spec(spec)
         return SB3Policy(path, algo, env=env)

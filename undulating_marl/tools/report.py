@@ -79,6 +79,9 @@ def _about(result: EvalResult) -> list[str]:
                      f"({ref['random']:.3g}) and 1 at the best scripted policy's (`{ref['scripted_policy']}`, "
                      f"{ref['scripted']:.3g}) on the task's {ref['fields']} {m['split']} fields "
                      "(undulating_marl.envs.tasks.task_score)")
+    if any(spec.startswith("stochastic:") for spec in result.specs.values()):
+        lines.append("- policies: an SB3 model's row is its deterministic action (the mean); a `_stochastic` row "
+                     "samples from its distribution, torch seeded with each episode's seed")
     if m.get("command"):
         lines.append(f"- command: `{m['command']}`")
     return [*lines, ""]

@@ -116,7 +116,8 @@ class FormationVecEnv:
         by name (B, n), ``P``, ``Q``, ``phase``, ``waypoint`` (B,), and at episode ends
         ``final_observation``, ``_final``, ``episode_return`` (B, n), ``episode_length``
         (B,), ``episode_terminated`` (B, n: the robot's episode ended by termination,
-        not the time limit), ``final_measures`` and ``steps_to_formation``, with
+        not the time limit), ``final_state`` (B, state_size: the global state before the
+        reset), ``final_measures`` and ``steps_to_formation``, with
         ``_final`` (B,) saying which environments ended)."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
@@ -140,6 +141,7 @@ class FormationVecEnv:
             infos["final_measures"] = {k: v.copy() for k, v in infos.items() if k in ("P", "Q", "phase", "waypoint")}
             infos["steps_to_formation"] = w.task.steps_to_formation.copy()
             infos["episode_terminated"] = w.terminated.copy()
+            infos["final_state"] = w.state()  # (B, state_size): the last global state, for a critic's bootstrap
             w.reset(envs=ended)
             fresh = w.observations()
             obs[ended] = fresh[ended]

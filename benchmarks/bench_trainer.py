@@ -38,13 +38,56 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 NUM_ENVS, STEPS, EPOCHS, MINIBATCH = 256, 32, 4, 2048
 
 
-def _run(cmd: list[str]) -> float:
-    """Robot-steps per second of a trainer run (its own timing.json)."""
+def _run(cmd: list[str], keep: str | None = None) -> float:
+    """Robot-steps per second of a trainer run (its own timing.json); the run folder is
+    kept at ``keep`` if given."""
     with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "run")
+        out = keep or os.path.join(tmp, "run")
         subprocess.run([sys.executable, *cmd, "--out", out], check=True, cwd=ROOT, capture_output=True, text=True)
         with open(os.path.join(out, "timing.json")) as f:
             return float(json.load(f)["timesteps_per_s"])
+
+
+def agreement(task: str, robot_steps: int, seeds: int) -> dict[str, object]:
+    """Both trainers at the same budget and seeds, each run's deterministic policy on the
+    task's 40 test fields (``benchmark.run_cell``): mean success and normalised score
+    per trainer, with the runs' values."""
+    import benchmark
+    import train_fast
+    import train_mappo_torchrl
+
+    from undulating_marl.envs.tasks import SCORE_MEASURES, TASKS, task_score
+
+    fields = benchmark._fields("test", TASKS[task], 40)
+    frames = int(math.ceil(robot_steps / 9 / (NUM_ENVS * STEPS))) * NUM_ENVS * STEPS
+    out: dict[str, dict[str, list[float]]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(seeds):
+            for name, cmd, loader in (
+                    ("train_mappo_torchrl.py", ["baselines/train_mappo_torchrl.py", "--frames", str(frames),
+                                                "--frames-per-batch", str(NUM_ENVS * STEPS)],
+                     train_mappo_torchrl.load_actor),
+                    ("train_fast.py --algo mappo", ["baselines/train_fast.py", "--algo", "mappo", "--robot-steps",
+                                                    str(frames * 9), "--steps", str(STEPS)], train_fast.load_actor)):
+                run = os.path.join(tmp, f"{len(out)}_{seed}_{name.split()[0]}")
+                _run([*cmd, "--task", task, "--num-envs", str(NUM_ENVS), "--epochs", str(EPOCHS), "--minibatch",
+                      str(MINIBATCH), "--seed", str(seed)], keep=run)
+                actor = loader(os.path.join(run, "policy_net.pt"))
+
+                def act(vec, obs, actor=actor):  # the deterministic policy on the controlled robots
+                    cols = np.flatnonzero(vec.agent_mask)
+                    full = np.zeros((vec.num_envs, vec.n, 2), np.float32)
+                    full[:, cols] = actor(obs[:, cols])
+                    return full
+
+                cell = benchmark.run_cell(task, "test", act, fields)
+                key = SCORE_MEASURES[TASKS[task].settings["kind"]][0]
+                scores = [task_score(task, "test", v) for v in cell[key]]
+                r = out.setdefault(name, {"success": [], "score": []})
+                r["success"].append(float(np.mean(cell["success"])))
+                r["score"].append(float(np.mean(scores)))
+                print(f"{name} seed {seed}: success {r['success'][-1]:.2f}, score {r['score'][-1]:.2f}", flush=True)
+    return {"task": task, "robot_steps": frames * 9, "seeds": seeds, "fields": len(fields), "runs": out}
 
 
 def ceiling(task: str, robot_steps: int) -> float:
@@ -98,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--task", default="gather")
     ap.add_argument("--robot-steps", type=int, default=1_200_000, help="robot-steps per measured run")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--agree", type=int, default=0, metavar="SEEDS",
+                    help="also train both trainers SEEDS times at --agree-steps and compare their test success")
+    ap.add_argument("--agree-steps", type=int, default=1_000_000)
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "trainer"),
                     help="path without extension: writes .md and .json")
     args = ap.parse_args(argv)
@@ -123,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
             "fast_over_ceiling": med["train_fast.py --algo mappo"] / med["ceiling"],
             "torchrl_over_ceiling": med["train_mappo_torchrl.py"] / med["ceiling"],
             "date": time.strftime("%Y-%m-%d"), "command": "python benchmarks/bench_trainer.py " + " ".join(argv or [])}
+    if args.agree:
+        data["agreement"] = agreement(args.task, args.agree_steps, args.agree)
     with open(args.out + ".json", "w") as f:
         json.dump(data, f, indent=1)
     lines = ["# Trainer speed", "",
@@ -136,6 +184,15 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", f"`train_fast.py` runs {data['fast_over_torchrl']:.2f}x the TorchRL script. The ceiling is the "
               "same networks with one forward per sample and the same update epochs over synthetic data, with no "
               "env (`ceiling()` in this file).", ""]
+    if args.agree:
+        ag = data["agreement"]
+        lines += [f"Same learning per sample: both trainers at {ag['robot_steps']:,} robot-steps, seeds 0-{ag['seeds'] - 1}, "
+                  f"each run's deterministic policy on `{args.task}`'s {ag['fields']} test fields:", "",
+                  "| trainer | success per run | mean | score per run | mean |", "|---|---|---:|---|---:|"]
+        for k, r in ag["runs"].items():
+            lines.append(f"| {k} | {', '.join(f'{x:.2f}' for x in r['success'])} | {np.mean(r['success']):.2f} | "
+                         f"{', '.join(f'{x:.2f}' for x in r['score'])} | {np.mean(r['score']):.2f} |")
+        lines.append("")
     with open(args.out + ".md", "w") as f:
         f.write("\n".join(lines))
     print("\n".join(lines))

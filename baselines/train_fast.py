@@ -27,6 +27,10 @@ The learning problem is the one ``train_mappo_torchrl.py`` solves, so that the t
   frames (an environment step of all its robots; the centralised critic runs once per
   frame), each term averaged over the robots that were in their episode.
 
+``--open-loop`` is SMACv2's open-loop baseline: the actor sees only the episode's time and
+its robot's index (:func:`open_loop_features`), never the observation, so a task it
+solves does not need perception or coordination (``benchmarks/open_loop.py``).
+
 Outputs under ``--out``: ``learning_curve.csv`` (per batch: robot-steps, episodes ended,
 their episode return per robot and success rate, seconds: the columns both other
 scripts write, for ``undulating_marl.tools.curves``), ``timing.json`` (robot-steps,
@@ -93,6 +97,18 @@ def log_prob(loc: torch.Tensor, scale: torch.Tensor, u: torch.Tensor) -> torch.T
     return (normal - jacobian).sum(-1)
 
 
+def open_loop_features(steps: np.ndarray, max_cycles: int, m: int) -> np.ndarray:
+    """What an open-loop policy sees, (B, m, 1 + m) float32: the episode's time, steps
+    over ``max_cycles``, and the robot's index among the agents, one-hot (the robots share
+    one network). Nothing about the state: SMACv2's test of whether a task needs its
+    observations at all."""
+    b = len(steps)
+    out = np.zeros((b, m, 1 + m), np.float32)
+    out[:, :, 0] = (np.asarray(steps, np.float32) / float(max_cycles))[:, None]
+    out[:, np.arange(m), 1 + np.arange(m)] = 1.0
+    return out
+
+
 def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor, terminated: torch.Tensor,
         done: torch.Tensor, gamma: float, lmbda: float) -> torch.Tensor:
     """Advantages (T, ...) per robot. ``next_values[t]`` is the value after step t (of the
@@ -125,6 +141,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--lmbda", type=float, default=0.95)
     ap.add_argument("--clip", type=float, default=0.2)
     ap.add_argument("--entropy", type=float, default=1e-4)
+    ap.add_argument("--open-loop", action="store_true",
+                    help="the open-loop baseline: the actor sees only the time step and its robot's index "
+                         "(open_loop_features), not the observation; the critic is unchanged")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--time-budget", type=float, default=0.0, help="stop after this many seconds (0: no limit)")
@@ -181,7 +200,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     vec = FormationVecEnv(args.num_envs, **settings)
     cols = np.flatnonzero(vec.agent_mask)
     b, m, d = args.num_envs, len(cols), vec.config.obs_size
-    actor = Actor(d)
+    open_loop = bool(getattr(args, "open_loop", False))
+    d_pol = 1 + m if open_loop else d  # what the actor reads
+    actor = Actor(d_pol)
     critic = Critic(vec.config.state_size, m, 128) if args.algo == "mappo" else Critic(d, 1, 64)
     params = [*actor.parameters(), *critic.parameters()]
     optim = torch.optim.Adam(params, args.lr)
@@ -206,6 +227,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         curve.write("robot_steps,episodes,episode_return,success_rate,seconds\n")
     t_steps = args.steps
     obs_buf = torch.zeros(t_steps, b, m, d)
+    pobs_buf = torch.zeros(t_steps, b, m, d_pol) if open_loop else obs_buf
     state_buf = torch.zeros(t_steps, b, vec.config.state_size) if args.algo == "mappo" else None
     u_buf = torch.zeros(t_steps, b, m, 2)
     logp_buf = torch.zeros(t_steps, b, m)
@@ -234,10 +256,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             o = torch.from_numpy(np.ascontiguousarray(obs_np[:, cols]))
             mask_buf[t] = torch.from_numpy(vec.world.alive[:, cols])
             obs_buf[t] = o
+            po = torch.from_numpy(open_loop_features(vec.world.steps, vec.config.max_cycles, m)) if open_loop else o
+            pobs_buf[t] = po
             if state_buf is not None:
                 state_buf[t] = torch.from_numpy(state_np)
             with torch.inference_mode():
-                loc, scale = actor(o)
+                loc, scale = actor(po)
                 u = loc + scale * torch.randn_like(loc)
                 logp_buf[t] = log_prob(loc, scale, u)
                 val_buf[t] = critic(state_buf[t]) if state_buf is not None else critic(o)
@@ -264,7 +288,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         next_val = torch.where(ended_at[..., None], final_val, next_val)
         adv = gae(rew_buf, val_buf, next_val, term_buf, done_buf, args.gamma, args.lmbda)
         frames = t_steps * b
-        data = {"obs": obs_buf.reshape(frames, m, d), "u": u_buf.reshape(frames, m, 2),
+        data = {"obs": obs_buf.reshape(frames, m, d), "pobs": pobs_buf.reshape(frames, m, d_pol),
+                "u": u_buf.reshape(frames, m, 2),
                 "logp": logp_buf.reshape(frames, m), "adv": adv.reshape(frames, m),
                 "ret": (adv + val_buf).reshape(frames, m), "mask": mask_buf.reshape(frames, m).float()}
         if state_buf is not None:
@@ -275,7 +300,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                 idx = order[start:start + args.minibatch]
                 w = data["mask"][idx]
                 count = w.sum().clamp(min=1.0)
-                loc, scale = actor(data["obs"][idx])
+                loc, scale = actor(data["pobs"][idx])
                 ratio = torch.exp(log_prob(loc, scale, data["u"][idx]) - data["logp"][idx])
                 a = data["adv"][idx]
                 pg = -(torch.min(ratio * a, ratio.clamp(1 - args.clip, 1 + args.clip) * a) * w).sum() / count
@@ -302,11 +327,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                 "torch_rng": torch.get_rng_state(), "world": vec.world.current, "env_rng": vec.world.rng,
                 "episode_returns": vec.episode_returns, "episode_lengths": vec.episode_lengths, "obs": obs_np,
                 "robot_steps": done_steps, "seconds": seconds}, ckpt_path)
-    torch.save({"state_dict": actor.state_dict(), "obs_dim": d, "n_agents": m, "task": args.task},
+    torch.save({"state_dict": actor.state_dict(), "obs_dim": d_pol, "n_agents": m, "task": args.task,
+                "open_loop": open_loop, "max_cycles": int(vec.config.max_cycles)},
                os.path.join(args.out, "policy_net.pt"))
     timing = {"robot_steps": done_steps, "timesteps": done_steps, "seconds": seconds,
               "timesteps_per_s": done_steps / max(seconds, 1e-9), "stopped": stopped, "task": args.task,
-              "algo": args.algo, "num_envs": b, "steps": t_steps, "epochs": args.epochs, "minibatch": args.minibatch}
+              "algo": args.algo, "open_loop": open_loop, "num_envs": b, "steps": t_steps, "epochs": args.epochs, "minibatch": args.minibatch}
     with open(os.path.join(args.out, "timing.json"), "w") as f:
         json.dump(timing, f, indent=2)
     print(f"trained {done_steps:,} robot-steps in {seconds:.0f} s ({timing['timesteps_per_s']:,.0f} robot-steps/s, "
@@ -315,19 +341,29 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def load_actor(path: str) -> Any:
-    """``act(obs) -> actions``: the deterministic policy (tanh of the mean) of a run's
-    ``policy_net.pt``, for observations (B, m, obs) as numpy; read with
-    ``weights_only=True`` (no code in the file runs)."""
+    """``act(obs, steps=None) -> actions``: the deterministic policy (tanh of the mean) of
+    a run's ``policy_net.pt``, for observations (B, m, obs) as numpy; an open-loop run's
+    policy reads only ``steps`` (B,), each environment's steps since its reset. Read with
+    ``weights_only=True`` (no code in the file runs). ``act.open_loop`` says which."""
     data = torch.load(path, weights_only=True)
     actor = Actor(int(data["obs_dim"]))
     actor.load_state_dict(data["state_dict"])
     actor.eval()
+    open_loop = bool(data.get("open_loop", False))
+    m, max_cycles = int(data["n_agents"]), int(data.get("max_cycles", 1))
 
-    def act(obs: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray, steps: np.ndarray | None = None) -> np.ndarray:
+        if open_loop:
+            if steps is None:
+                raise ValueError(f"{path!r} is an open-loop policy: give each environment's steps since its reset")
+            x = open_loop_features(np.asarray(steps), max_cycles, m)
+        else:
+            x = np.asarray(obs, np.float32)
         with torch.no_grad():
-            loc, _ = actor(torch.as_tensor(np.asarray(obs, np.float32)))
+            loc, _ = actor(torch.as_tensor(x))
         return torch.tanh(loc).numpy()
 
+    act.open_loop = open_loop  # type: ignore[attr-defined]
     return act
 
 

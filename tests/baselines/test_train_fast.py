@@ -97,3 +97,20 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path, argv, message, caps
     assert train_fast.main([*argv, "--out", str(tmp_path / "r")]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_open_loop_policy_sees_only_the_time_and_its_index(tmp_path):
+    f = train_fast.open_loop_features(np.array([0, 150]), 300, 3)
+    np.testing.assert_array_equal(f[1], [[0.5, 1, 0, 0], [0.5, 0, 1, 0], [0.5, 0, 0, 1]])
+    assert f.shape == (2, 3, 4) and f.dtype == np.float32 and (f[0, :, 0] == 0).all()
+    out = tmp_path / "ol"
+    timing = train_fast.train(train_fast.parse_args([*SMALL, "--open-loop", "--robot-steps", "1152", "--out", str(out)]))
+    assert timing["open_loop"] is True
+    act = train_fast.load_actor(str(out / "policy_net.pt"))
+    assert act.open_loop
+    obs_a, obs_b = np.zeros((2, 9, 30), np.float32), np.ones((2, 9, 30), np.float32)
+    steps = np.array([3, 3])
+    np.testing.assert_array_equal(act(obs_a, steps), act(obs_b, steps))  # the observation does not matter
+    assert not np.array_equal(act(None, np.array([0, 0])), act(None, np.array([19, 19])))  # the time does
+    with pytest.raises(ValueError, match="open-loop policy: give each environment's steps"):
+        act(obs_a)

@@ -19,7 +19,8 @@ demo: $(VENV)/.installed
 
 # A second environment with Ray RLlib 2.60, which pins gymnasium 1.2.2, and BenchMARL 1.5.2, which pins
 # torchrl<0.12: the suite runs there too, with the RLlib and BenchMARL tests that the first one skips; all
-# but tests/core, whose modules use numpy and numba only (the same versions in both environments).
+# but tests/core, whose modules use numpy and numba only (the same versions in both environments), and of
+# the docs pages only those that need the extras (the others ran in the first environment).
 RLLIB_VENV ?= .venv-rllib
 $(RLLIB_VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(RLLIB_VENV)
@@ -33,7 +34,7 @@ test: $(VENV)/.installed $(RLLIB_VENV)/.installed
 	$(PY) -m ruff check undulating_marl tests benchmarks baselines docs
 	$(MAKE) docs
 	$(PY) -m pytest -q
-	$(RLLIB_VENV)/bin/python -m pytest -q -p no:cacheprovider --ignore=tests/core
+	UNDULATING_MARL_REQUIRING_PAGES_ONLY=1 $(RLLIB_VENV)/bin/python -m pytest -q -p no:cacheprovider --ignore=tests/core
 
 ## The README's and the docs' expensive blocks too (make demo, full-size training, the paper's experiment): minutes.
 test-slow: $(VENV)/.installed

@@ -12,7 +12,9 @@ with ``bash`` (a failing line fails the page). Marks, as HTML comments:
 * ``<!-- docs-test: slow (why) -->``: that block runs only in the slow job (``make
   test-slow``, which sets ``UNDULATING_MARL_SLOW_TESTS=1``): full-size training runs;
 * ``<!-- docs-test: requires mod1 mod2 -->`` anywhere in a page: the page runs only where
-  those modules import (RLlib and BenchMARL pages run in ``.venv-rllib``).
+  those modules import (RLlib and BenchMARL pages run in ``.venv-rllib``). With
+  ``UNDULATING_MARL_REQUIRING_PAGES_ONLY`` set (``make test``'s second environment) only
+  such pages run: the others ran in the first.
 
 The generated task pages (``docs/tasks/``) are left to ``test_generated.py``.
 """
@@ -140,6 +142,9 @@ def test_page_runs_as_written(page, workdir):
     missing = [m for m in requirements(page) if not _available(m)]
     if missing:
         pytest.skip(f"{page.name} needs {missing} (make test's .venv-rllib has them)")
+    if os.environ.get("UNDULATING_MARL_REQUIRING_PAGES_ONLY") and not requirements(page):
+        pytest.skip(f"{page.name} runs in the first environment (make test's second one runs only the pages "
+                    "that need its extras)")
     for name in ("baselines", "benchmarks", "undulating_marl", "Makefile", "pyproject.toml"):
         os.symlink(ROOT / name, tmp_path / name)
     env = dict(os.environ)

@@ -86,22 +86,42 @@ def mappo(policy_net: str) -> Any:
     """An ``act(vec, obs)`` for a MAPPO run's ``policy_net.pt`` (deterministic)."""
     import train_mappo_torchrl
 
-    actor = train_mappo_torchrl.load_actor(policy_net)
+    return actor_policy(train_mappo_torchrl.load_actor(policy_net))
+
+
+def actor_policy(actor: Any) -> Any:
+    """An ``act(vec, obs)`` from an actor ``(obs (B, m, obs)) -> actions (B, m, 2)`` of the
+    controlled robots (a ``load_actor`` of either MAPPO script); an open-loop actor
+    (``actor.open_loop``) is given each environment's steps since its reset instead."""
+    open_loop = bool(getattr(actor, "open_loop", False))
 
     def act(vec: Any, obs: np.ndarray) -> np.ndarray:
         cols = np.flatnonzero(vec.agent_mask)
         full = np.zeros((vec.num_envs, vec.n, 2), np.float32)
-        full[:, cols] = actor(obs[:, cols])
+        full[:, cols] = actor(None, vec.world.steps) if open_loop else actor(obs[:, cols])
         return full
 
     return act
 
 
+def suite_tasks(text: str, flag: str = "--tasks") -> list[str]:
+    """Comma-separated suite task names (``all``: every one), in order; ``ValueError``
+    naming the flag and the unknown ones."""
+    from undulating_marl.envs.tasks import TASKS
+
+    tasks = list(TASKS) if text == "all" else [t for t in text.split(",") if t]
+    unknown = [t for t in tasks if t not in TASKS]
+    if unknown:
+        raise ValueError(f"unknown {flag} task(s) {unknown}; known: {sorted(TASKS)}")
+    return tasks
+
+
 def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0) -> dict[str, Any]:
     """One episode per field of ``fields`` with the policy ``act(vec, obs) -> actions`` on
-    ``task`` (a scripted variant's name is accepted for ``act``)."""
+    ``task`` (a scripted variant's name is accepted for ``act``); ``score`` is each
+    episode's normalised score (``tasks.task_score``; None without references)."""
     from undulating_marl.core.task import DONE, PATH_FOLLOWING
-    from undulating_marl.envs.tasks import task_settings
+    from undulating_marl.envs.tasks import TASKS, task_score, task_settings
     from undulating_marl.envs.vector import FormationVecEnv
 
     if isinstance(act, str):
@@ -137,9 +157,11 @@ def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0)
                                                                              fm["waypoint"][ended], 0))
             done |= ended
     dt = vec.config.sim.dt
-    return {"episodes": b, "success": success, "time": length * dt, "topples": topples,
-            "collision_steps": collisions / n, "return": returns, "final_formation_error_m": error,
-            "waypoints_passed": passed}
+    out = {"episodes": b, "success": success, "time": length * dt, "topples": topples,
+           "collision_steps": collisions / n, "return": returns, "final_formation_error_m": error,
+           "waypoints_passed": passed}
+    out["score"] = [task_score(task, split, v) for v in out[TASKS[task].score_measure[0]]]
+    return out
 
 
 def _fmt(r: dict[str, Any]) -> str:
@@ -180,7 +202,7 @@ def train_mappo(task: str, seed: int, timesteps: int, budget: float, runs: str, 
     final = os.path.join(out, "policy_net.pt")
     if reuse and os.path.exists(final):
         return final
-    agents = 9 if TASKS[task].settings.get("controlled") == "followers" else 10
+    agents = TASKS[task].n_agents
     argv = ["--task", task, "--seed", str(seed), "--frames", str(max(timesteps // agents, 8192)),
             "--time-budget", str(budget), "--out", out, "--overwrite"]
     train_mappo_torchrl.train(train_mappo_torchrl.parse_args(argv))
@@ -261,7 +283,7 @@ def plot_curves(runs: str, tasks: list[str], seeds: int, path: str) -> str | Non
 
     groups: dict[str, dict[str, list[dict[str, np.ndarray]]]] = {}
     for task in tasks:
-        agents = 9 if TASKS[task].settings.get("controlled") == "followers" else 10
+        agents = TASKS[task].n_agents
         for algo in ("ippo", "mappo"):
             for seed in range(seeds):
                 f = os.path.join(runs, task, f"{algo}_seed{seed}", "learning_curve.csv")
@@ -330,10 +352,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reuse", action="store_true", help="evaluate existing runs instead of training again")
     ap.add_argument("--algos", default="ippo,mappo", help="learned baselines: ippo (SB3), mappo (TorchRL)")
     args = ap.parse_args(argv)
-    tasks = args.tasks.split(",")
-    unknown = [t for t in tasks if t not in TASKS]
-    if unknown:
-        ap.error(f"unknown task(s) {unknown}; known: {sorted(TASKS)}")
+    try:
+        tasks = suite_tasks(args.tasks)
+        learn = suite_tasks(args.learned, "--learned")
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.fields < 1:
         ap.error("--fields must be at least 1")
     t0 = time.perf_counter()
@@ -346,10 +369,6 @@ def main(argv: list[str] | None = None) -> int:
              "evenly over the task's difficulty range; **real**: the 56 real DEM crops. "
              "Held out: nothing is tuned on them. Cells: success rate [95% Wilson interval] | mean time to "
              "success (s) | toppled robots per episode | collision steps per robot per episode.", ""]
-    learn = list(TASKS) if args.learned == "all" else [x for x in args.learned.split(",") if x]
-    bad = [x for x in learn if x not in TASKS]
-    if bad:
-        ap.error(f"unknown --learned task(s) {bad}")
     if args.seeds < 1 or args.budget <= 0:
         ap.error("--seeds must be >= 1 and --budget > 0")
     algos = [a for a in args.algos.split(",") if a]

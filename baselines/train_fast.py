@@ -150,7 +150,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--env", default="{}", help="EnvConfig settings over the task's, as JSON")
     ap.add_argument("--out", default="runs/fast")
     ap.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
-    ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint.pt")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the run in --out from its checkpoint.pt (unpickled: it holds the env's state; resume "
+                         "only runs you made)")
     args = ap.parse_args(argv)
     check_args(args)
     return args

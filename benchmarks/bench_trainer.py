@@ -38,6 +38,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 NUM_ENVS, STEPS, EPOCHS, MINIBATCH = 256, 32, 4, 2048
 
 
+def whole_batches(robot_steps: int, m: int) -> int:
+    """Frames of whole batches (``NUM_ENVS`` x ``STEPS``) for at least ``robot_steps``
+    robot-steps of ``m`` agents, and at least one batch."""
+    return max(1, math.ceil(robot_steps / m / (NUM_ENVS * STEPS))) * NUM_ENVS * STEPS
+
+
 def _run(cmd: list[str], keep: str | None = None) -> float:
     """Robot-steps per second of a trainer run (its own timing.json); the run folder is
     kept at ``keep`` if given."""
@@ -56,10 +62,11 @@ def agreement(task: str, robot_steps: int, seeds: int) -> dict[str, object]:
     import train_fast
     import train_mappo_torchrl
 
-    from undulating_marl.envs.tasks import SCORE_MEASURES, TASKS, task_score
+    from undulating_marl.envs.tasks import TASKS
 
     fields = benchmark._fields("test", TASKS[task], 40)
-    frames = int(math.ceil(robot_steps / 9 / (NUM_ENVS * STEPS))) * NUM_ENVS * STEPS
+    m = TASKS[task].n_agents
+    frames = whole_batches(robot_steps, m)
     out: dict[str, dict[str, list[float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(seeds):
@@ -68,26 +75,17 @@ def agreement(task: str, robot_steps: int, seeds: int) -> dict[str, object]:
                                                 "--frames-per-batch", str(NUM_ENVS * STEPS)],
                      train_mappo_torchrl.load_actor),
                     ("train_fast.py --algo mappo", ["baselines/train_fast.py", "--algo", "mappo", "--robot-steps",
-                                                    str(frames * 9), "--steps", str(STEPS)], train_fast.load_actor)):
-                run = os.path.join(tmp, f"{len(out)}_{seed}_{name.split()[0]}")
+                                                    str(frames * m), "--steps", str(STEPS)], train_fast.load_actor)):
+                run = os.path.join(tmp, f"{seed}_{name.split()[0]}")
                 _run([*cmd, "--task", task, "--num-envs", str(NUM_ENVS), "--epochs", str(EPOCHS), "--minibatch",
                       str(MINIBATCH), "--seed", str(seed)], keep=run)
-                actor = loader(os.path.join(run, "policy_net.pt"))
-
-                def act(vec, obs, actor=actor):  # the deterministic policy on the controlled robots
-                    cols = np.flatnonzero(vec.agent_mask)
-                    full = np.zeros((vec.num_envs, vec.n, 2), np.float32)
-                    full[:, cols] = actor(obs[:, cols])
-                    return full
-
+                act = benchmark.actor_policy(loader(os.path.join(run, "policy_net.pt")))  # deterministic
                 cell = benchmark.run_cell(task, "test", act, fields)
-                key = SCORE_MEASURES[TASKS[task].settings["kind"]][0]
-                scores = [task_score(task, "test", v) for v in cell[key]]
                 r = out.setdefault(name, {"success": [], "score": []})
                 r["success"].append(float(np.mean(cell["success"])))
-                r["score"].append(float(np.mean(scores)))
+                r["score"].append(float(np.mean(cell["score"])))
                 print(f"{name} seed {seed}: success {r['success'][-1]:.2f}, score {r['score'][-1]:.2f}", flush=True)
-    return {"task": task, "robot_steps": frames * 9, "seeds": seeds, "fields": len(fields), "runs": out}
+    return {"task": task, "robot_steps": frames * m, "seeds": seeds, "fields": len(fields), "runs": out}
 
 
 def ceiling(task: str, robot_steps: int) -> float:
@@ -100,7 +98,7 @@ def ceiling(task: str, robot_steps: int) -> float:
     from undulating_marl.envs.tasks import task_settings
 
     cfg = EnvConfig.from_settings(task_settings(task))
-    m = 9 if cfg.controlled == "followers" else cfg.n_robots
+    m = cfg.n_agents
     d, s = cfg.obs_size, cfg.state_size
     torch.manual_seed(0)
     actor, critic = train_fast.Actor(d), train_fast.Critic(s, m, 128)
@@ -147,8 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "trainer"),
                     help="path without extension: writes .md and .json")
     args = ap.parse_args(argv)
-    m = 9
-    frames = max(NUM_ENVS * STEPS, int(math.ceil(args.robot_steps / m / (NUM_ENVS * STEPS))) * NUM_ENVS * STEPS)
+    from undulating_marl.envs.tasks import ALL_TASKS, task_name
+
+    m = ALL_TASKS[task_name(args.task)].n_agents
+    frames = whole_batches(args.robot_steps, m)
     torchrl_cmd = ["baselines/train_mappo_torchrl.py", "--task", args.task, "--num-envs", str(NUM_ENVS),
                    "--frames", str(frames), "--frames-per-batch", str(NUM_ENVS * STEPS), "--epochs", str(EPOCHS),
                    "--minibatch", str(MINIBATCH)]

@@ -40,7 +40,7 @@ def cell(task: str, seed: int, robot_steps: int) -> dict[str, object]:
     import benchmark
     import train_fast
 
-    from undulating_marl.envs.tasks import SCORE_MEASURES, TASKS, task_score
+    from undulating_marl.envs.tasks import TASKS
 
     with tempfile.TemporaryDirectory() as tmp:
         run = os.path.join(tmp, "run")
@@ -49,23 +49,15 @@ def cell(task: str, seed: int, robot_steps: int) -> dict[str, object]:
                         "--robot-steps", str(robot_steps), "--seed", str(seed), "--out", run], check=True, cwd=ROOT,
                        capture_output=True, text=True)
         seconds = time.perf_counter() - t0
-        actor = train_fast.load_actor(os.path.join(run, "policy_net.pt"))
+        act = benchmark.actor_policy(train_fast.load_actor(os.path.join(run, "policy_net.pt")))  # open-loop
         with open(os.path.join(run, "timing.json")) as f:
             trained = json.load(f)["robot_steps"]
-
-    def act(vec, obs):  # the open-loop policy: each environment's steps since its reset, nothing else
-        cols = np.flatnonzero(vec.agent_mask)
-        full = np.zeros((vec.num_envs, vec.n, 2), np.float32)
-        full[:, cols] = actor(None, vec.world.steps)
-        return full
 
     t = TASKS[task]
     fields = benchmark._fields("test", t, 40)
     res = benchmark.run_cell(task, "test", act, fields)
-    key = SCORE_MEASURES[t.settings["kind"]][0]
-    scores = [task_score(task, "test", v) for v in res[key]]
     return {"task": t.id, "seed": seed, "robot_steps": trained, "train_seconds": seconds, "fields": len(fields),
-            "success": float(np.mean(res["success"])), "score": float(np.mean(scores))}
+            "success": float(np.mean(res["success"])), "score": float(np.mean(res["score"]))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,10 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=OUT, help="path without extension: .json (the cells) and .md (the table)")
     ap.add_argument("--fresh", action="store_true", help="discard the cells already in --out.json")
     args = ap.parse_args(argv)
-    tasks = [x for x in args.tasks.split(",") if x]
-    bad = [x for x in tasks if x not in TASKS]
-    if bad:
-        ap.error(f"unknown suite task(s) {bad}; known: {sorted(TASKS)}")
+    import benchmark
+
+    try:
+        tasks = benchmark.suite_tasks(args.tasks)
+    except ValueError as exc:
+        ap.error(str(exc))
     data: dict[str, object] = {"cells": []}
     if os.path.exists(args.out + ".json") and not args.fresh:
         with open(args.out + ".json") as f:

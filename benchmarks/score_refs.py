@@ -32,7 +32,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "baselines"))
 
-from benchmark import POLICIES, run_cell  # noqa: E402
+from benchmark import POLICIES, run_cell, suite_tasks  # noqa: E402
 
 SPLITS = ("test", "real")
 FIELDS = 40
@@ -51,10 +51,10 @@ def random_act(seed: int = 0) -> Any:
 def refs_of(name: str, split: str, log: Any = print) -> dict[str, Any]:
     """The references of task ``name`` on ``split``: the random policy's and the best
     scripted policy's mean score measure, and every scripted policy's."""
-    from undulating_marl.envs.tasks import SCORE_MEASURES, TASKS, task_fields
+    from undulating_marl.envs.tasks import TASKS, task_fields
 
     t = TASKS[name]
-    key, higher = SCORE_MEASURES[t.settings["kind"]]
+    key, higher = t.score_measure
     fields = task_fields(name, split, None if split == "real" else FIELDS)
     t0 = time.perf_counter()
     rand = float(np.mean(run_cell(name, split, random_act(0), fields)[key]))
@@ -85,10 +85,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=SCORE_REFS_FILE, help="the JSON file to write")
     ap.add_argument("--check", action="store_true", help="recompute and compare with --out instead of writing")
     args = ap.parse_args(argv)
-    tasks = [t for t in args.tasks.split(",") if t]
-    unknown = [t for t in tasks if t not in TASKS]
-    if unknown:
-        ap.error(f"unknown suite task(s) {unknown}; known: {sorted(TASKS)}")
+    try:
+        tasks = suite_tasks(args.tasks)
+    except ValueError as exc:
+        ap.error(str(exc))
     data = compute(tasks)
     if args.check:
         with open(args.out) as f:

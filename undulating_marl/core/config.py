@@ -287,6 +287,11 @@ class EnvConfig:
     def state_size(self) -> int:
         return 10 * self.n_robots + 3 + 2
 
+    @property
+    def n_agents(self) -> int:
+        """The robots a policy drives: all, or all but the scripted leader (``controlled``)."""
+        return self.n_robots - 1 if self.controlled == "followers" else self.n_robots
+
 
 #: Keyword shorthands of :meth:`EnvConfig.from_settings`: a field of the nested config named.
 SHORTHANDS: dict[str, str] = {

@@ -115,6 +115,19 @@ class Task:
         """The task's versioned name, e.g. ``gather_steep-v1``: what a paper reports."""
         return f"{self.name}-v{self.version}"
 
+    @property
+    def score_measure(self) -> tuple[str, bool]:
+        """The episode measure behind the task's normalised score, and whether more is
+        better (:data:`SCORE_MEASURES`, by the task's kind)."""
+        return SCORE_MEASURES[self.settings.get("kind", "gathering")]
+
+    @property
+    def n_agents(self) -> int:
+        """The robots the policy drives (``EnvConfig.n_agents`` of the task's settings)."""
+        from undulating_marl.core.config import EnvConfig
+
+        return EnvConfig.from_settings(task_settings(self.name)).n_agents
+
 
 TASKS: dict[str, Task] = {t.name: t for t in (
     Task("gather", "easy", "the nine followers reach their slots around the scripted leader, who waits",

@@ -118,14 +118,14 @@ def evaluate(settings: dict[str, Any], policies: Sequence[str] | dict[str, str],
 def add_scores(episodes: dict[str, list[dict[str, Any]]], meta: dict[str, Any]) -> None:
     """Each episode's normalised ``score`` (:func:`undulating_marl.envs.tasks.task_score`)
     where ``meta`` names a task and split with references; None elsewhere."""
-    from undulating_marl.envs.tasks import ALL_TASKS, SCORE_MEASURES, task_name, task_score
+    from undulating_marl.envs.tasks import ALL_TASKS, task_name, task_score
 
     name = meta.get("name")
     try:
         t = ALL_TASKS[task_name(name)] if isinstance(name, str) else None
     except ValueError:
         t = None
-    key = SCORE_MEASURES[t.settings.get("kind", "gathering")][0] if t is not None else None
+    key = t.score_measure[0] if t is not None else None
     for eps in episodes.values():
         for e in eps:
             e["score"] = task_score(t.name, meta.get("split"), e.get(key)) if t is not None else None

@@ -70,11 +70,11 @@ def _about(result: EvalResult) -> list[str]:
         lines.append(f"- fields: {len(result.fields)} ({_seed_text(result.fields)}), one episode each, "
                      "pinned: every policy meets the same fields; the episode on field f starts from seed f")
     if any(e.get("score") is not None for eps in result.episodes.values() for e in eps):
-        from undulating_marl.envs.tasks import ALL_TASKS, SCORE_MEASURES, score_refs, task_name
+        from undulating_marl.envs.tasks import ALL_TASKS, score_refs, task_name
 
         t = ALL_TASKS[task_name(m["name"])]
         ref = score_refs()[t.id][m["split"]]
-        key = SCORE_MEASURES[t.settings.get("kind", "gathering")][0]
+        key = t.score_measure[0]
         lines.append(f"- score: the task's normalised score, 0 at the random policy's mean {key} "
                      f"({ref['random']:.3g}) and 1 at the best scripted policy's (`{ref['scripted_policy']}`, "
                      f"{ref['scripted']:.3g}) on the task's {ref['fields']} {m['split']} fields "

@@ -1,8 +1,8 @@
-"""Golden trajectories of ``formation_v2``: what the env returns for fixed seeds and
-actions, stored in ``tests/golden/formation_v2.json``.
+"""Golden trajectories of ``formation_v3``: what the env returns for fixed seeds and
+actions, stored in ``tests/golden/formation_v3.json``.
 
 A change that alters these numbers alters what the env returns for the same seed and
-actions: it must bump the env's version (``formation_v3``) and say so in the
+actions: it must bump the env's version (``formation_v4``) and say so in the
 CHANGELOG, and only then regenerate the file, on purpose:
 
     UNDULATING_MARL_REGENERATE_GOLDEN=1 python -m pytest tests/test_golden.py
@@ -24,7 +24,7 @@ import pytest
 
 import undulating_marl as um
 
-PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden", "formation_v2.json")
+PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden", "formation_v3.json")
 REGENERATE = bool(os.environ.get("UNDULATING_MARL_REGENERATE_GOLDEN"))
 STEPS = 40
 
@@ -64,11 +64,11 @@ def test_golden_file_covers_every_config():
     if REGENERATE:
         os.makedirs(os.path.dirname(PATH), exist_ok=True)
         with open(PATH, "w") as f:
-            json.dump({"env": "formation_v2", "steps": STEPS, "runs": {k: _rollout(v) for k, v in CONFIGS.items()}},
+            json.dump({"env": "formation_v3", "steps": STEPS, "runs": {k: _rollout(v) for k, v in CONFIGS.items()}},
                       f, separators=(",", ":"))
     with open(PATH) as f:
         data = json.load(f)
-    assert data["env"] == um.parallel_env().metadata["name"] == "formation_v2"
+    assert data["env"] == um.parallel_env().metadata["name"] == "formation_v3"
     assert set(data["runs"]) == set(CONFIGS)
 
 

@@ -6,7 +6,7 @@ The package is in layers, each importing only from those below it:
 ``core/``              terrain, robot (motion, pose) and ``robots/`` (models), formation,
                        task, guidance laws, reward terms, observation layout, the
                        batched ``world``, spaces: pure and batched over (B, n, ...)
-``envs/``              the PettingZoo env (``parallel_env.py``, ``formation_v2.py``), the
+``envs/``              the PettingZoo env (``parallel_env.py``, ``formation_v3.py``), the
                        vector env, the SB3 VecEnv, the Gymnasium env, wrappers,
                        named tasks (``tasks.py``), rendering
 ``baselines/``         the paper's scripted controller and the policy classes
@@ -14,7 +14,7 @@ The package is in layers, each importing only from those below it:
 ``tools/``             evaluation (measures, reports), the check battery, seed sets, CLI
 =====================  ==============================================================
 
-The names most users need are here: ``parallel_env``, ``formation_v2``,
+The names most users need are here: ``parallel_env``, ``formation_v3``,
 ``FormationVecEnv``, ``EnvConfig``, ``make_task``, ``task_settings``, ...
 """
 
@@ -24,7 +24,7 @@ from undulating_marl.core.formation import Formation, make_formation
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.core.terrain import Terrain, make_terrain
 from undulating_marl.core.world import EnvConfig
-from undulating_marl.envs import formation_v2
+from undulating_marl.envs import formation_v3
 from undulating_marl.envs.gymnasium_env import ENV_ID, CentralisedFormationEnv
 from undulating_marl.envs.gymnasium_env import register as _register_gymnasium
 from undulating_marl.envs.parallel_env import FormationEnv
@@ -35,11 +35,11 @@ __version__ = "0.10.0"
 
 
 def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
-    """Short form of ``formation_v2.parallel_env``."""
-    return formation_v2.parallel_env(render_mode=render_mode, **settings)
+    """Short form of ``formation_v3.parallel_env``."""
+    return formation_v3.parallel_env(render_mode=render_mode, **settings)
 
 
-_register_gymnasium()  # gymnasium.make("UndulatingFormation-v2") after import
+_register_gymnasium()  # gymnasium.make("UndulatingFormation-v3") after import
 
 __all__ = [
     "EnvConfig",
@@ -47,7 +47,7 @@ __all__ = [
     "FormationVecEnv",
     "CentralisedFormationEnv",
     "ENV_ID",
-    "formation_v2",
+    "formation_v3",
     "parallel_env",
     "make_task",
     "task_settings",

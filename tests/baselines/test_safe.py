@@ -182,24 +182,43 @@ def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
     assert (world.task.phase >= 1).any()  # the states included path following
 
 
-def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them():
-    """mission_steep's train fields (tuning is allowed there; test and real are held out)
-    where paper and paper_no_tilt topple robots: safe keeps every robot on its wheels,
-    and the same controller without the floor does not."""
-    from baselines.benchmark import _fields, run_cell
-    from undulating_marl.baselines import controller as controller_mod
-    from undulating_marl.envs.tasks import TASKS
+def _mission_topples(variant: str, seed: int) -> int:
+    """Robots toppled over 8 missions (start seeds of reset seed 0) with every robot driven
+    by ``variant``, on a procedural field of 99th-percentile slope 24 degrees."""
+    from baselines.benchmark import scripted
+    from undulating_marl.envs.tasks import task_settings
+    from undulating_marl.envs.vector import FormationVecEnv
 
-    fields = _fields("train", TASKS["mission_steep"], 80)[[35, 41, 44, 49]]
-    with_floor = run_cell("mission_steep", "train", "safe", fields)
-    assert with_floor["topples"].sum() == 0 and with_floor["success"].all()
-    no_floor = dataclasses.replace(CONTROLLER_VARIANTS["safe"], margin_floor=None)
-    controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"] = no_floor
+    settings = {**task_settings("mission_steep", "train"), "terrain": "procedural",
+                "terrain_params": {"seed": seed, "steepness": 24.0}}
+    vec = FormationVecEnv(8, **settings)
+    act = scripted(variant)
+    obs, _ = vec.reset(seed=0)
+    toppled, done = 0, np.zeros(8, bool)
+    while not done.all():
+        obs, _, _, _, info = vec.step(act(vec, obs))
+        toppled += int(info["terms"]["toppled"][~done].sum())
+        done |= info["_final"]
+    return toppled
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them(seed):
+    """Procedural fields of slope 24 degrees with mission_steep's settings (not a split, and
+    no held-out seed: tuning is allowed here) where paper topples robots: safe keeps every
+    robot on its wheels, and the same controller without the floor does not. (Until
+    formation_v2 this used four of mission_steep's train fields; on formation_v3's
+    numbers the controller without the floor keeps those upright too.)"""
+    from undulating_marl.baselines import controller as controller_mod
+
+    assert _mission_topples("paper", seed) >= 1
+    assert _mission_topples("safe", seed) == 0
+    controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"] = dataclasses.replace(CONTROLLER_VARIANTS["safe"],
+                                                                               margin_floor=None)
     try:
-        without = run_cell("mission_steep", "train", "_safe_no_floor", fields)
+        assert _mission_topples("_safe_no_floor", seed) >= 1
     finally:
         del controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"]
-    assert without["topples"].sum() >= 1
 
 
 def test_the_look_aheads_margin_is_the_cores():

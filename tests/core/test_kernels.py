@@ -60,7 +60,10 @@ def test_neighbour_search_equals_all_pairs(layout, dtype):
 @pytest.mark.parametrize("kwargs", [{}, {"n_robots": 30, "formation": "grid", "n_neighbours": 5, "start_spread": 80.0},
                                     {"n_robots": 60, "formation": "grid", "n_neighbours": 0, "start_spread": 40.0},
                                     {"kind": "mission", "controlled": "followers", "swap_neighbours": 4}])
-def test_rollout_is_identical_to_the_numpy_reference(monkeypatch, kwargs):
+def test_rollout_agrees_with_the_numpy_reference(monkeypatch, kwargs):
+    """120 steps of the env against the reference route: float32 to rounding (the kernels
+    use their own transcendental functions since formation_v3; the step's kernels are
+    compared more tightly, one step at a time, in test_step_kernels.py)."""
     def rollout():
         env = um.parallel_env(max_cycles=120, **kwargs)
         obs, _ = env.reset(seed=5)
@@ -76,7 +79,7 @@ def test_rollout_is_identical_to_the_numpy_reference(monkeypatch, kwargs):
     slow = rollout()
     assert len(fast) == len(slow)
     for f, s in zip(fast, slow, strict=True):
-        np.testing.assert_array_equal(f, s)
+        np.testing.assert_allclose(f, s, rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize("batch, n", [(128, 10), (70, 60)])

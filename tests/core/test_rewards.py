@@ -108,3 +108,38 @@ def test_progress_telescopes_to_the_distance_gained():
             summed[int(a.split("_")[1])] += info["reward_terms"]["progress"]
     end = progress_potential(w.robots, w.task, w.task_cfg).astype(np.float64)
     np.testing.assert_allclose(summed, (start - end)[0], atol=2e-3)
+
+
+def _episodes_of_falls(seed: int) -> list[tuple[float, float, float]]:
+    """Random actions for every robot of a mission on a 40-degree procedural field (the
+    field where 0.10 paid a robot that fell at step 2 +1.03); for each robot that
+    toppled: (its episode's progress, its return, its return before the step it fell)."""
+    env = um.parallel_env(kind="mission", controlled="all", terrain="procedural",
+                          terrain_params={"seed": 314159, "steepness": 40.0}, max_cycles=80)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    n = env.config.n_robots
+    progress, ret, before = np.zeros(n), np.zeros(n), np.zeros(n)
+    fell: dict[int, bool] = {}
+    while env.agents:
+        acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+        obs, rew, term, _, infos = env.step(acts)
+        for a, r in rew.items():
+            i = int(a.split("_")[1])
+            if infos[a]["reward_terms"]["toppled"] > 0:
+                fell[i] = True
+                before[i] = ret[i]
+            ret[i] += r
+            progress[i] += infos[a]["reward_terms"]["progress"]
+    return [(progress[i], ret[i], before[i]) for i in fell]
+
+
+def test_no_robot_keeps_progress_credit_by_falling():
+    """A robot that topples (and leaves) gives back the progress it was paid: its episode's
+    progress is at most 0, and falling lowers its return below what it had before the
+    step it fell, so that no toppling policy outscores the same policy stopped upright."""
+    falls = [f for seed in range(4) for f in _episodes_of_falls(seed)]
+    assert len(falls) >= 3, "the field should topple some robots, else this tests nothing"
+    for progress, ret, before in falls:
+        assert progress <= 1e-4, falls
+        assert ret < before, falls

@@ -1,6 +1,11 @@
 """The compiled step, pose, hills terrain, observations and reward terms
 (``undulating_marl.core._step_kernels``) give the numbers of the numpy reference
-(``tests/reference/numpy_routes.py``) bit for bit."""
+(``tests/reference/numpy_routes.py``) within a stated tolerance.
+
+Since ``formation_v3`` the kernels use their own vectorisable transcendental functions
+(``core/_fastmath.py``, within 4 ulp of numpy's float32 ones) and run in parallel over
+environments, so they agree with the reference to rounding, not bit for bit: float32
+within ``RTOL32``/``ATOL32``, float64 within ``RTOL64``/``ATOL64``; flags and indices exactly."""
 
 from __future__ import annotations
 
@@ -33,17 +38,26 @@ def _both(monkeypatch, fn, reference_fn=None):
     return fast, slow
 
 
-def _assert_same(a, b, what=""):
+RTOL32, ATOL32 = 2e-5, 2e-5
+RTOL64, ATOL64 = 1e-10, 1e-10
+
+
+def _assert_same(a, b, what="", state_dtype=None):
+    """Same dtype and shape; floats within the tolerance of the state's dtype (by default
+    their own), everything else exactly."""
     if dataclasses.is_dataclass(a):
         for f in dataclasses.fields(a):
-            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{what}.{f.name}")
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{what}.{f.name}", state_dtype)
         return
     a, b = np.asarray(a), np.asarray(b)
     assert a.dtype == b.dtype, what
     assert a.shape == b.shape, what
-    np.testing.assert_array_equal(a, b, err_msg=what)
-    # signed zeros too: the bit patterns must agree
-    np.testing.assert_array_equal(np.signbit(a), np.signbit(b), err_msg=what)
+    if a.dtype.kind == "f":
+        single = (state_dtype or a.dtype) == np.float32
+        rtol, atol = (RTOL32, ATOL32) if single else (RTOL64, ATOL64)
+        np.testing.assert_allclose(a, b, rtol=rtol, atol=atol, err_msg=what)
+    else:
+        np.testing.assert_array_equal(a, b, err_msg=what)
 
 
 class _Float64Terrain(Terrain):
@@ -142,7 +156,7 @@ def test_hills_evaluate_equals_numpy_reference(monkeypatch, size, dtype):
 
 
 def _rollout(kwargs, steps=150):
-    env = um.parallel_env(max_cycles=steps, **kwargs)
+    env = um.parallel_env(**{"max_cycles": steps, **kwargs})
     obs, infos = env.reset(seed=11)
     rng = np.random.default_rng(2)
     out = [np.stack([obs[a] for a in env.agents])]
@@ -174,7 +188,9 @@ CONFIGS = [
      "terrain": "hills",
      "terrain_params": {"centers": [[0, 0], [20, 10], [-15, -20]], "heights": [25, -12, 18], "widths": [9, 8, 10]}},
     {"terrain": "sinusoid", "n_robots": 40, "formation": "grid", "start_spread": 90.0},
-    {"self_allocation": True, "kind": "mission", "controlled": "all"},
+    # the slots block lists slots nearest first: rounding differences reorder near-ties
+    # after some steps, so this one compares a short episode
+    {"self_allocation": True, "kind": "mission", "controlled": "all", "max_cycles": 6},
 ]
 
 
@@ -183,8 +199,9 @@ def test_env_rollout_equals_numpy_reference(monkeypatch, kwargs):
     (fast, ended_fast), (slow, ended_slow) = _both(monkeypatch, lambda: _rollout(kwargs))
     assert ended_fast == ended_slow
     assert len(fast) == len(slow)
+    dtype = np.float64 if kwargs.get("dtype") == "float64" else np.float32
     for i, (f, s) in enumerate(zip(fast, slow, strict=True)):
-        _assert_same(f, s, f"item {i}")
+        _assert_same(f, s, f"item {i}", dtype)
 
 
 def test_steep_config_exercises_toppling():

@@ -230,17 +230,17 @@ def test_field_infos_are_integers_and_every_env_honours_its_options():
     vec = FormationVecEnv(2, terrain="train")
     _, info = vec.reset(seed=0, options={"fields": [3, 4]})
     assert info["field"].dtype == np.int64 and info["field"].tolist() == [3, 4]
-    g = gymnasium.make("UndulatingFormation-v2", terrain="train")
+    g = gymnasium.make("UndulatingFormation-v3", terrain="train")
     assert g.reset(seed=0, options={"field": 7})[1]["field"] == 7
     for opt, message in (({"field": 999}, "outside"), ({"bogus": 1}, "unknown reset option")):
         with pytest.raises(ValueError, match=message):
             g.reset(seed=0, options=opt)
-    gv = gymnasium.make_vec("UndulatingFormation-v2", num_envs=2, terrain="train")
+    gv = gymnasium.make_vec("UndulatingFormation-v3", num_envs=2, terrain="train")
     assert gv.reset(seed=0, options={"fields": [3, 4]})[1]["field"].tolist() == [3, 4]
     with pytest.raises(ValueError, match="outside"):
         gv.reset(seed=0, options={"fields": [999, 0]})
     with pytest.raises(ValueError, match="single field"):
-        gymnasium.make("UndulatingFormation-v2").reset(seed=0, options={"field": 1})
+        gymnasium.make("UndulatingFormation-v3").reset(seed=0, options={"field": 1})
 
 
 @pytest.mark.parametrize("bad,message", [

@@ -56,7 +56,7 @@ def test_pettingzoos_registry_makes_the_env():
     if not hasattr(pettingzoo, "parallel_registry"):
         pytest.skip("this PettingZoo has no registry")
     env = pettingzoo.make("parallel", PETTINGZOO_ID, max_cycles=20)
-    assert env.metadata["name"] == "formation_v2"
+    assert env.metadata["name"] == "formation_v3"
     obs, _ = env.reset(seed=0)
     assert len(obs) == 9
     from pettingzoo.test import api_test

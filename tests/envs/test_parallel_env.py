@@ -1,7 +1,9 @@
 """The ParallelEnv: PettingZoo's checkers on a spread of configs, and stricter checks."""
 
+import importlib
 import pickle
 
+import gymnasium
 import numpy as np
 import pytest
 from pettingzoo.test import max_cycles_test
@@ -10,7 +12,7 @@ import undulating_marl as um
 from undulating_marl.baselines.policies import RandomPolicy, ScriptedPolicy
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.terrain import GaussianHillsTerrain, HeightmapTerrain
-from undulating_marl.envs import formation_v2
+from undulating_marl.envs import formation_v3
 from undulating_marl.envs.wrappers import CostChannel, ReweightTerms, TeamReward
 from undulating_marl.tools.checks import run_checks
 
@@ -51,7 +53,7 @@ STEEP = {"terrain": "procedural", "terrain_params": {"seed": 3, "steepness": 40.
 
 
 def test_max_cycles_on_the_module():
-    max_cycles_test(formation_v2)
+    max_cycles_test(formation_v3)
 
 
 def _rollout(env, policy, steps, seed):
@@ -190,8 +192,6 @@ def test_scripted_policy_drives_the_env_to_the_formation_on_flat_ground():
 
 # ---------------------------------------------------------------- v1: defaults, starts, frames, limits
 def test_bare_entry_points_give_the_default_scenario():
-    import gymnasium
-
     from undulating_marl.core.world import EnvConfig
     from undulating_marl.envs.tasks import task_settings
 
@@ -200,7 +200,7 @@ def test_bare_entry_points_give_the_default_scenario():
     assert env.possible_agents == [f"robot_{i}" for i in range(1, 10)]
     assert env.config.max_cycles == 300 == want.max_cycles and env.config.controlled == want.controlled
     assert um.FormationVecEnv(2).agent_mask.sum() == 9
-    g = gymnasium.make("UndulatingFormation-v2")
+    g = gymnasium.make("UndulatingFormation-v3")
     assert g.action_space.shape == (18,)
     pytest.importorskip("stable_baselines3")
     from undulating_marl.envs.sb3 import SB3VecEnv
@@ -208,12 +208,13 @@ def test_bare_entry_points_give_the_default_scenario():
     assert SB3VecEnv(2).num_envs == 18
 
 
-def test_formation_v0_is_retired_with_a_pointer():
-    with pytest.raises(ImportError, match="formation_v2"):
-        import undulating_marl.envs.formation_v0  # noqa: F401
-    with pytest.raises(ImportError, match="formation_v2"):
-        import undulating_marl.envs.formation_v1  # noqa: F401
-    assert um.parallel_env().metadata["name"] == "formation_v2"
+def test_retired_versions_raise_with_a_pointer():
+    for old in ("formation_v0", "formation_v1", "formation_v2"):
+        with pytest.raises(ImportError, match="formation_v3"):
+            importlib.import_module(f"undulating_marl.envs.{old}")
+    assert um.parallel_env().metadata["name"] == "formation_v3"
+    with pytest.raises(gymnasium.error.DeprecatedEnv, match="UndulatingFormation-v3"):
+        gymnasium.make("UndulatingFormation-v2")
 
 
 def test_starts_are_stable_whatever_the_heading():

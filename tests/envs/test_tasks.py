@@ -237,5 +237,5 @@ def test_the_score_references_are_what_the_script_measures():
     finally:
         sys.path.pop(0)
     got = script.refs_of("gather", "test", log=lambda *a: None)
-    want = score_refs()["gather-v1"]["test"]
+    want = score_refs()["gather-v2"]["test"]
     assert got["random"] == want["random"] and got["scripted_all"] == want["scripted_all"]

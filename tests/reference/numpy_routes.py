@@ -4,11 +4,11 @@ The package has one runtime route: the numba kernels of ``undulating_marl.core._
 and ``undulating_marl.core._step_kernels`` (numba is a required dependency since 0.3.0).
 Until 0.2.0 each stage also had a numpy route, chosen at run time when numba was
 missing; those routes live on here, unchanged, as the readable statement of what the
-kernels compute. The kernels reproduce them bit for bit (same IEEE operations in the
-same order, transcendental functions from numpy's own ufuncs), and
-``tests/core/test_kernels.py`` and ``tests/core/test_step_kernels.py`` check that on
-random cases and on whole rollouts through :func:`install`, which swaps every compiled
-stage of a running env for its reference here.
+kernels compute. Until ``formation_v2`` the kernels reproduced them bit for bit; since
+``formation_v3`` they use their own vectorisable transcendental functions and agree
+within a stated tolerance, which ``tests/core/test_kernels.py`` and
+``tests/core/test_step_kernels.py`` check on random cases and on whole rollouts through
+:func:`install`, which swaps every compiled stage of a running env for its reference here.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl.core import _step_kernels
 from undulating_marl.core import formation as formation_mod
 from undulating_marl.core import robot as robot_mod
 from undulating_marl.core import step as step_mod
@@ -307,3 +308,5 @@ def install(monkeypatch: Any) -> None:
     monkeypatch.setattr(step_mod, "_combine", combine_block)
     monkeypatch.setattr(step_mod, "_done_flags", done_flags)
     monkeypatch.setattr(step_mod, "_observe_parts", observe_parts)
+    # the height patch then takes step.height_patch, numpy on the terrain's evaluate
+    monkeypatch.setattr(_step_kernels, "height_patch", lambda *args: False)

@@ -69,7 +69,7 @@ def test_evaluate_writes_every_output_and_refuses_to_overwrite(tmp_path, capsys)
     assert "term/collision" in data["summary"]["random"]
     marl = json.loads((out / "marl_eval.json").read_text())
     # marl-eval's layout: runs are training runs (a fixed policy is one), episodes sit inside a run
-    run = marl["undulating_marl"]["paper_gather-v1"]["random"]
+    run = marl["undulating_marl"]["paper_gather-v2"]["random"]
     assert list(run) == ["seed_0"] and len(run["seed_0"]["absolute_metrics"]["success"]) == 2
     csv_head = (out / "episodes.csv").read_text().splitlines()[0].split(",")
     assert csv_head[:4] == ["policy", "seed", "field", "steps"]
@@ -210,7 +210,7 @@ def test_two_models_of_one_name_are_two_rows(tmp_path):
     data = json.loads((out / "results.json").read_text())
     assert set(data["summary"]) == {"run_a", "run_b"}
     assert (out / "episode_run_a_seed10000.gif").exists() and (out / "episode_run_b_seed10000.gif").exists()
-    marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]["paper_gather-v1"]
+    marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]["paper_gather-v2"]
     assert set(marl) == {"run_a", "run_b"}
     assert main(["--policies", f"{tmp_path}/run_a/final_model.zip,{tmp_path}/run_a/final_model.zip",
                  "--seeds", "1", "--out", str(tmp_path / "ev2")]) == 2
@@ -233,18 +233,18 @@ def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
     assert [int(r["field"]) for r in rows if r["policy"] == "paper"] == want  # the same fields for each
     assert [int(r["seed"]) for r in rows if r["policy"] == "paper"] == want
     md = (out / "results.md").read_text()
-    assert md.startswith("# Evaluation: task `gather_steep-v1`, test split")
+    assert md.startswith("# Evaluation: task `gather_steep-v2`, test split")
     for text in ("undulating_marl ", "`max_cycles=4`", "fields: 3", "command: `undulating-marl evaluate --task"):
         assert text in md, text
     data = json.loads((out / "results.json").read_text())
     assert data["fields"] == want and data["meta"]["split"] == "test"
     marl = json.loads((out / "marl_eval.json").read_text())["undulating_marl"]
-    assert list(marl) == ["gather_steep-v1"]
+    assert list(marl) == ["gather_steep-v2"]
     # explicit fields must lie in the task's range; flags that do not fit are refused
     pool = [int(f) for f in task_fields("gather_steep", "test")]
     outside = next(f for f in range(200) if f not in pool)
     for argv, message in ((["--fields", f"{outside}-{outside}"], "range on the test split"),
-                          (["--task", "gather_steep-v7"], "at version 1"),
+                          (["--task", "gather_steep-v7"], "at version 2"),
                           (["--fields", "0"], "give at least one field"),
                           (["--fields", "999"], "give at most that many"),
                           (["--fields", "0-1000000000"], "leaves task 'gather_steep'"),
@@ -255,7 +255,7 @@ def test_evaluate_a_task_on_its_pinned_held_out_fields(tmp_path, capsys):
         assert main(["--task", "gather_steep", "--out", str(tmp_path / "no"), *argv]) == 2
         assert message in capsys.readouterr().err
     assert main(["--fields", "3", "--out", str(tmp_path / "no")]) == 2
-    assert "--fields is for a suite task; paper_gather-v1 runs on the paper's one field" in capsys.readouterr().err
+    assert "--fields is for a suite task; paper_gather-v2 runs on the paper's one field" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
 
 
@@ -274,7 +274,7 @@ def test_a_paper_task_takes_its_own_split_by_name(tmp_path, capsys):
     out = tmp_path / "paper"
     assert main(["--task", "paper_gather", "--split", "paper", "--seeds", "0-0", "--policies", "paper", "--no-gif",
                  "--set", "max_cycles=5", "--out", str(out)]) == 0
-    assert "task `paper_gather-v1`, the paper's field" in (out / "results.md").read_text()
+    assert "task `paper_gather-v2`, the paper's field" in (out / "results.md").read_text()
     assert main(["--task", "gather", "--split", "paper", "--out", str(tmp_path / "no")]) == 2
     assert "runs on split(s) ['train', 'test', 'real'], not 'paper'" in capsys.readouterr().err
 
@@ -288,7 +288,7 @@ def test_a_task_evaluation_reports_the_normalised_score(tmp_path):
     table = (out / "results.md").read_text()
     assert "| policy | success | score |" in table and "- score: the task's normalised score, 0 at the random" in table
     data = json.loads((out / "results.json").read_text())
-    ref = score_refs()["gather-v1"]["test"]
+    ref = score_refs()["gather-v2"]["test"]
     for e in data["episodes"]["paper_no_tilt"]:
         want = (e["final_formation_error_m"] - ref["random"]) / (ref["scripted"] - ref["random"])
         assert e["score"] == pytest.approx(want)

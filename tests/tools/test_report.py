@@ -59,11 +59,11 @@ def test_traces_figure_draws_the_median_and_band_of_all_episodes_not_one_seed(tm
 
 
 def test_every_figure_names_the_task_split_and_episodes():
-    task = _result({"name": "gather_steep-v1", "kind": "task", "split": "test"}, fields=(1, 2, 3))
-    assert report.figure_heading(task) == ("task gather_steep-v1, test split: 3 episodes per policy on pinned "
+    task = _result({"name": "gather_steep-v2", "kind": "task", "split": "test"}, fields=(1, 2, 3))
+    assert report.figure_heading(task) == ("task gather_steep-v2, test split: 3 episodes per policy on pinned "
                                            "fields 1..3")
-    scen = _result({"name": "paper_gather-v1", "kind": "task"})
-    assert report.figure_heading(scen) == "task paper_gather-v1, the paper's field: 3 episodes per policy, seeds 1..3"
+    scen = _result({"name": "paper_gather-v2", "kind": "task"})
+    assert report.figure_heading(scen) == "task paper_gather-v2, the paper's field: 3 episodes per policy, seeds 1..3"
     assert report.figure_heading(_result(), "Evaluation: `mine`").startswith("Evaluation: mine: 3 episodes")
 
 
@@ -92,7 +92,7 @@ def test_gif_is_cropped_to_the_team_on_the_evaluated_field(tmp_path, monkeypatch
 
     field = int(task_fields("gather_steep", "test", 1)[0])
     result = evaluate(task_settings("gather_steep", "test", max_cycles=5), ["random"], [field], fields=[field],
-                      meta={"name": "gather_steep-v1", "kind": "task", "split": "test"})
+                      meta={"name": "gather_steep-v2", "kind": "task", "split": "test"})
     calls = []
     run = report.run_episode
 

@@ -18,11 +18,14 @@ numpy routes stepped one env of 10 robots at 1,680 env-steps/s against 5,709 com
 every change to the core had to be written twice and kept bit-identical. They live on, unchanged, as the
 readable reference in ``tests/reference/numpy_routes.py``.
 
-**Same numbers as the reference, bit for bit:** the kernels do the same float64 (or
-float32) operations in the same order, numba compiles without fast-math (no
+**The reference's numbers:** the eq. (4) pass and the neighbour search do the same
+operations as the reference in the same order (numba compiles without fast-math: no
 reassociation, no fused multiply-add), and ``tests/core/test_kernels.py`` compares them
-with the reference on random cases (ties, duplicates, lines of robots) and whole
-rollouts. Among neighbours at exactly the same distance both list the lower index first.
+with it exactly on random cases (ties, duplicates, lines of robots); whole rollouts,
+whose step uses :mod:`undulating_marl.core._fastmath` since ``formation_v3``, agree to
+rounding. Among neighbours at exactly the same distance both list the lower index first.
+Every kernel compiles with numpy's error model (a float division by zero gives inf or
+NaN instead of raising), which lets loops vectorise.
 
 Compiled code is cached on disk next to this file, so only the first import on a
 machine pays the compile time (about 2 s).
@@ -132,9 +135,9 @@ def _parallel(batch: int) -> bool:
 def _jit(func: Any) -> Any:
     """Compile lazily, cached on disk where numba finds a writable place for it."""
     try:
-        return _numba.njit(cache=True, nogil=True, fastmath=False)(func)
+        return _numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
     except Exception:  # no writable cache location: compile per process instead
-        return _numba.njit(cache=False, nogil=True, fastmath=False)(func)
+        return _numba.njit(cache=False, nogil=True, fastmath=False, error_model="numpy")(func)
 
 def _jit_parallel(func: Any) -> Any:
     """The same function compiled with ``parallel=True``, for large batches.
@@ -151,9 +154,9 @@ def _jit_parallel(func: Any) -> Any:
     twin.__module__ = func.__module__
     twin.__doc__ = func.__doc__
     try:
-        return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True)(twin)
+        return _numba.njit(cache=True, nogil=True, fastmath=False, parallel=True, error_model="numpy")(twin)
     except Exception:
-        return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True)(twin)
+        return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True, error_model="numpy")(twin)
 
 @_jit
 def _swap_env(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, d: np.ndarray) -> None:  # pragma: no cover
@@ -347,9 +350,14 @@ def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np
 def _knn_grid_par(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
                   dk: np.ndarray) -> None:  # pragma: no cover
     bsz, n, _ = pos.shape
-    for b in _numba.prange(bsz):  # environments are independent: the same numbers as the serial search
-        _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], np.empty(k, dtype=pos.dtype),
-                 np.empty(k, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
+    per = 32  # environments per task: scratch allocated once per task, not per environment
+    for c in _numba.prange((bsz + per - 1) // per):  # environments are independent: the serial search's numbers
+        best = np.empty(k, dtype=pos.dtype)
+        bi = np.empty(k, dtype=np.int64)
+        cell = np.empty(n, dtype=np.int64)
+        items = np.empty(n, dtype=np.int64)
+        for b in range(c * per, min(bsz, (c + 1) * per)):
+            _knn_env(pos[b], k, order[b], rx[b], ry[b], dk[b], best, bi, cell, items)
 
 
 def nearest_from_positions(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

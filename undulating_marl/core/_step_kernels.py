@@ -1,432 +1,198 @@
-"""Compiled robot step, pose, Gaussian-hills terrain, observations, reward terms and done flags.
+"""The compiled robot step, observations, reward terms and done flags, parallel over
+environments.
 
-:func:`undulating_marl.core.robot.step_with_pose` and
-``GaussianHillsTerrain.evaluate`` run here; on one
-environment of 10 robots a numpy call costs more than the arithmetic it does, so this
-is what the single environment's speed rests on. The step is split only at the
-terrain lookups (``_lookup``), so that any Python :class:`~undulating_marl.core.terrain.Terrain` plugs in.
+Every kernel here runs its environments in parallel (numba ``prange``) from
+``_kernels.PARALLEL_MIN_BATCH`` environments on, in the main thread (see
+:mod:`undulating_marl.core._kernels` for threads and forked children), and serially below;
+the two builds give the same numbers. Each formula comes from
+:mod:`undulating_marl.core._formulas` (the robot model) or
+:mod:`undulating_marl.core._terrain_kernels` (the built-in terrain kinds).
 
-This is the only runtime route (see :mod:`undulating_marl.core._kernels` for why). It
-gives the numbers of the readable numpy reference in ``tests/reference/numpy_routes.py``
-bit for bit (``tests/core/test_step_kernels.py`` checks it on random states, every
-terrain kind, both dtypes, several sub-steps, and whole rollouts):
+**The step** (:func:`step_arrays`, wrapped by ``robot.step_with_pose``) is one fused
+kernel when the terrain has a compiled form (flat, plane, hills, heightmap, procedural, a
+bank of fields): commands, every sub-step's arcs and terrain queries, and the pose, in one
+pass over memory. A terrain without one (a Python :class:`~undulating_marl.core.terrain.Terrain`,
+sinusoid, terraces) gets the staged route: the same formulas, with the step leaving the
+kernels at each terrain query to call the terrain's ``evaluate``.
 
-* The kernels do only what IEEE 754 rounds exactly one way: ``+ - * /``, ``sqrt``,
-  comparisons, ``abs``, min/max and ``fmod``, in the reference's order, one rounding
-  per operation in the state's dtype (numba compiles without fast-math: no
-  reassociation, no fused multiply-add). Every constant is handed in by name, in a record
-  (:class:`StepConsts`, :class:`Box`, :class:`ObsConsts`) of scalars of the state's
-  dtype, rounded exactly as numpy rounds a Python float against a float32 array.
-* Every transcendental function (sin, cos, exp, arcsin) is numpy's own ufunc, called
-  between kernels on a buffer that holds all its arguments of that stage. numba's
-  ``math.sin`` and friends would call the C library, whose float32 results differ from
-  numpy's SIMD ones in the last bit for a good fraction of inputs.
-
-A terrain whose ``evaluate`` answers in another dtype than it was asked in is rounded
-to the state's dtype at the lookup.
+**Numbers.** Since ``formation_v3`` the kernels compute in float64 with numba's own
+transcendental functions and round once to the state's dtype; the readable numpy
+reference in ``tests/reference/numpy_routes.py`` (the statement of every formula) agrees
+within a stated tolerance, not bit for bit (``tests/core/test_step_kernels.py``). Until
+``formation_v2`` every sin, cos, exp and arcsin was numpy's own ufunc between serial
+kernels, for bit-identity with that reference, which kept most of the step on one core.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import math
+from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _kernels
+from undulating_marl.core import _formulas as F
+from undulating_marl.core import _terrain_kernels as TK
 from undulating_marl.core import observations as obs_layout
+from undulating_marl.core._fastmath import fatan, fsincos, ftanh
+from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
 
-__all__ = ["step_arrays", "hills_evaluate", "observations", "reward_terms", "combine", "done_flags"]
+__all__ = ["step_arrays", "hills_evaluate", "observations", "height_patch", "reward_terms", "combine", "done_flags"]
 
-_jit = _kernels._jit
 
-@_jit
-def _k_commands(v: Any, om: Any, psi: Any, stop: Any, sc: Any, nsub: int, ang: Any,
-                vw: Any) -> bool:  # pragma: no cover
-    """Limits, freezing, and every angle of the step (rows of ``ang``: half turn,
-    psi_0, then mid_s and psi_{s+1} for each sub-step); the limited (v, omega) go
-    to ``vw``. False on a non-finite command (nothing written then)."""
-    nb, n = psi.shape
-    for b in range(nb):
-        for i in range(n):
-            if not (np.isfinite(v[b, i]) and np.isfinite(om[b, i])):
-                return False
-    for b in range(nb):
-        for i in range(n):
-            a = v[b, i]
-            a = a if a > sc[0].v_lo else sc[0].v_lo
-            a = a if a < sc[0].v_hi else sc[0].v_hi
-            w = om[b, i]
-            w = w if w > sc[0].w_lo else sc[0].w_lo
-            w = w if w < sc[0].w_hi else sc[0].w_hi
-            wheel = (abs(a) + abs(w) * sc[0].half_track) * sc[0].inv_r2
-            q = sc[0].wheel_max / (wheel if wheel > sc[0].tiny else sc[0].tiny)
-            scale = q if q < sc[0].one else sc[0].one
-            a = a * scale
-            w = w * scale
-            if stop[b, i]:
-                a = a * sc[0].zero
-                w = w * sc[0].zero
-            vw[0, b, i] = a
-            vw[1, b, i] = w
-            dpsi = w * sc[0].h
-            half = sc[0].half * dpsi
-            ang[0, b, i] = half
-            p = psi[b, i]
-            ang[1, b, i] = p
-            for s in range(nsub):
-                ang[2 + 2 * s, b, i] = p + half
-                p = p + dpsi
-                ang[3 + 2 * s, b, i] = p
-    return True
+def _twin(func: Any) -> tuple[Any, Any]:
+    """(serial, parallel) builds of a kernel whose outer loop is ``prange`` over environments."""
+    return _jit(func), _jit_parallel(func)
 
-@_jit
-def _k_predict(s: int, xy: Any, g: Any, vw: Any, ang: Any, sinv: Any, cosv: Any, sc: Any,
-               box: Any, pred: Any, scr: Any) -> None:  # pragma: no cover
-    """Sub-step ``s``, first half: the predicted end point pred = (xp, yp), clipped.
-    ``xy`` and ``g`` are (2, B, n): position and gradient at the sub-step's start."""
-    nb, n = vw.shape[1], vw.shape[2]
-    for b in range(nb):
-        for i in range(n):
-            half = ang[0, b, i]
-            z = sc[0].one if half == 0 else sc[0].zero
-            chord = (vw[0, b, i] * sc[0].h) * (sinv[0, b, i] / (half + z) + z)
-            c = cosv[2 * s, b, i]
-            sn = sinv[1 + 2 * s, b, i]
-            cm = cosv[1 + 2 * s, b, i] * chord
-            sm = sinv[2 + 2 * s, b, i] * chord
-            sf = g[0, b, i] * c + g[1, b, i] * sn
-            c0 = sc[0].one / np.sqrt(sc[0].one + sf * sf)
-            a = xy[0, b, i] + cm * c0
-            a = a if a > box[0].xmin else box[0].xmin
-            pred[0, b, i] = a if a < box[0].xmax else box[0].xmax
-            a = xy[1, b, i] + sm * c0
-            a = a if a > box[0].ymin else box[0].ymin
-            pred[1, b, i] = a if a < box[0].ymax else box[0].ymax
-            scr[0, b, i] = c0
-            scr[1, b, i] = cm
-            scr[2, b, i] = sm
 
-@_jit
-def _k_correct(s: int, xy: Any, gxp: Any, gyp: Any, sinv: Any, cosv: Any, sc: Any, box: Any,
-               scr: Any, oob: Any) -> None:  # pragma: no cover
-    """Sub-step ``s``, second half: Heun's slope factor, the end point into ``xy``
-    (clipped), border flags."""
-    nb, n = oob.shape
-    for b in range(nb):
-        for i in range(n):
-            c = cosv[2 + 2 * s, b, i]
-            sn = sinv[3 + 2 * s, b, i]
-            sf = gxp[b, i] * c + gyp[b, i] * sn
-            k = sc[0].half * (scr[0, b, i] + sc[0].one / np.sqrt(sc[0].one + sf * sf))
-            xn = xy[0, b, i] + scr[1, b, i] * k
-            yn = xy[1, b, i] + scr[2, b, i] * k
-            a = xn if xn > box[0].xmin else box[0].xmin
-            a = a if a < box[0].xmax else box[0].xmax
-            c2 = yn if yn > box[0].ymin else box[0].ymin
-            c2 = c2 if c2 < box[0].ymax else box[0].ymax
-            if a != xn or c2 != yn:
-                oob[b, i] = True
-            xy[0, b, i] = a
-            xy[1, b, i] = c2
+def _pick(pair: tuple[Any, Any], batch: int) -> Any:
+    return pair[1] if _parallel(batch) else pair[0]
 
-@_jit
-def _k_pose(nsub: int, ang: Any, sinv: Any, cosv: Any, xy: Any, gx: Any, gy: Any, vw: Any,
-            dist: Any, toppled: Any, sc: Any, blk: Any, pos: Any, grad: Any,
-            topl_out: Any) -> None:  # pragma: no cover
-    """Wrapped heading and pose; ``blk`` rows: psi, theta, margin, distance, and the
-    arcsin arguments of pitch and roll."""
-    last = 1 + 2 * nsub
-    nb, n = toppled.shape
-    for b in range(nb):
-        for i in range(n):
-            m = np.fmod(ang[last, b, i] + sc[0].pi, sc[0].two_pi)
-            if m != 0:
-                if (sc[0].two_pi < 0) != (m < 0):
-                    m = m + sc[0].two_pi
-            else:
-                m = sc[0].zero  # +0, as numpy's copysign(0, 2 pi)
-            blk[0, b, i] = m - sc[0].pi
-            c = cosv[last - 1, b, i]
-            s = sinv[last, b, i]
-            g0 = gx[b, i]
-            g1 = gy[b, i]
-            sf = g0 * c + g1 * s
-            sr = g0 * s - g1 * c
-            inv_f = sc[0].one / np.sqrt(sc[0].one + sf * sf)
-            nz = sc[0].one / np.sqrt(sc[0].one + g0 * g0 + g1 * g1)
-            fz = sf * inv_f
-            lz = sr * inv_f * nz
-            k = sc[0].cog_h / nz
-            f = sc[0].cog_off - k * fz
-            front = (sc[0].half_l - f) * sc[0].inv_front
-            rear = (sc[0].half_l + f) * sc[0].inv_rear
-            side = sc[0].one - abs(k * lz) * sc[0].inv_half_w
-            mg = front if front < rear else rear
-            mg = mg if mg < side else side
-            mg = mg if mg > sc[0].minus_one else sc[0].minus_one
-            mg = mg if mg < sc[0].plus_one else sc[0].plus_one
-            blk[1, b, i] = abs(fz)
-            blk[2, b, i] = mg
-            blk[3, b, i] = dist[b, i] + abs(vw[0, b, i]) * sc[0].dt
-            a = fz if fz > sc[0].minus_one else sc[0].minus_one
-            blk[4, b, i] = a if a < sc[0].plus_one else sc[0].plus_one
-            a = lz if lz > sc[0].minus_one else sc[0].minus_one
-            blk[5, b, i] = a if a < sc[0].plus_one else sc[0].plus_one
-            topl_out[b, i] = toppled[b, i] or mg < 0
-            pos[b, i, 0] = xy[0, b, i]
-            pos[b, i, 1] = xy[1, b, i]
-            grad[b, i, 0] = g0
-            grad[b, i, 1] = g1
 
-@_jit
-def _k_hills_arg(x: Any, y: Any, cx: Any, cy: Any, neg_inv: Any, arg: Any) -> None:  # pragma: no cover
-    for k in range(cx.size):
-        for i in range(x.size):
-            dx = x[i] - cx[k]
-            dy = y[i] - cy[k]
-            arg[k, i] = (dx * dx + dy * dy) * neg_inv[k]
-
-@_jit
-def _k_hills_sum(x: Any, y: Any, cx: Any, cy: Any, amp: Any, k_mul: Any, base: Any, e: Any,
-                 h: Any, hx: Any, hy: Any) -> None:  # pragma: no cover
-    # Hill by hill over all points (contiguous, so the inner loops vectorise); each point
-    # sums its hills in the same order and with the same roundings as one loop per point.
-    n = x.size
-    if cx.size == 0:
-        for i in range(n):
-            h[i] = base[1] + base[0]
-            hx[i] = base[1]
-            hy[i] = base[1]
-        return
-    for i in range(n):
-        g = e[0, i] * amp[0]
-        h[i] = g
-        g = g * k_mul[0]
-        hx[i] = g * (x[i] - cx[0])
-        hy[i] = g * (y[i] - cy[0])
-    for k in range(1, cx.size):
-        for i in range(n):
-            g = e[k, i] * amp[k]
-            h[i] = h[i] + g
-            g = g * k_mul[k]
-            hx[i] = hx[i] + g * (x[i] - cx[k])
-            hy[i] = hy[i] + g * (y[i] - cy[k])
-    for i in range(n):
-        h[i] = h[i] + base[0]
+# ---------------------------------------------------------------------- the step
 
 
 @_jit
-def _k_obs_angles(psi: Any, ang: Any) -> None:  # pragma: no cover
-    nb, n = psi.shape
-    for b in range(nb):
-        for i in range(n):
-            ang[0, b, i] = psi[b, i]
-            ang[1, b, i] = psi[b, 0] - psi[b, i]
-
-@_jit
-def _k_obs(sinv: Any, cosv: Any, pos: Any, goals: Any, v: Any, om: Any, grad: Any, pitch: Any,
-           roll: Any, theta: Any, margin: Any, phase: Any, rx: Any, ry: Any, kk: int, k: int,
-           oc: Any, ix: Any, out: Any, atan_in: Any, tanh_in: Any) -> None:  # pragma: no cover
-    """Everything of the observation but its arctan and tanh, whose arguments go to
-    ``atan_in`` (2, B, n) and ``tanh_in`` (3 + 2 kk, B, n). ``ix`` holds the start of
-    each part, from the layout table (``_OBS_INDEX``)."""
-    nb, n = v.shape
-    for b in range(nb):
-        ph = phase[b]
-        for i in range(n):
-            c = cosv[0, b, i]
-            sn = sinv[0, b, i]
-            dx = goals[b, i, 0] - pos[b, i, 0]
-            dy = goals[b, i, 1] - pos[b, i, 1]
-            fwd = dx * c + dy * sn
-            left = dy * c - dx * sn
-            dist = np.sqrt(fwd * fwd + left * left)
-            out[b, i, ix[0]] = v[b, i] * oc[0].inv_vmax
-            out[b, i, ix[1]] = om[b, i] * oc[0].inv_wmax
-            if dist > oc[0].eps:
-                out[b, i, ix[2]] = fwd / dist
-                out[b, i, ix[2] + 1] = left / dist
-            else:
-                out[b, i, ix[2]] = oc[0].one
-                out[b, i, ix[2] + 1] = oc[0].zero
-            tanh_in[0, b, i] = dist * oc[0].inv_s
-            out[b, i, ix[4]] = pitch[b, i]
-            out[b, i, ix[5]] = roll[b, i]
-            out[b, i, ix[6]] = theta[b, i]
-            out[b, i, ix[7]] = margin[b, i]
-            gx = grad[b, i, 0]
-            gy = grad[b, i, 1]
-            atan_in[0, b, i] = gx * c + gy * sn
-            atan_in[1, b, i] = gx * sn - gy * c
-            lx = pos[b, 0, 0] - pos[b, i, 0]
-            ly = pos[b, 0, 1] - pos[b, i, 1]
-            tanh_in[1, b, i] = (lx * c + ly * sn) * oc[0].inv_s
-            tanh_in[2, b, i] = (lx * sn - ly * c) * oc[0].inv_s
-            out[b, i, ix[10]] = cosv[1, b, i]
-            out[b, i, ix[10] + 1] = sinv[1, b, i]
-            for q in range(3):
-                out[b, i, ix[11] + q] = oc[0].one if q == ph else oc[0].zero
-            for j in range(kk):
-                a = rx[b, i, j]
-                e = ry[b, i, j]
-                tanh_in[3 + 2 * j, b, i] = (a * c + e * sn) * oc[0].inv_s
-                tanh_in[4 + 2 * j, b, i] = (a * sn - e * c) * oc[0].inv_s
-                out[b, i, ix[12] + 2 + 3 * j] = oc[0].one
-            for j in range(kk, k):
-                out[b, i, ix[12] + 3 * j] = oc[0].zero
-                out[b, i, ix[12] + 1 + 3 * j] = oc[0].zero
-                out[b, i, ix[12] + 2 + 3 * j] = oc[0].zero
-
-@_jit
-def _k_obs_scatter(atan_v: Any, tanh_v: Any, kk: int, ix: Any, out: Any) -> None:  # pragma: no cover
-    nb, n = atan_v.shape[1], atan_v.shape[2]
-    for b in range(nb):
-        for i in range(n):
-            out[b, i, ix[3]] = tanh_v[0, b, i]
-            out[b, i, ix[8]] = atan_v[0, b, i]
-            out[b, i, ix[8] + 1] = atan_v[1, b, i]
-            out[b, i, ix[9]] = tanh_v[1, b, i]
-            out[b, i, ix[9] + 1] = tanh_v[2, b, i]
-            for j in range(kk):
-                out[b, i, ix[12] + 3 * j] = tanh_v[3 + 2 * j, b, i]
-                out[b, i, ix[12] + 1 + 3 * j] = tanh_v[4 + 2 * j, b, i]
+def _begin(v: float, w: float, stop: bool, mc: Any) -> tuple[float, float, float, float]:  # pragma: no cover
+    """Limited (v, omega) of one robot, its heading change per sub-step and the chord of
+    each sub-step's arc."""
+    a, b = F.limit_command(v, w, mc)
+    if stop:
+        a = mc[F.ZERO]
+        b = mc[F.ZERO]
+    dpsi = b * mc[F.H]
+    return a, b, dpsi, F.arc_chord(a * mc[F.H], mc[F.HALF] * dpsi)
 
 
 @_jit
-def _k_terms(pot0: Any, pot1: Any, formation: Any, theta: Any, margin: Any,
-             top_before: Any, topple_ends: bool, phase1: Any, phase0: Any, done: int,
-             collision: Any, effort: Any, alive: Any, one: Any, block: Any) -> None:  # pragma: no cover
-    """The reward-term block (terms in rewards.COMPILED_TERMS order, B, n), float32."""
-    nb, n = theta.shape
-    for b in range(nb):
-        done_now = phase1[b] == done and phase0[b] != done
-        for i in range(n):
-            al = one[0] if alive[b, i] else one[1]
-            toppled = margin[b, i] < 0
-            if topple_ends and top_before[b, i]:
-                toppled = False
-            block[0, b, i] = formation[b, i] * al
-            block[1, b, i] = (pot0[b, i] - pot1[b, i]) * al
-            block[2, b, i] = theta[b, i] * al
-            block[3, b, i] = (one[0] if collision[b, i] else one[1]) * al
-            block[4, b, i] = (one[0] if toppled else one[1]) * al
-            block[5, b, i] = effort[b, i] * al
-            block[6, b, i] = (one[0] if done_now else one[1]) * al
-
-@_jit
-def _k_combine(block: Any, w: Any, out: Any) -> None:  # pragma: no cover
-    """sum_k w_k block_k, in order (as rewards.combine)."""
-    nb, n = out.shape
-    for b in range(nb):
-        for i in range(n):
-            t = w[0] * block[0, b, i]
-            for k in range(1, w.size):
-                t = t + w[k] * block[k, b, i]
-            out[b, i] = t
-
-@_jit
-def _k_done(phase: Any, done: int, toppled: Any, oob: Any, topple_ends: bool, boundary_ends: bool,
-            steps: Any, max_cycles: int, term: Any, trunc: Any) -> None:  # pragma: no cover
-    nb, n = term.shape
-    for b in range(nb):
-        over = steps[b] >= max_cycles
-        for i in range(n):
-            t = phase[b] == done
-            if topple_ends and toppled[b, i]:
-                t = True
-            if boundary_ends and oob[b, i]:
-                t = True
-            term[b, i] = t
-            trunc[b, i] = over and not t
+def _finish(q: int, x: Any, y: Any, p: Any, z: Any, gx: Any, gy: Any, a: Any, w: Any, off: bool, dist: Any,
+            top0: Any, mc: Any, out_pos: Any, out_f: Any, out_grad: Any, out_top: Any,
+            out_oob: Any) -> None:  # pragma: no cover
+    """Write robot ``q``'s new state and pose (flat arrays). ``out_f`` rows: psi, z, v,
+    omega, distance, pitch, roll, theta, margin."""
+    theta, margin, pitch, roll = F.pose_of(gx, gy, p, mc)
+    out_pos[q, 0] = x
+    out_pos[q, 1] = y
+    out_grad[q, 0] = gx
+    out_grad[q, 1] = gy
+    out_f[0, q] = F.wrap_angle(p, mc)
+    out_f[1, q] = z
+    out_f[2, q] = a
+    out_f[3, q] = w
+    out_f[4, q] = dist[q] + abs(a) * mc[F.DT]
+    out_f[5, q] = pitch
+    out_f[6, q] = roll
+    out_f[7, q] = theta
+    out_f[8, q] = margin
+    out_top[q] = top0[q] or margin < 0
+    out_oob[q] = off
 
 
-class StepConsts(NamedTuple):
-    """The names of the step kernels' constants of one (robot, sim, dtype); each is a
-    scalar of the state's dtype, rounded as numpy rounds a Python float against an array
-    of it. The kernels get them as a structured scalar (``_record``)."""
-
-    v_lo: Any  # -v_max
-    v_hi: Any  # v_max
-    w_lo: Any  # -omega_max
-    w_hi: Any  # omega_max
-    half_track: Any  # track_width / 2
-    inv_r2: Any  # 1 / r2 (wheel speed per unit of |v| + |omega| track / 2)
-    one: Any
-    wheel_max: Any  # wheel_speed_max
-    tiny: Any  # 1e-12: below it the wheel speed counts as 0
-    h: Any  # sub-step length dt / substeps (s)
-    half: Any  # 0.5
-    zero: Any
-    pi: Any
-    two_pi: Any
-    cog_h: Any  # cog_height
-    cog_off: Any  # cog_offset
-    half_l: Any  # wheelbase / 2
-    inv_front: Any  # 1 / (half_l - cog_off)
-    inv_rear: Any  # 1 / (half_l + cog_off)
-    inv_half_w: Any  # 1 / (track_width / 2)
-    minus_one: Any
-    plus_one: Any
-    dt: Any  # the control step (s)
+#: Robots per chunk of the fused step: each chunk's stages run as loops over its robots
+#: (which vectorise), on scratch rows that stay in cache.
+CHUNK = 256
 
 
-class Box(NamedTuple):
-    """The terrain's bounds in the state's dtype."""
+def _fused(pos: Any, psi0: Any, grad: Any, dist: Any, top0: Any, v: Any, om: Any, stop: Any, mc: Any,
+           nsub: int, n: int, code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: Any,
+           out_pos: Any, out_f: Any, out_grad: Any, out_top: Any, out_oob: Any) -> None:  # pragma: no cover
+    """The whole robot step and pose on a compiled terrain, over flat (B n) arrays, chunk by
+    chunk of robots."""
+    total = psi0.size
+    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
+        lo = c * CHUNK
+        m = min(total, lo + CHUNK) - lo
+        sc = np.empty((15, CHUNK), dtype=mc.dtype)
+        x, y, gx, gy, p, a, w, dpsi = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6], sc[7]
+        chord, cm, sm, c0, xp, yp, z = sc[8], sc[9], sc[10], sc[11], sc[12], sc[13], sc[14]
+        at = np.empty(CHUNK, dtype=np.int64)
+        off = np.zeros(CHUNK, dtype=np.bool_)
+        for j in range(m):
+            q = lo + j
+            a[j], w[j], dpsi[j], chord[j] = _begin(v[q], om[q], stop[q], mc)
+            x[j] = pos[q, 0]
+            y[j] = pos[q, 1]
+            gx[j] = grad[q, 0]
+            gy[j] = grad[q, 1]
+            p[j] = psi0[q]
+            at[j] = start[q // n]
+        for _s in range(nsub):
+            for j in range(m):
+                sn, cs = fsincos(p[j] + mc[F.HALF] * dpsi[j])
+                cm[j] = cs * chord[j]
+                sm[j] = sn * chord[j]
+                xp[j], yp[j], c0[j] = F.heun_predict(x[j], y[j], gx[j], gy[j], p[j], cm[j], sm[j], mc)
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, xp, yp, m, z, gx, gy)
+            for j in range(m):
+                p[j] = p[j] + dpsi[j]
+                x[j], y[j], clipped = F.heun_correct(x[j], y[j], gx[j], gy[j], p[j], cm[j], sm[j], c0[j], mc)
+                off[j] = off[j] or clipped
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, x, y, m, z, gx, gy)
+        for j in range(m):
+            q = lo + j
+            _finish(q, x[j], y[j], p[j], z[j], gx[j], gy[j], a[j], w[j], off[j], dist, top0, mc, out_pos, out_f,
+                    out_grad, out_top, out_oob)
 
-    xmin: Any
-    xmax: Any
-    ymin: Any
-    ymax: Any
+
+_FUSED = _twin(_fused)
 
 
-class ObsConsts(NamedTuple):
-    """The observation kernels' constants in the state's dtype."""
+# The staged route: the same formulas over flat (B n) arrays, state between stages in
+# ``st`` rows x, y, gx, gy, psi, a, w, dpsi, chord, cm, sm, c0; ``off`` the border flags.
+def _stage_begin(pos: Any, psi0: Any, grad: Any, v: Any, om: Any, stop: Any, mc: Any, st: Any,
+                 off: Any) -> None:  # pragma: no cover
+    for q in _numba.prange(psi0.size):
+        st[5, q], st[6, q], st[7, q], st[8, q] = _begin(v[q], om[q], stop[q], mc)
+        st[0, q] = pos[q, 0]
+        st[1, q] = pos[q, 1]
+        st[2, q] = grad[q, 0]
+        st[3, q] = grad[q, 1]
+        st[4, q] = psi0[q]
+        off[q] = False
 
-    inv_vmax: Any
-    inv_wmax: Any
-    eps: Any  # 1e-6: nearer than this, the goal direction is (1, 0)
-    inv_s: Any  # 1 / obs_scale
-    one: Any
-    zero: Any
+
+def _stage_predict(st: Any, mc: Any, pred: Any) -> None:  # pragma: no cover
+    for q in _numba.prange(st.shape[1]):
+        sn, cs = fsincos(st[4, q] + mc[F.HALF] * st[7, q])
+        st[9, q] = cs * st[8, q]
+        st[10, q] = sn * st[8, q]
+        pred[0, q], pred[1, q], st[11, q] = F.heun_predict(st[0, q], st[1, q], st[2, q], st[3, q], st[4, q],
+                                                           st[9, q], st[10, q], mc)
 
 
-def _record(values: Any, dt: np.dtype) -> Any:
-    """``values`` (a NamedTuple) as a one-element numpy structured array with the same
-    field names, each of dtype ``dt``: what the kernels receive (they read
-    ``sc[0].name``). A
-    structured dtype, not the NamedTuple itself, so that numba's on-disk cache index
-    holds only built-in types (a cached signature naming a class of this module breaks
-    any other version of the module that meets the cache)."""
-    rec = np.dtype([(name, dt) for name in type(values)._fields])
-    return np.array([tuple(values)], dtype=rec)  # one element: an array unboxes faster than a scalar
+def _stage_correct(st: Any, gxp: Any, gyp: Any, mc: Any, pts: Any, off: Any) -> None:  # pragma: no cover
+    for q in _numba.prange(st.shape[1]):
+        p = st[4, q] + st[7, q]
+        x, y, clipped = F.heun_correct(st[0, q], st[1, q], gxp[q], gyp[q], p, st[9, q], st[10, q], st[11, q], mc)
+        st[0, q] = x
+        st[1, q] = y
+        st[4, q] = p
+        pts[0, q] = x
+        pts[1, q] = y
+        off[q] = off[q] or clipped
 
+
+def _stage_finish(st: Any, z: Any, gx: Any, gy: Any, off: Any, dist: Any, top0: Any, mc: Any, out_pos: Any,
+                  out_f: Any, out_grad: Any, out_top: Any, out_oob: Any) -> None:  # pragma: no cover
+    for q in _numba.prange(st.shape[1]):
+        _finish(q, st[0, q], st[1, q], st[4, q], z[q], gx[q], gy[q], st[5, q], st[6, q], off[q], dist, top0, mc,
+                out_pos, out_f, out_grad, out_top, out_oob)
+
+
+_BEGIN, _PREDICT, _CORRECT, _FINISH = (_twin(f) for f in (_stage_begin, _stage_predict, _stage_correct,
+                                                             _stage_finish))
 
 _CONST_CACHE: dict[int, tuple[Any, ...]] = {}
 
 
-def _consts(robot: Any, sim: Any, bounds: Any, dt: np.dtype) -> tuple[Any, Any]:
-    """Constants of one (robot, sim, bounds, dtype), cached by identity (the configs are
-    frozen)."""
+def _constants(robot: Any, sim: Any, bounds: Any, dt: np.dtype) -> np.ndarray:
+    """``_formulas.motion_constants``, cached by identity (the configs are frozen)."""
     key = hash((id(robot), id(sim), id(bounds), dt.char))
     got = _CONST_CACHE.get(key)
     if got is None or got[0] is not robot or got[1] is not sim or got[2] is not bounds or got[3] != dt:
-        t = dt.type
-        half_l = 0.5 * robot.wheelbase
-        half_w = 0.5 * robot.track_width
-        sc = StepConsts(
-            v_lo=t(-robot.v_max), v_hi=t(robot.v_max), w_lo=t(-robot.omega_max), w_hi=t(robot.omega_max),
-            half_track=t(0.5 * robot.track_width), inv_r2=t(1.0 / robot.r2), one=t(1.0),
-            wheel_max=t(robot.wheel_speed_max), tiny=t(1e-12), h=t(sim.dt / sim.substeps), half=t(0.5),
-            zero=t(0.0), pi=t(np.pi), two_pi=t(2 * np.pi), cog_h=t(robot.cog_height), cog_off=t(robot.cog_offset),
-            half_l=t(half_l), inv_front=t(1.0 / (half_l - robot.cog_offset)),
-            inv_rear=t(1.0 / (half_l + robot.cog_offset)), inv_half_w=t(1.0 / half_w), minus_one=t(-1.0),
-            plus_one=t(1.0), dt=t(sim.dt))
-        box = Box(t(bounds.xmin), t(bounds.xmax), t(bounds.ymin), t(bounds.ymax))
-        sc, box = _record(sc, dt), _record(box, dt)
         if len(_CONST_CACHE) > 64:
             _CONST_CACHE.clear()
-        got = _CONST_CACHE[key] = (robot, sim, bounds, dt, sc, box)
-    return got[4], got[5]
+        got = _CONST_CACHE[key] = (robot, sim, bounds, dt, F.motion_constants(robot, sim, bounds, dt))
+    return got[4]  # type: ignore[no-any-return]
 
 
 def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarray,
@@ -443,6 +209,8 @@ def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: n
         v = np.broadcast_to(v, shape)
     if omega.shape != shape:
         omega = np.broadcast_to(omega, shape)
+    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
+        raise ValueError("commands v and omega must be finite (got NaN or inf)")
     if active is None:
         stop = toppled0 if sim.freeze_toppled else np.zeros(shape, dtype=bool)
     else:
@@ -450,50 +218,46 @@ def step_arrays(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: n
         if moving.shape != shape:
             moving = np.broadcast_to(moving, shape)
         stop = (~moving | toppled0) if sim.freeze_toppled else ~moving
-    sc, box = _consts(robot, sim, terrain.bounds, dt)
-    nsub = sim.substeps
+    mc = _constants(robot, sim, terrain.bounds, dt)
     nb, n = shape
-    ang = np.empty((2 + 2 * nsub, nb, n), dtype=dt)
-    vw = np.empty((2, nb, n), dtype=dt)
-    if not _k_commands(v, omega, psi0, stop, sc, nsub, ang, vw):
-        raise ValueError("commands v and omega must be finite (got NaN or inf)")
-    sinv = np.sin(ang)
-    cosv = np.cos(ang[1:])
-    xy = np.empty((2, nb, n), dtype=dt)
-    xy[0] = pos[..., 0]
-    xy[1] = pos[..., 1]
-    g = np.empty((2, nb, n), dtype=dt)
-    g[0] = grad[..., 0]
-    g[1] = grad[..., 1]
-    pred = np.empty((2, nb, n), dtype=dt)
-    scr = np.empty((3, nb, n), dtype=dt)
-    oob = np.zeros(shape, dtype=bool)
-    for s in range(nsub):
-        _k_predict(s, xy, g, vw, ang, sinv, cosv, sc, box, pred, scr)
-        _, gxp, gyp = _lookup(terrain, pred[0], pred[1], dt, shape)
-        _k_correct(s, xy, gxp, gyp, sinv, cosv, sc, box, scr, oob)
-        z, gx, gy = _lookup(terrain, xy[0], xy[1], dt, shape)
-        if s + 1 < nsub:
-            g[0] = gx
-            g[1] = gy
-    blk = np.empty((6, nb, n), dtype=dt)
-    new_pos = np.empty((nb, n, 2), dtype=dt)
-    new_grad = np.empty((nb, n, 2), dtype=dt)
-    toppled = np.empty(shape, dtype=bool)
-    _k_pose(nsub, ang, sinv, cosv, xy, gx, gy, vw, distance, toppled0, sc, blk, new_pos,
-            new_grad, toppled)
-    asin = blk[4:]
-    np.arcsin(asin, out=asin)
-    np.negative(blk[5], out=blk[5])
-    return (new_pos, blk[0], z, new_grad, vw[0], vw[1], blk[3], toppled, oob, blk[4], blk[5], blk[1],
-            blk[2])
+    total = nb * n
+
+    def flat(a: Any) -> np.ndarray:
+        return np.ascontiguousarray(a).reshape(total, *a.shape[2:])
+
+    pos, psi0, grad, distance, toppled0, v, omega, stop = (
+        flat(a) for a in (pos, psi0, grad, distance, toppled0, v, omega, stop))
+    out_pos = np.empty((total, 2), dtype=dt)
+    out_grad = np.empty((total, 2), dtype=dt)
+    out_f = np.empty((9, total), dtype=dt)
+    out_top = np.empty(total, dtype=bool)
+    out_oob = np.empty(total, dtype=bool)
+    ta = TK.compiled_terrain(terrain, nb, dt)
+    if ta is not None:
+        _pick(_FUSED, nb)(pos, psi0, grad, distance, toppled0, v, omega, stop, mc, sim.substeps, n, ta.code, ta.hp,
+                          ta.base, ta.flat, ta.gi, ta.gf, ta.start, out_pos, out_f, out_grad, out_top, out_oob)
+    else:
+        st = np.empty((12, total), dtype=dt)
+        off = np.empty(total, dtype=bool)
+        pts = np.empty((2, total), dtype=dt)
+        _pick(_BEGIN, nb)(pos, psi0, grad, v, omega, stop, mc, st, off)
+        for _ in range(sim.substeps):
+            _pick(_PREDICT, nb)(st, mc, pts)
+            _, gxp, gyp = _lookup(terrain, pts[0].reshape(shape), pts[1].reshape(shape), dt, shape)
+            _pick(_CORRECT, nb)(st, flat(gxp), flat(gyp), mc, pts, off)
+            z, gx, gy = _lookup(terrain, pts[0].reshape(shape), pts[1].reshape(shape), dt, shape)
+        _pick(_FINISH, nb)(st, flat(z), flat(gx), flat(gy), off, distance, toppled0, mc, out_pos, out_f, out_grad,
+                           out_top, out_oob)
+    f = out_f.reshape(9, nb, n)
+    return (out_pos.reshape(nb, n, 2), f[0], f[1], out_grad.reshape(nb, n, 2), f[2], f[3], f[4],
+            out_top.reshape(shape), out_oob.reshape(shape), f[5], f[6], f[7], f[8])
 
 
 def _lookup(terrain: Any, x: np.ndarray, y: np.ndarray, dt: np.dtype, shape: tuple[int, ...]
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A terrain's (z, gx, gy) at (x, y), in the state's dtype and shape: the one place
-    where the step leaves the kernels, so that a Python terrain plugs in. A terrain that
-    answers in another dtype is rounded to the state's."""
+    """A terrain's (z, gx, gy) at (x, y), in the state's dtype and shape: where the staged
+    step leaves the kernels, so that a Python terrain plugs in. A terrain that answers in
+    another dtype is rounded to the state's."""
     out = terrain.evaluate(x, y)
     res = []
     for name, a in zip(("height", "grad_x", "grad_y"), out, strict=True):
@@ -510,100 +274,254 @@ def _lookup(terrain: Any, x: np.ndarray, y: np.ndarray, dt: np.dtype, shape: tup
     return res[0], res[1], res[2]
 
 
-_HILLS_CHUNK = 8192
+def hills_evaluate(x: np.ndarray, y: np.ndarray, terrain: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``GaussianHillsTerrain.evaluate`` on flat contiguous x, y (one float dtype)."""
+    ta = TK.compiled_terrain(terrain, 1, x.dtype)
+    h, hx, hy = TK.evaluate_points(ta, x.reshape(1, -1), y.reshape(1, -1), x.dtype)  # type: ignore[arg-type]
+    return h[0], hx[0], hy[0]
 
 
-def hills_evaluate(x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, amp: np.ndarray,
-                   neg_inv: np.ndarray, k_mul: np.ndarray, base: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The hills' evaluate on flat contiguous x, y (one dtype);
-    ``base`` is (base, 0) in that dtype."""
-    n = x.size
-    h = np.empty(n, dtype=x.dtype)
-    hx = np.empty(n, dtype=x.dtype)
-    hy = np.empty(n, dtype=x.dtype)
-    arg = np.empty((cx.size, min(n, _HILLS_CHUNK)), dtype=x.dtype)
-    if n <= _HILLS_CHUNK:
-        _k_hills_arg(x, y, cx, cy, neg_inv, arg)
-        np.exp(arg, out=arg)
-        _k_hills_sum(x, y, cx, cy, amp, k_mul, base, arg, h, hx, hy)
-        return h, hx, hy
-    for lo in range(0, n, _HILLS_CHUNK):
-        hi = min(n, lo + _HILLS_CHUNK)
-        a = arg if hi - lo == arg.shape[1] else arg[:, : hi - lo].copy()
-        _k_hills_arg(x[lo:hi], y[lo:hi], cx, cy, neg_inv, a)
-        np.exp(a, out=a)
-        _k_hills_sum(x[lo:hi], y[lo:hi], cx, cy, amp, k_mul, base, a, h[lo:hi], hx[lo:hi], hy[lo:hi])
-    return h, hx, hy
-
+# ---------------------------------------------------------------------- observations
 
 #: Start of each part of the observation, from the layout table, in the order the
-#: observation kernels index it (the neighbour block starts at ``FIXED``).
+#: observation kernel indexes it (the neighbour block starts at ``FIXED``).
 _OBS_PARTS = ("speed", "yaw_rate", "goal_direction", "goal_distance", "pitch", "roll", "theta", "margin",
               "slope", "leader_position", "leader_heading", "phase")
 _OBS_INDEX = np.array([obs_layout.index(f) for f in _OBS_PARTS] + [obs_layout.FIXED], dtype=np.int64)
 
-_OBS_CONSTS: dict[tuple[float, float, float, str], Any] = {}
+
+def _obs(pos: Any, psi: Any, goals: Any, v: Any, om: Any, grad: Any, pitch: Any, roll: Any, theta: Any,
+         margin: Any, phase: Any, rx: Any, ry: Any, n: int, kk: int, k: int, oc: Any, ix: Any,
+         out: Any) -> None:  # pragma: no cover
+    """Every part of the observation but the height patch and the slots block, over flat
+    (B n) arrays, chunk by chunk of robots, in the state's dtype: each quantity as a loop
+    over the chunk's robots (which vectorises), then scattered into ``out``.
+    ``oc``: 1 / v_max, 1 / omega_max, 1 / obs_scale, 1e-6, 1, 0."""
+    total = psi.size
+    inv_s = oc[2]
+    one = oc[4]
+    zero = oc[5]
+    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
+        lo = c * CHUNK
+        m = min(total, lo + CHUNK) - lo
+        sc = np.empty((11, CHUNK), dtype=oc.dtype)
+        cs, sn, gdist, gfwd, gleft, s_fwd, s_right, l_fwd, l_right, r_cos, r_sin = (
+            sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6], sc[7], sc[8], sc[9], sc[10])
+        for j in range(m):
+            q = lo + j
+            lead = q - q % n
+            sn[j], cs[j] = fsincos(psi[q])
+            dx = goals[q, 0] - pos[q, 0]
+            dy = goals[q, 1] - pos[q, 1]
+            f = dx * cs[j] + dy * sn[j]
+            e = dy * cs[j] - dx * sn[j]
+            d = math.sqrt(f * f + e * e)
+            near = d > oc[3]
+            gfwd[j] = f / d if near else one
+            gleft[j] = e / d if near else zero
+            gdist[j] = ftanh(d * inv_s)
+            gx = grad[q, 0]
+            gy = grad[q, 1]
+            s_fwd[j] = fatan(gx * cs[j] + gy * sn[j])
+            s_right[j] = fatan(gx * sn[j] - gy * cs[j])
+            lx = pos[lead, 0] - pos[q, 0]
+            ly = pos[lead, 1] - pos[q, 1]
+            l_fwd[j] = ftanh((lx * cs[j] + ly * sn[j]) * inv_s)
+            l_right[j] = ftanh((lx * sn[j] - ly * cs[j]) * inv_s)
+            r_sin[j], r_cos[j] = fsincos(psi[lead] - psi[q])
+        for j in range(m):
+            q = lo + j
+            o = out[q]
+            o[ix[0]] = v[q] * oc[0]
+            o[ix[1]] = om[q] * oc[1]
+            o[ix[2]] = gfwd[j]
+            o[ix[2] + 1] = gleft[j]
+            o[ix[3]] = gdist[j]
+            o[ix[4]] = pitch[q]
+            o[ix[5]] = roll[q]
+            o[ix[6]] = theta[q]
+            o[ix[7]] = margin[q]
+            o[ix[8]] = s_fwd[j]
+            o[ix[8] + 1] = s_right[j]
+            o[ix[9]] = l_fwd[j]
+            o[ix[9] + 1] = l_right[j]
+            o[ix[10]] = r_cos[j]
+            o[ix[10] + 1] = r_sin[j]
+            ph = phase[q // n]
+            for t in range(3):
+                o[ix[11] + t] = one if t == ph else zero
+            for t in range(kk, k):
+                o[ix[12] + 3 * t] = zero
+                o[ix[12] + 1 + 3 * t] = zero
+                o[ix[12] + 2 + 3 * t] = zero
+        for t in range(kk):
+            for j in range(m):
+                q = lo + j
+                a = rx[q, t]
+                e = ry[q, t]
+                s_fwd[j] = ftanh((a * cs[j] + e * sn[j]) * inv_s)
+                s_right[j] = ftanh((a * sn[j] - e * cs[j]) * inv_s)
+            for j in range(m):
+                o = out[lo + j]
+                o[ix[12] + 3 * t] = s_fwd[j]
+                o[ix[12] + 1 + 3 * t] = s_right[j]
+                o[ix[12] + 2 + 3 * t] = one
+
+
+_OBS = _twin(_obs)
 
 
 def observations(state: Any, cfg: Any) -> np.ndarray:
-    """The observations of a ``step.WorldState`` under EnvConfig ``cfg``, every part of
-    the layout table (:mod:`undulating_marl.core.observations`) but the height patch, in
-    two kernels around numpy's arctan and tanh. The patch's entries are left unset."""
+    """The observations of a ``step.WorldState`` under EnvConfig ``cfg``: every part of
+    the layout table (:mod:`undulating_marl.core.observations`) but the height patch and
+    the slots block, whose entries are left unset."""
     r, rc, p = state.robots, cfg.robot, state.pose
-    psi = r.psi
-    dt = psi.dtype
-    nb, n = psi.shape
-    key = (rc.v_max, rc.omega_max, cfg.obs_scale, dt.char)
-    oc = _OBS_CONSTS.get(key)
-    if oc is None:  # python floats against the state's arrays: rounded as numpy does
-        if len(_OBS_CONSTS) > 64:
-            _OBS_CONSTS.clear()
-        t = dt.type
-        oc = _OBS_CONSTS[key] = _record(ObsConsts(t(1.0 / rc.v_max), t(1.0 / rc.omega_max), t(1e-6),
-                                                  t(1.0 / cfg.obs_scale), t(1.0), t(0.0)), dt)
+    nb, n = r.psi.shape
+    oc = np.array([1.0 / rc.v_max, 1.0 / rc.omega_max, 1.0 / cfg.obs_scale, 1e-6, 1.0, 0.0], dtype=r.psi.dtype)
     out = np.empty((nb, n, cfg.obs_size), dtype=np.float32)
-    ang = np.empty((2, nb, n), dtype=dt)
-    _k_obs_angles(psi, ang)
-    sinv = np.sin(ang)
-    cosv = np.cos(ang)
     k = cfg.n_neighbours
     kk = min(k, n - 1)
     if kk:
         _, rx, ry, _ = state.near
     else:
-        rx = ry = np.zeros((nb, n, 1), dtype=dt)
-    atan_in = np.empty((2, nb, n), dtype=dt)
-    tanh_in = np.empty((3 + 2 * kk, nb, n), dtype=dt)
-    _k_obs(sinv, cosv, r.pos, state.goals, r.v, r.omega, r.grad, p.pitch, p.roll, p.theta, p.margin,
-           state.task.phase, rx, ry, kk, k, oc, _OBS_INDEX, out, atan_in, tanh_in)
-    np.arctan(atan_in, out=atan_in)
-    np.tanh(tanh_in, out=tanh_in)
-    _k_obs_scatter(atan_in, tanh_in, kk, _OBS_INDEX, out)
+        rx = ry = np.zeros((nb, n, 1), dtype=r.psi.dtype)
+    total = nb * n
+    flat = out.reshape(total, cfg.obs_size)
+    _pick(_OBS, nb)(r.pos.reshape(total, 2), r.psi.reshape(total), state.goals.reshape(total, 2),
+                    r.v.reshape(total), r.omega.reshape(total), r.grad.reshape(total, 2), p.pitch.reshape(total),
+                    p.roll.reshape(total), p.theta.reshape(total), p.margin.reshape(total), state.task.phase,
+                    rx.reshape(total, -1), ry.reshape(total, -1), n, kk, k, oc, _OBS_INDEX, flat)
     return out
 
 
+def _patch(pos: Any, psi: Any, z: Any, n: int, fw: Any, rt: Any, box: Any, code: int, hp: Any, base: Any,
+           flat: Any, gi: Any, gf: Any, start: Any, col: int, half: Any, out: Any) -> None:  # pragma: no cover
+    """The egocentric height patch, tanh((h - z) / 2 m), into ``out[:, col:col + m^2]``:
+    point k of robot q at ``fw[k]`` ahead and ``rt[k]`` to the right, clipped to ``box``
+    (xmin, xmax, ymin, ymax)."""
+    total = psi.size
+    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
+        lo = c * CHUNK
+        m = min(total, lo + CHUNK) - lo
+        sc = np.empty((7, CHUNK), dtype=z.dtype)
+        cs, sn, xs, ys, h, hx, hy = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6]
+        at = np.empty(CHUNK, dtype=np.int64)
+        for j in range(m):
+            q = lo + j
+            sn[j], cs[j] = fsincos(psi[q])
+            at[j] = start[q // n]
+        for k in range(fw.size):
+            for j in range(m):
+                q = lo + j
+                xs[j] = min(max(pos[q, 0] + fw[k] * cs[j] + rt[k] * sn[j], box[0]), box[1])
+                ys[j] = min(max(pos[q, 1] + fw[k] * sn[j] - rt[k] * cs[j], box[2]), box[3])
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, xs, ys, m, h, hx, hy)
+            for j in range(m):
+                h[j] = ftanh((h[j] - z[lo + j]) * half)
+            for j in range(m):
+                out[lo + j, col + k] = h[j]
+
+
+_PATCH = _twin(_patch)
+
+
+def height_patch(pos: np.ndarray, psi: np.ndarray, z: np.ndarray, terrain: Any, fw: np.ndarray, rt: np.ndarray,
+                 col: int, out: np.ndarray) -> bool:
+    """Write the height patch of every robot into ``out[..., col:col + fw.size]`` (B, n,
+    obs) on a compiled terrain and return True; False (nothing written) where the terrain
+    has no compiled form."""
+    nb, n = psi.shape
+    dt = psi.dtype
+    ta = TK.compiled_terrain(terrain, nb, dt)
+    if ta is None:
+        return False
+    b = terrain.bounds
+    box = np.array([b.xmin, b.xmax, b.ymin, b.ymax], dtype=dt)
+    total = nb * n
+    _pick(_PATCH, nb)(pos.reshape(total, 2), psi.reshape(total), z.reshape(total), n, fw.astype(dt), rt.astype(dt),
+                      box, ta.code, ta.hp, ta.base, ta.flat, ta.gi, ta.gf, ta.start, col, dt.type(0.5),
+                      out.reshape(total, out.shape[-1]))
+    return True
+
+
+# ---------------------------------------------------------------------- terms and flags
+
+
+def _terms(pot0: Any, pot1: Any, pot_start: Any, formation: Any, theta: Any, margin: Any, top_before: Any,
+           topple_ends: bool,
+           phase1: Any, phase0: Any, done: int, collision: Any, effort: Any, alive: Any, one: Any,
+           block: Any) -> None:  # pragma: no cover
+    """The reward-term block (terms in rewards.COMPILED_TERMS order, B, n), float32."""
+    nb, n = theta.shape
+    for b in _numba.prange(nb):
+        done_now = phase1[b] == done and phase0[b] != done
+        for i in range(n):
+            al = one[0] if alive[b, i] else one[1]
+            toppled = margin[b, i] < 0
+            if topple_ends and top_before[b, i]:
+                toppled = False
+            block[0, b, i] = formation[b, i] * al
+            progress = pot0[b, i] - pot1[b, i]
+            if topple_ends and toppled:  # a robot that falls gives back its progress
+                progress = min(pot_start[b, i] - pot1[b, i], one[1]) - (pot_start[b, i] - pot0[b, i])
+            block[1, b, i] = progress * al
+            block[2, b, i] = theta[b, i] * al
+            block[3, b, i] = (one[0] if collision[b, i] else one[1]) * al
+            block[4, b, i] = (one[0] if toppled else one[1]) * al
+            block[5, b, i] = effort[b, i] * al
+            block[6, b, i] = (one[0] if done_now else one[1]) * al
+
+
+def _combine(block: Any, w: Any, out: Any) -> None:  # pragma: no cover
+    """sum_k w_k block_k, in order (as rewards.combine)."""
+    nb, n = out.shape
+    for b in _numba.prange(nb):
+        for i in range(n):
+            t = w[0] * block[0, b, i]
+            for k in range(1, w.size):
+                t += w[k] * block[k, b, i]
+            out[b, i] = t
+
+
+def _done(phase: Any, done: int, toppled: Any, oob: Any, topple_ends: bool, boundary_ends: bool,
+          steps: Any, max_cycles: int, term: Any, trunc: Any) -> None:  # pragma: no cover
+    nb, n = term.shape
+    for b in _numba.prange(nb):
+        over = steps[b] >= max_cycles
+        for i in range(n):
+            t = phase[b] == done
+            if topple_ends and toppled[b, i]:
+                t = True
+            if boundary_ends and oob[b, i]:
+                t = True
+            term[b, i] = t
+            trunc[b, i] = over and not t
+
+
+_TERMS, _COMBINE, _DONE = _twin(_terms), _twin(_combine), _twin(_done)
 _ONE = np.array([1.0, 0.0], dtype=np.float32)
 
 
-def reward_terms(pot0: np.ndarray, pot1: np.ndarray, formation: np.ndarray, pose: Any,
+def reward_terms(pot0: np.ndarray, pot1: np.ndarray, pot_start: np.ndarray, formation: np.ndarray, pose: Any,
                  top_before: np.ndarray, topple_ends: bool, phase1: np.ndarray, phase0: np.ndarray,
                  done: int, collision: np.ndarray, effort: np.ndarray, alive: np.ndarray,
                  out: np.ndarray | None = None) -> np.ndarray:
     """The terms ``rewards.COMPILED_TERMS`` of one step, into ``out`` (7, B, n) float32
     if given: ``formation`` is the given (``rewards.formation_term``), ``progress`` is
-    ``pot0 - pot1``."""
+    ``pot0 - pot1``, and on the step a robot topples (with ``topple_ends``)
+    ``min(pot_start - pot1, 0) - (pot_start - pot0)``."""
     block = np.empty((7,) + alive.shape, dtype=np.float32) if out is None else out
-    _k_terms(pot0, pot1, formation, pose.theta, pose.margin, top_before, topple_ends, phase1, phase0,
-             done, collision, effort if effort.shape == alive.shape else np.broadcast_to(effort, alive.shape),
-             alive, _ONE, block)
+    _pick(_TERMS, alive.shape[0])(pot0, pot1, pot_start, formation, pose.theta, pose.margin, top_before, topple_ends, phase1,
+                                  phase0, done, collision,
+                                  effort if effort.shape == alive.shape else np.broadcast_to(effort, alive.shape),
+                                  alive, _ONE, block)
     return block
 
 
 def combine(block: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Weighted sum of the term block (weights float32, in the block's order)."""
     out = np.empty(block.shape[1:], dtype=np.float32)
-    _k_combine(block, weights, out)
+    _pick(_COMBINE, out.shape[0])(block, weights, out)
     return out
 
 
@@ -611,5 +529,6 @@ def done_flags(phase: np.ndarray, done: int, toppled: np.ndarray, oob: np.ndarra
                boundary_ends: bool, steps: np.ndarray, max_cycles: int) -> tuple[np.ndarray, np.ndarray]:
     term = np.empty(toppled.shape, dtype=bool)
     trunc = np.empty(toppled.shape, dtype=bool)
-    _k_done(phase, done, toppled, oob, topple_ends, boundary_ends, steps, max_cycles, term, trunc)
+    _pick(_DONE, term.shape[0])(phase, done, toppled, oob, topple_ends, boundary_ends, steps, max_cycles, term,
+                                trunc)
     return term, trunc

@@ -8,8 +8,9 @@ neighbour block has ``3 * n_neighbours`` entries and the height patch
 :func:`bounds` gives the space's low and high, and :func:`table` the text table below
 (the same table the env's and the world's docstrings point to). The compiled
 observation (``_step_kernels.observations``) writes each part at the start
-:func:`index` gives it, and is tested bit for bit against the numpy reference in
-``tests/reference/numpy_routes.py``, which writes the parts through :func:`index` too.
+:func:`index` gives it, and is tested against the numpy reference in
+``tests/reference/numpy_routes.py`` (to float32 rounding), which writes the parts through
+:func:`index` too.
 
 With ``TaskConfig.self_allocation`` the env tells no follower its slot: its goal entries
 read distance 0, and the ``slots`` block lists every follower slot instead (nearest

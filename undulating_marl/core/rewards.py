@@ -55,8 +55,13 @@ built-in ones (:attr:`RewardWeights.names`), on every entry point.
 with ``@reward_term("name")`` below and add a field ``name`` to :class:`RewardWeights`.
 The module checks at import that the two lists agree, in order. Terms are multiplied by the robot's alive mask (a finished robot earns 0). The first
 :data:`COMPILED_TERMS` are also computed by the compiled route
-(``_step_kernels.reward_terms``, bit-identical); terms after them run as numpy on
-either route.
+(``_step_kernels.reward_terms``, the same numbers to rounding, ``tests/core``); terms
+after them run as numpy on either route.
+
+``progress`` of a robot that topples and leaves (``topple="terminate"``): on the step it
+falls, the term gives back what progress paid it, so that its episode's progress is
+``min(0, start - now)`` (``formation_v3``; in v2 a robot that fell kept the credit of
+where it fell, and on a 40-degree field a robot that fell at step 2 scored +1.03).
 """
 
 from __future__ import annotations
@@ -94,6 +99,8 @@ class TermInputs:
     """Distance still to go at the start of the step (m, see ``guidance.progress_potential``)."""
     potential_after: np.ndarray
     """Distance still to go at the end of the step (m), against the goals of the new state."""
+    potential_start: np.ndarray
+    """Distance still to go at the start of the robot's episode (m)."""
     theta: np.ndarray
     """The paper's tilt after the step."""
     margin: np.ndarray
@@ -173,7 +180,14 @@ def _formation(x: TermInputs) -> Any:
 
 @reward_term("progress")
 def _progress(x: TermInputs) -> Any:
-    return x.potential_before - x.potential_after
+    step = x.potential_before - x.potential_after
+    if not x.topple_ends:
+        return step
+    # On the step a robot topples (and leaves), it gives back what progress paid it: its
+    # episode's progress becomes min(0, start - now), so falling never keeps credit.
+    fell = (x.margin < 0) & ~x.toppled_before
+    kept = np.minimum(x.potential_start - x.potential_after, 0.0) - (x.potential_start - x.potential_before)
+    return np.where(fell, kept, step)
 
 
 @reward_term("tilt")

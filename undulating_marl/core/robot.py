@@ -333,9 +333,10 @@ def step_with_pose(
     """:func:`step`, also returning the :func:`pose` of the new state (computed once,
     since the topple check needs it anyway).
 
-    The step runs as compiled kernels (:mod:`undulating_marl.core._step_kernels`), split
-    only at the terrain lookups so that any :class:`~undulating_marl.core.terrain.Terrain` plugs in; the numpy
-    reference it reproduces bit for bit is ``tests/reference/numpy_routes.py``."""
+    The step runs as compiled kernels (:mod:`undulating_marl.core._step_kernels`): one
+    fused kernel on a built-in terrain kind, and split at the terrain lookups for any
+    other :class:`~undulating_marl.core.terrain.Terrain`, which then plugs in; the numpy
+    reference it reproduces to rounding is ``tests/reference/numpy_routes.py``."""
     shape = state.psi.shape
     two = shape if len(shape) == 2 else ((1, state.psi.size) if len(shape) < 2 else (-1, shape[-1]))
     dt = state.psi.dtype

@@ -178,6 +178,9 @@ class WorldState:
     """(B, n, 2): every robot's steering goal (``guidance.steering_goals``)."""
     potential: np.ndarray
     """(B, n): every robot's distance still to go (``guidance.progress_potential``)."""
+    potential_start: np.ndarray
+    """(B, n): every robot's distance still to go at its episode's start (a toppled robot
+    gives back the progress it was paid, see ``rewards``)."""
     near: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     """(order, rx, ry, d2), each (B, n, K) with K = :attr:`Params.neighbours`: every
     robot's K nearest others (nearest first, ties by lower index), their offsets
@@ -223,7 +226,8 @@ def _compiled_terms(inputs: TermInputs, pose_after: Pose, alive: np.ndarray, out
     """The built-in terms (``rewards.COMPILED_TERMS``) in one kernel, into ``out``: the
     numbers of their functions in :mod:`undulating_marl.core.rewards`."""
     _step_kernels.reward_terms(
-        inputs.potential_before, inputs.potential_after, formation_term(inputs.slot_distance), pose_after,
+        inputs.potential_before, inputs.potential_after, inputs.potential_start,
+        formation_term(inputs.slot_distance), pose_after,
         inputs.toppled_before, inputs.topple_ends, inputs.phase_after, inputs.phase_before, DONE,
         inputs.collision, inputs.effort, alive, out=out)
 
@@ -272,11 +276,12 @@ def initial_state(rng: np.random.Generator, params: Params, count: int,
     robots = init_state(pos, psi, terrain, params.sim)
     task = init_task(robots.pos, robots.psi, params.formation, params.task)
     shape = (count, cfg.n_robots)
+    derived = _derived(robots, task, params)
     return WorldState(robots=robots, task=task, pose=pose(robots, params.robot),
                       steps=np.zeros(count, dtype=np.int64), alive=np.ones(shape, dtype=bool),
                       terminated=np.zeros(shape, dtype=bool),
                       terms=np.zeros((len(params.term_names),) + shape, dtype=np.float32), field=field, key=key,
-                      **_derived(robots, task, params))
+                      potential_start=derived["potential"], **derived)
 
 
 def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
@@ -297,7 +302,8 @@ def merge(old: WorldState, fresh: WorldState, envs: np.ndarray) -> WorldState:
                       pose=rows(old.pose, fresh.pose), steps=put(old.steps, fresh.steps),
                       alive=put(old.alive, fresh.alive), terminated=put(old.terminated, fresh.terminated),
                       terms=put(old.terms, fresh.terms, axis=1), goals=put(old.goals, fresh.goals),
-                      potential=put(old.potential, fresh.potential), field=put(old.field, fresh.field),
+                      potential=put(old.potential, fresh.potential),
+                      potential_start=put(old.potential_start, fresh.potential_start), field=put(old.field, fresh.field),
                       key=put(old.key, fresh.key),
                       near=tuple(put(a, b) for a, b in zip(old.near, fresh.near, strict=True)))  # type: ignore[arg-type]
 
@@ -342,7 +348,8 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     slot_distance = team_slot_distances(new_task.distances) if params.task.self_allocation else new_task.distances
     inputs = TermInputs(goals_before=state.goals, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
                         z_after=new.z, slot_distance=slot_distance, potential_before=state.potential,
-                        potential_after=derived["potential"], theta=p.theta, margin=p.margin,
+                        potential_after=derived["potential"], potential_start=state.potential_start,
+                        theta=p.theta, margin=p.margin,
                         toppled_before=robots.toppled, topple_ends=cfg.topple == "terminate",
                         phase_before=task.phase, phase_after=new_task.phase, done_phase=DONE,
                         collision=near[3][..., 0] < thr,  # nearest other within the radius <=> any other
@@ -365,7 +372,7 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
         alive[:, 0] &= alive[:, 1:].any(axis=1)
     out = WorldState(robots=new, task=new_task, pose=p, steps=steps, alive=alive,
                      terminated=state.terminated | term, terms=block, field=state.field,
-                     key=state.key, **derived)
+                     key=state.key, potential_start=state.potential_start, **derived)
     return out, StepResult(obs=observe(out, params), rewards=rewards, terminated=term, truncated=trunc,
                            was_alive=was_alive)
 
@@ -387,8 +394,11 @@ def observe(state: WorldState, params: Params) -> np.ndarray:
     if cfg.n_neighbours and (cfg.sensing_range is not None or cfg.sensing_dropout > 0):
         _limit_sensing(out, state, params)
     if cfg.heightmap_patch:
-        psi = state.robots.psi
-        out[..., obs_layout.FIXED + 3 * cfg.n_neighbours:] = height_patch(state, params, np.cos(psi), np.sin(psi))
+        r = state.robots
+        col = obs_layout.FIXED + 3 * cfg.n_neighbours
+        fw, rt = _patch_offsets(cfg)
+        if not _step_kernels.height_patch(r.pos, r.psi, r.z, terrain_of(params, state.field), fw, rt, col, out):
+            out[..., col:col + fw.size] = height_patch(state, params, np.cos(r.psi), np.sin(r.psi))
     return out
 
 
@@ -440,13 +450,20 @@ def slot_block(state: WorldState, params: Params) -> np.ndarray:
     return np.tanh(np.stack([fwd, right], axis=-1) * inv).reshape(d.shape[0], d.shape[1], -1).astype(np.float32)
 
 
-def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarray) -> np.ndarray:
-    """(B, n, m * m) float32: the egocentric height patch, tanh(dz / 2 m), rows ahead first."""
-    r, cfg = state.robots, params.config
+def _patch_offsets(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(ahead, right) offsets (m) of the height patch's points, row-major, rows ahead first."""
     m = cfg.heightmap_patch
     g = (np.arange(m) - 0.5 * (m - 1)) * cfg.patch_spacing
-    fw, rt = np.meshgrid(g[::-1], g, indexing="ij")  # rows: ahead first
-    fw, rt = fw.ravel(), rt.ravel()
+    fw, rt = np.meshgrid(g[::-1], g, indexing="ij")
+    return fw.ravel(), rt.ravel()
+
+
+def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarray) -> np.ndarray:
+    """(B, n, m * m) float32: the egocentric height patch, tanh(dz / 2 m), rows ahead first
+    (the route for terrains without a compiled form; ``_step_kernels.height_patch`` is
+    the compiled one)."""
+    r = state.robots
+    fw, rt = _patch_offsets(params.config)
     x = r.pos[..., 0:1] + fw * c[..., None] + rt * sn[..., None]
     y = r.pos[..., 1:2] + fw * sn[..., None] - rt * c[..., None]
     terrain = terrain_of(params, state.field)

@@ -353,20 +353,11 @@ class GaussianHillsTerrain(Terrain):
         if not (type(x) is np.ndarray and type(y) is np.ndarray and x.dtype == y.dtype
                 and x.dtype.kind == "f" and x.shape == y.shape):  # else what _prepare does
             x, y = _prepare(x, y)
-        dt = x.dtype
-        cache = self.__dict__.setdefault("_cast", {})
-        if dt not in cache:  # parameters in the query's dtype, made once per dtype
-            inv2s2 = 0.5 / self.widths**2
-            cache[dt] = (self.centers[:, 0].astype(dt), self.centers[:, 1].astype(dt),
-                         self.heights.astype(dt), (-inv2s2).astype(dt), (-2.0 * inv2s2).astype(dt),
-                         np.array([self.base, 0.0], dtype=dt))
-        cx, cy, amp, neg_inv, k_mul, base2 = cache[dt]
         shape = x.shape
-        x, y = x.reshape(-1), y.reshape(-1)
         # g_i = a_i exp(-r_i^2 / (2 s_i^2)); d g_i / dx = g_i k_i dx_i, summed in hill order
-        # (compiled, see _step_kernels.hills_evaluate; reference in tests/reference).
-        h, hx, hy = _step_kernels.hills_evaluate(np.ascontiguousarray(x), np.ascontiguousarray(y),
-                                                 cx, cy, amp, neg_inv, k_mul, base2)
+        # (compiled, see _terrain_kernels.terrain_at; reference in tests/reference).
+        h, hx, hy = _step_kernels.hills_evaluate(np.ascontiguousarray(x.reshape(-1)),
+                                                 np.ascontiguousarray(y.reshape(-1)), self)
         return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)
 
 

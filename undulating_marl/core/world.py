@@ -153,7 +153,7 @@ class World:
         s = self._state()
         self.current = core.WorldState(robots=robots, task=s.task, pose=pose(robots, self.robot_cfg),
                                        steps=s.steps, alive=s.alive, terminated=s.terminated, terms=s.terms,
-                                       field=s.field, key=s.key,
+                                       field=s.field, key=s.key, potential_start=s.potential_start,
                                        **core._derived(robots, s.task, self.params))
         self._obs = None
 

@@ -10,4 +10,4 @@ for a retired environment version, so that no result is silently compared across
 
 raise ImportError("undulating_marl.envs.formation_v1 was replaced by formation_v2 (undulating_marl 0.4.0); "
                   "the rewards differ between the versions, see CHANGELOG.md. Use "
-                  "`from undulating_marl.envs import formation_v2`.")
+                  "`from undulating_marl.envs import formation_v3` (formation_v2 became formation_v3 in 0.11.0).")

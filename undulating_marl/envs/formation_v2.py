@@ -1,31 +1,14 @@
-"""PettingZoo-style module for the formation environment, version 2 (version history:
-:mod:`undulating_marl.envs.parallel_env`).
+"""Retired: ``formation_v2`` became ``formation_v3`` in undulating_marl 0.11.0.
 
-    from undulating_marl.envs import formation_v2
-    env = formation_v2.parallel_env(n_robots=10, kind="mission")   # ParallelEnv
-    aec = formation_v2.env()                                       # AEC, by conversion
-
-``raw_env`` is the ParallelEnv class itself (the env is parallel-native).
+The same seed and actions give other results in v3: the compiled step runs in parallel
+with its own transcendental functions (numbers move by float32 rounding, about 1e-6
+relative per step, and grow along an episode as any perturbation does), and a robot that
+topples gives back the ``progress`` it was paid; see ``CHANGELOG.md`` and the version
+history in :mod:`undulating_marl.envs.parallel_env`. Importing this module raises, as
+PettingZoo does for a retired environment version, so that no result is silently
+compared across versions.
 """
 
-from __future__ import annotations
-
-from typing import Any
-
-from pettingzoo.utils import parallel_to_aec, wrappers
-
-from undulating_marl.envs.parallel_env import FormationEnv
-
-__all__ = ["env", "parallel_env", "raw_env"]
-
-raw_env = FormationEnv
-
-
-def parallel_env(render_mode: str | None = None, **settings: Any) -> FormationEnv:
-    """The ParallelEnv; ``settings`` are fields of ``undulating_marl.core.config.EnvConfig`` or its shorthands."""
-    return FormationEnv(render_mode=render_mode, **settings)
-
-
-def env(render_mode: str | None = None, **settings: Any):
-    """The AEC version (``parallel_to_aec``, with PettingZoo's order enforcing)."""
-    return wrappers.OrderEnforcingWrapper(parallel_to_aec(parallel_env(render_mode, **settings)))
+raise ImportError("undulating_marl.envs.formation_v2 was replaced by formation_v3 (undulating_marl 0.11.0); "
+                  "results differ between the versions, see CHANGELOG.md. Use "
+                  "`from undulating_marl.envs import formation_v3`.")

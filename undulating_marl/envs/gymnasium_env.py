@@ -1,9 +1,9 @@
 """A single-agent Gymnasium env: one centralised controller drives every robot.
 
-Registered on import of :mod:`undulating_marl` as ``"UndulatingFormation-v2"``::
+Registered on import of :mod:`undulating_marl` as ``"UndulatingFormation-v3"``::
 
     import gymnasium, undulating_marl
-    env = gymnasium.make("UndulatingFormation-v2", n_robots=5, kind="mission")
+    env = gymnasium.make("UndulatingFormation-v3", n_robots=5, kind="mission")
 
 Settings are the fields of :class:`~undulating_marl.core.config.EnvConfig` and its
 shorthands (see ``EnvConfig.from_settings``; unknown ones raise ``ValueError``).
@@ -36,7 +36,7 @@ from undulating_marl.envs.rendering import RenderMixin
 
 __all__ = ["CentralisedFormationEnv", "ENV_ID", "PETTINGZOO_ID"]
 
-ENV_ID = "UndulatingFormation-v2"
+ENV_ID = "UndulatingFormation-v3"
 
 
 def centralised_spaces(config: EnvConfig) -> tuple[np.ndarray, gymnasium.spaces.Box, gymnasium.Space]:
@@ -123,14 +123,14 @@ class CentralisedFormationEnv(RenderMixin, gymnasium.Env):
 
 
 #: The env's ids in PettingZoo's own registry (``pettingzoo.make("parallel", ...)``).
-PETTINGZOO_ID = "undulating_marl/Formation-v2"
+PETTINGZOO_ID = "undulating_marl/Formation-v3"
 
 
 def register() -> None:
-    """Register ``UndulatingFormation-v2`` with Gymnasium (``gymnasium.make``, and
+    """Register ``UndulatingFormation-v3`` with Gymnasium (``gymnasium.make``, and
     ``gymnasium.make_vec``, whose default is the batched
     :class:`~undulating_marl.envs.gymnasium_vector.CentralisedFormationVectorEnv`), and
-    ``undulating_marl/Formation-v2`` with PettingZoo's registry where it has one
+    ``undulating_marl/Formation-v3`` with PettingZoo's registry where it has one
     (1.28: ``pettingzoo.make("parallel" | "aec", id, **settings)``). Idempotent."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="undulating_marl.envs.gymnasium_env:CentralisedFormationEnv",
@@ -139,6 +139,6 @@ def register() -> None:
 
     if hasattr(pettingzoo, "register") and hasattr(pettingzoo, "parallel_registry"):
         if PETTINGZOO_ID not in pettingzoo.parallel_registry:
-            pettingzoo.register("parallel", PETTINGZOO_ID, entry_point="undulating_marl.envs.formation_v2:parallel_env")
+            pettingzoo.register("parallel", PETTINGZOO_ID, entry_point="undulating_marl.envs.formation_v3:parallel_env")
         if PETTINGZOO_ID not in pettingzoo.aec_registry:
-            pettingzoo.register("aec", PETTINGZOO_ID, entry_point="undulating_marl.envs.formation_v2:env")
+            pettingzoo.register("aec", PETTINGZOO_ID, entry_point="undulating_marl.envs.formation_v3:env")

@@ -1,7 +1,7 @@
 """A truly batched Gymnasium ``VectorEnv`` of the centralised env, from the batched core.
 
     import gymnasium, undulating_marl
-    envs = gymnasium.make_vec("UndulatingFormation-v2", num_envs=1024)   # this class
+    envs = gymnasium.make_vec("UndulatingFormation-v3", num_envs=1024)   # this class
     obs, infos = envs.reset(seed=0)                # (1024, 9 * obs_size)
 
 ``gymnasium.make_vec`` uses it whenever ``vectorization_mode`` is left out (or is

@@ -2,7 +2,7 @@
 
 Agents ``robot_1`` to ``robot_{n-1}``, the followers; the leader ``robot_0`` runs the
 paper's leader law. With ``controlled="all"`` the leader is an agent too. Build it with
-``undulating_marl.parallel_env(**settings)`` or ``formation_v2.parallel_env(...)``;
+``undulating_marl.parallel_env(**settings)`` or ``formation_v3.parallel_env(...)``;
 every setting is a field of :class:`undulating_marl.core.config.EnvConfig` or one of its
 shorthands (``dt=0.6`` for ``sim={"dt": 0.6}``, see ``EnvConfig.from_settings``) and
 unknown ones raise ``ValueError``. With no settings it is the default task, ``paper_gather`` (10
@@ -43,6 +43,15 @@ Rendering
     both need the ``render`` extra (matplotlib).
 
 Version history
+    v3 (0.11.0): the compiled step runs in parallel over environments with its own
+    vectorisable exp, sin, cos, asin, atan and tanh (``core/_fastmath.py``, within 4 ulp
+    of numpy's float32 functions), so the same seed and actions give numbers that differ
+    from v2's by float32 rounding (about 1e-6 relative per step; the golden trajectories
+    of v2 agree to 1e-4 over 40 steps, and longer episodes drift apart as any
+    perturbation does). A robot that topples (``topple="terminate"``) gives back the
+    ``progress`` it was paid: on the step it falls, its episode's progress becomes
+    ``min(0, start - now)`` (in v2 a robot that fell kept the credit of where it fell).
+    Observations, dynamics and the other terms are otherwise unchanged.
     v2 (0.4.0): rewards that cannot be farmed: ``progress`` is the change of each robot's
     distance still to go (``guidance.progress_potential``: to its slot, or for the
     leader in the mission its route to the last waypoint), measured against the goals of
@@ -79,7 +88,7 @@ __all__ = ["FormationEnv"]
 class FormationEnv(RenderMixin, ParallelEnv):
     """See the module docstring."""
 
-    metadata = {"name": "formation_v2", "render_modes": ["human", "rgb_array"],
+    metadata = {"name": "formation_v3", "render_modes": ["human", "rgb_array"],
                 "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **settings: Any):

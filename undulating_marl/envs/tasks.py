@@ -1,7 +1,7 @@
 """Named tasks: the benchmark's suite of graded difficulty, and the paper's own settings.
 
 One namespace: every named set of env settings is a task here, with a versioned id
-(``gather_steep-v1``), a card and a success test. ``TASKS`` is the benchmark's suite,
+(``gather_steep-v2``), a card and a success test. ``TASKS`` is the benchmark's suite,
 on the terrain splits; ``PAPER_TASKS`` are the paper's Section 4 settings on its
 default hills, which the main job, the paper reproduction and the shipped PPO model use.
 The kind of a task (``"gathering"`` or ``"mission"``) is a field of its settings
@@ -112,7 +112,7 @@ class Task:
 
     @property
     def id(self) -> str:
-        """The task's versioned name, e.g. ``gather_steep-v1``: what a paper reports."""
+        """The task's versioned name, e.g. ``gather_steep-v2``: what a paper reports."""
         return f"{self.name}-v{self.version}"
 
     @property
@@ -192,6 +192,18 @@ PAPER_TASKS: dict[str, Task] = {t.name: t for t in (
          ("0.10.0: the named scenario `mission` (0.2.0) as a task.",), terrain="paper"),
 )}
 
+#: The line every task's history gains with ``formation_v3`` (docs/versioning.md: a new env
+#: version that changes the task's numbers bumps the task).
+_V3 = ("`formation_v3` (0.11.0): the env's parallel step moves every number by float32 rounding, and a "
+       "robot that topples gives back its progress reward; settings, terrain range and success test unchanged.")
+
+
+def _on_v3(tasks: dict[str, Task]) -> dict[str, Task]:
+    return {k: dataclasses.replace(t, version=t.version + 1, history=(*t.history, _V3)) for k, t in tasks.items()}
+
+
+TASKS = _on_v3(TASKS)
+PAPER_TASKS = _on_v3(PAPER_TASKS)
 #: Every named task, the suite's and the paper's: the one namespace of ``--task``.
 ALL_TASKS: dict[str, Task] = {**TASKS, **PAPER_TASKS}
 #: The default env's settings and the main job's task.
@@ -243,7 +255,7 @@ def splits_of(name: str) -> tuple[str, ...]:
 
 
 def task_name(name: str) -> str:
-    """The task's plain name from ``name`` or its versioned id (``gather_steep-v1``);
+    """The task's plain name from ``name`` or its versioned id (``gather_steep-v2``);
     ``ValueError`` for an unknown task or a version this release does not have."""
     if not isinstance(name, str):
         raise ValueError(f"a task name must be a string, got {name!r}")

@@ -38,7 +38,7 @@ import numpy as np
 
 from undulating_marl.baselines.policies import Policy
 from undulating_marl.core._validation import check_int
-from undulating_marl.envs.formation_v2 import parallel_env
+from undulating_marl.envs.formation_v3 import parallel_env
 
 try:
     import ray

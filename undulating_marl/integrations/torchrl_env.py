@@ -66,7 +66,7 @@ def make_torchrl_env(env: ParallelEnv | None = None, group_map: Any = None, seed
         raise ImportError("the TorchRL route needs torchrl: pip install torch==2.13.0 && "
                           "pip install 'undulating_marl[torchrl]'") from exc
     if env is None:
-        from undulating_marl.envs.formation_v2 import parallel_env
+        from undulating_marl.envs.formation_v3 import parallel_env
 
         env = parallel_env(**settings)
     elif settings:

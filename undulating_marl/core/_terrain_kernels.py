@@ -1,0 +1,220 @@
+"""The built-in terrain kinds as compiled point queries, for the fused step.
+
+:func:`compiled_terrain` turns a terrain into a :class:`TerrainArrays` when its kind has a
+compiled form (flat, plane, Gaussian hills, heightmap, procedural, a bank of fields) and
+returns None otherwise: the step then queries the terrain's own ``evaluate`` between
+compiled stages, so any Python :class:`~undulating_marl.core.terrain.Terrain` plugs in, at
+the cost of leaving the kernels twice per sub-step. :func:`terrain_at` answers one point
+(height and gradient, float64) of environment ``b``; the step, the height patch and
+``GaussianHillsTerrain.evaluate`` call it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from undulating_marl.core._fastmath import fexp
+from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
+
+__all__ = ["TerrainArrays", "compiled_terrain", "terrain_at", "terrain_points", "evaluate_points"]
+
+HILLS, PLANE, GRID = 0, 1, 2
+
+
+class TerrainArrays(NamedTuple):
+    """A compiled terrain, every number in the state's dtype: ``code`` (HILLS, PLANE or
+    GRID); ``hp`` (5, K) hills' centre x, centre y, height, -1 / (2 s^2) and -1 / s^2, or
+    (plane) slopes in ``hp[0:2, 0]``; ``base`` the constant height; ``flat`` padded grid
+    samples (every field of a bank); ``gi`` (nx, ny, padded row width); ``gf`` the grid's
+    origin, inverse cell sizes, ``nx - 1``, ``ny - 1``, ``nx - 2``, ``ny - 2`` and the
+    interpolation's constants (see ``_GF``); ``start`` (B,) each environment's first
+    sample in ``flat``."""
+
+    code: int
+    hp: np.ndarray
+    base: Any
+    flat: np.ndarray
+    gi: np.ndarray
+    gf: np.ndarray
+    start: np.ndarray
+
+
+# gf entries: OX, OY, ICX, ICY, NX1, NY1, NX2, NY2, then the constants
+_GF_CONSTS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 4.5, 5.0)
+C0, C05, C1, C15, C2, C25, C3, C4, C45, C5 = range(8, 18)
+
+
+def _cached(obj: Any, key: Any, make: Any) -> Any:
+    cache = obj.__dict__.setdefault("_cast", {})
+    if key not in cache:
+        cache[key] = make()
+    return cache[key]
+
+
+def _hills(terrain: Any, dt: np.dtype) -> np.ndarray:
+    def make() -> np.ndarray:
+        inv2s2 = 0.5 / terrain.widths ** 2
+        return np.ascontiguousarray(np.stack([terrain.centers[:, 0], terrain.centers[:, 1], terrain.heights,
+                                              -inv2s2, -2.0 * inv2s2]).astype(dt))
+    return _cached(terrain, ("compiled", dt.str), make)  # type: ignore[no-any-return]
+
+
+def _grid(padded: Any, shape: tuple[int, int], origin: Any, cell: Any, dt: np.dtype) -> tuple[np.ndarray, ...]:
+    ny, nx = shape
+    gi = np.array([nx, ny, nx + 2], dtype=np.int64)
+    gf = np.array([origin[0], origin[1], 1.0 / cell[0], 1.0 / cell[1], nx - 1, ny - 1, nx - 2, ny - 2,
+                   *_GF_CONSTS], dtype=dt)
+    return padded, gi, gf
+
+
+def _no_grid(dt: np.dtype) -> tuple[np.ndarray, ...]:
+    return np.zeros(1, dtype=dt), np.zeros(3, dtype=np.int64), np.zeros(8 + len(_GF_CONSTS), dtype=dt)
+
+
+def compiled_terrain(terrain: Any, batch: int, dtype: Any = np.float32) -> TerrainArrays | None:
+    """``terrain``'s compiled form, in ``dtype``, for a batch of ``batch`` environments, or
+    None where its kind has none (then the step calls its ``evaluate``)."""
+    from undulating_marl.core import terrain as T
+    from undulating_marl.core.terrain_bank import BankView
+
+    dt = np.dtype(dtype)
+    kind = type(terrain)
+    zeros = np.zeros(batch, dtype=np.int64)
+    if kind is T.GaussianHillsTerrain:
+        return TerrainArrays(HILLS, _hills(terrain, dt), dt.type(terrain.base), *_no_grid(dt), zeros)
+    if kind is T.FlatTerrain:
+        return TerrainArrays(HILLS, np.zeros((5, 0), dtype=dt), dt.type(terrain.height0), *_no_grid(dt), zeros)
+    if kind is T.SlopeTerrain:
+        hp = np.zeros((5, 1), dtype=dt)
+        hp[0, 0], hp[1, 0] = terrain.slope_x, terrain.slope_y
+        return TerrainArrays(PLANE, hp, dt.type(terrain.height0), *_no_grid(dt), zeros)
+    if kind is T.ProceduralTerrain:
+        terrain = terrain.heightmap
+        kind = T.HeightmapTerrain
+    if kind is T.HeightmapTerrain:
+        flat = terrain._padded(dt)[0]
+        return TerrainArrays(GRID, np.zeros((5, 0), dtype=dt), dt.type(0.0),
+                             *_grid(flat, terrain.shape, terrain.origin, terrain.cell_size, dt), zeros)
+    if kind is BankView:
+        bank = terrain.bank
+        flat, _, stride = bank._padded(dt)
+        index = np.asarray(terrain.index, dtype=np.int64)
+        start = index * stride if len(index) == batch else np.full(batch, int(index[0]) * stride, dtype=np.int64)
+        return TerrainArrays(GRID, np.zeros((5, 0), dtype=dt), dt.type(0.0),
+                             *_grid(flat, bank.shape, bank.origin, bank.cell_size, dt), start)
+    return None
+
+
+@_jit
+def _weights(t: Any, gf: Any) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any]:  # pragma: no cover
+    """Catmull-Rom weights of the four samples at fraction ``t`` and of their derivative."""
+    t2 = t * t
+    t3 = t2 * t
+    return (gf[C05] * (-t3 + gf[C2] * t2 - t), gf[C15] * t3 - gf[C25] * t2 + gf[C1],
+            gf[C05] * (-gf[C3] * t3 + gf[C4] * t2 + t), gf[C05] * (t3 - t2),
+            -gf[C15] * t2 + gf[C2] * t - gf[C05], gf[C45] * t2 - gf[C5] * t,
+            -gf[C45] * t2 + gf[C4] * t + gf[C05], gf[C15] * t2 - t)
+
+
+@_jit
+def terrain_at(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: int, x: Any,
+               y: Any) -> tuple[Any, Any, Any]:  # pragma: no cover
+    """Height and gradient at (x, y) of a compiled terrain, in its dtype; ``start`` is the
+    environment's first sample in ``flat`` (grids only)."""
+    if code == HILLS:
+        h = base - base
+        hx = h
+        hy = h
+        for k in range(hp.shape[1]):
+            dx = x - hp[0, k]
+            dy = y - hp[1, k]
+            g = hp[2, k] * fexp((dx * dx + dy * dy) * hp[3, k])
+            h += g
+            g *= hp[4, k]
+            hx += g * dx
+            hy += g * dy
+        return h + base, hx, hy
+    if code == PLANE:
+        return base + hp[0, 0] * x + hp[1, 0] * y, hp[0, 0], hp[1, 0]
+    # GRID: Catmull-Rom (cubic convolution) on the padded grid, queries clamped to it
+    w = gi[2]
+    u = min(max((x - gf[0]) * gf[2], gf[C0]), gf[4])
+    v = min(max((y - gf[1]) * gf[3], gf[C0]), gf[5])
+    fu = min(np.floor(u), gf[6])
+    fv = min(np.floor(v), gf[7])
+    a0, a1, a2, a3, b0, b1, b2, b3 = _weights(u - fu, gf)
+    c0, c1, c2, c3, d0, d1, d2, d3 = _weights(v - fv, gf)
+    r = start + int(fv) * w + int(fu)
+    h = gf[C0]
+    hx = gf[C0]
+    hy = gf[C0]
+    for j in range(4):
+        p0 = flat[r]
+        p1 = flat[r + 1]
+        p2 = flat[r + 2]
+        p3 = flat[r + 3]
+        row = a0 * p0 + a1 * p1 + a2 * p2 + a3 * p3
+        drow = b0 * p0 + b1 * p1 + b2 * p2 + b3 * p3
+        cj = c0 if j == 0 else c1 if j == 1 else c2 if j == 2 else c3
+        dj = d0 if j == 0 else d1 if j == 1 else d2 if j == 2 else d3
+        h += cj * row
+        hx += cj * drow
+        hy += dj * row
+        r += w
+    return h, hx * gf[2], hy * gf[3]
+
+
+@_jit
+def terrain_points(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: Any, x: Any, y: Any,
+                   m: int, h: Any, hx: Any, hy: Any) -> None:  # pragma: no cover
+    """:func:`terrain_at` at the first ``m`` points of x, y (``start`` per point), into h,
+    hx, hy. Hills go hill by hill over all points, so that the loop over points vectorises;
+    each point sums its hills in hill order, as :func:`terrain_at` does."""
+    if code == HILLS:
+        zero = base - base
+        for j in range(m):
+            h[j] = zero
+            hx[j] = zero
+            hy[j] = zero
+        for k in range(hp.shape[1]):
+            cx = hp[0, k]
+            cy = hp[1, k]
+            amp = hp[2, k]
+            ni = hp[3, k]
+            km = hp[4, k]
+            for j in range(m):
+                dx = x[j] - cx
+                dy = y[j] - cy
+                g = amp * fexp((dx * dx + dy * dy) * ni)
+                h[j] += g
+                g *= km
+                hx[j] += g * dx
+                hy[j] += g * dy
+        for j in range(m):
+            h[j] += base
+        return
+    for j in range(m):
+        h[j], hx[j], hy[j] = terrain_at(code, hp, base, flat, gi, gf, start[j], x[j], y[j])
+
+
+def _points(code: int, hp: Any, base: float, flat: Any, gi: Any, gf: Any, start: Any, x: Any, y: Any,
+            h: Any, hx: Any, hy: Any) -> None:  # pragma: no cover
+    """``terrain_at`` over (B, m) points, row b of environment b."""
+    nb, m = x.shape
+    for b in _numba.prange(nb):
+        terrain_points(code, hp, base, flat, gi, gf, np.full(m, start[b]), x[b], y[b], m, h[b], hx[b], hy[b])
+
+
+_points_serial = _jit(_points)
+_points_parallel = _jit_parallel(_points)
+
+
+def evaluate_points(ta: TerrainArrays, x: np.ndarray, y: np.ndarray, dtype: Any
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(h, hx, hy) in ``dtype`` (that of ``ta``) at points (B, m) (row b in environment b's field)."""
+    h, hx, hy = (np.empty(x.shape, dtype=dtype) for _ in range(3))
+    run = _points_parallel if _parallel(x.shape[0]) and x.size >= 4096 else _points_serial
+    run(ta.code, ta.hp, ta.base, ta.flat, ta.gi, ta.gf, ta.start, x, y, h, hx, hy)
+    return h, hx, hy

@@ -64,17 +64,16 @@ def _begin(v: float, w: float, stop: bool, mc: Any) -> tuple[float, float, float
 
 
 @_jit
-def _finish(q: int, x: Any, y: Any, p: Any, z: Any, gx: Any, gy: Any, a: Any, w: Any, off: bool, dist: Any,
-            top0: Any, mc: Any, out_pos: Any, out_f: Any, out_grad: Any, out_top: Any,
-            out_oob: Any) -> None:  # pragma: no cover
-    """Write robot ``q``'s new state and pose (flat arrays). ``out_f`` rows: psi, z, v,
-    omega, distance, pitch, roll, theta, margin."""
-    theta, margin, pitch, roll = F.pose_of(gx, gy, p, mc)
+def _finish(q: int, x: Any, y: Any, psi: Any, z: Any, gx: Any, gy: Any, a: Any, w: Any, off: bool, theta: Any,
+            margin: Any, pitch: Any, roll: Any, dist: Any, top0: Any, mc: Any, out_pos: Any, out_f: Any,
+            out_grad: Any, out_top: Any, out_oob: Any) -> None:  # pragma: no cover
+    """Write robot ``q``'s new state and pose (flat arrays; ``psi`` wrapped). ``out_f``
+    rows: psi, z, v, omega, distance, pitch, roll, theta, margin."""
     out_pos[q, 0] = x
     out_pos[q, 1] = y
     out_grad[q, 0] = gx
     out_grad[q, 1] = gy
-    out_f[0, q] = F.wrap_angle(p, mc)
+    out_f[0, q] = psi
     out_f[1, q] = z
     out_f[2, q] = a
     out_f[3, q] = w
@@ -87,50 +86,77 @@ def _finish(q: int, x: Any, y: Any, p: Any, z: Any, gx: Any, gy: Any, a: Any, w:
     out_oob[q] = off
 
 
-#: Robots per chunk of the fused step: each chunk's stages run as loops over its robots
+#: Robots per chunk of the fused kernels: each chunk's stages run as loops over its robots
 #: (which vectorise), on scratch rows that stay in cache.
 CHUNK = 256
+
+# Rows of the fused step's scratch: one 2-D array indexed [row, robot], so that LLVM sees one
+# base pointer for every quantity and vectorises the loops over a chunk's robots.
+_X, _Y, _GX, _GY, _P, _A, _W, _DPSI, _CHORD, _CM, _SM, _C0, _XP, _YP, _Z, _OFF = range(16)
+_THETA, _MARGIN, _PITCH, _ROLL, _PSI = range(16, 21)
+_ROWS = 21
 
 
 def _fused(pos: Any, psi0: Any, grad: Any, dist: Any, top0: Any, v: Any, om: Any, stop: Any, mc: Any,
            nsub: int, n: int, code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: Any,
            out_pos: Any, out_f: Any, out_grad: Any, out_top: Any, out_oob: Any) -> None:  # pragma: no cover
     """The whole robot step and pose on a compiled terrain, over flat (B n) arrays, chunk by
-    chunk of robots."""
+    chunk of robots: each stage a loop over the chunk's robots."""
     total = psi0.size
     for c in _numba.prange((total + CHUNK - 1) // CHUNK):
         lo = c * CHUNK
         m = min(total, lo + CHUNK) - lo
-        sc = np.empty((15, CHUNK), dtype=mc.dtype)
-        x, y, gx, gy, p, a, w, dpsi = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6], sc[7]
-        chord, cm, sm, c0, xp, yp, z = sc[8], sc[9], sc[10], sc[11], sc[12], sc[13], sc[14]
+        sc = np.empty((_ROWS, CHUNK), dtype=mc.dtype)
         at = np.empty(CHUNK, dtype=np.int64)
-        off = np.zeros(CHUNK, dtype=np.bool_)
         for j in range(m):
             q = lo + j
-            a[j], w[j], dpsi[j], chord[j] = _begin(v[q], om[q], stop[q], mc)
-            x[j] = pos[q, 0]
-            y[j] = pos[q, 1]
-            gx[j] = grad[q, 0]
-            gy[j] = grad[q, 1]
-            p[j] = psi0[q]
-            at[j] = start[q // n]
+            a, w = F.limit_command(v[q], om[q], mc)
+            if stop[q]:
+                a = mc[F.ZERO]
+                w = mc[F.ZERO]
+            sc[_A, j] = a
+            sc[_W, j] = w
+            sc[_DPSI, j] = w * mc[F.H]
+        for j in range(m):
+            sc[_CHORD, j] = F.arc_chord(sc[_A, j] * mc[F.H], mc[F.HALF] * sc[_DPSI, j])
+        for j in range(m):
+            q = lo + j
+            sc[_X, j] = pos[q, 0]
+            sc[_Y, j] = pos[q, 1]
+            sc[_GX, j] = grad[q, 0]
+            sc[_GY, j] = grad[q, 1]
+            sc[_P, j] = psi0[q]
+            sc[_OFF, j] = mc[F.ZERO]
+        for j in range(m):
+            at[j] = start[(lo + j) // n]
         for _s in range(nsub):
             for j in range(m):
-                sn, cs = fsincos(p[j] + mc[F.HALF] * dpsi[j])
-                cm[j] = cs * chord[j]
-                sm[j] = sn * chord[j]
-                xp[j], yp[j], c0[j] = F.heun_predict(x[j], y[j], gx[j], gy[j], p[j], cm[j], sm[j], mc)
-            TK.terrain_points(code, hp, base, flat, gi, gf, at, xp, yp, m, z, gx, gy)
+                sn, cs = fsincos(sc[_P, j] + mc[F.HALF] * sc[_DPSI, j])
+                sc[_CM, j] = cs * sc[_CHORD, j]
+                sc[_SM, j] = sn * sc[_CHORD, j]
             for j in range(m):
-                p[j] = p[j] + dpsi[j]
-                x[j], y[j], clipped = F.heun_correct(x[j], y[j], gx[j], gy[j], p[j], cm[j], sm[j], c0[j], mc)
-                off[j] = off[j] or clipped
-            TK.terrain_points(code, hp, base, flat, gi, gf, at, x, y, m, z, gx, gy)
+                sc[_XP, j], sc[_YP, j], sc[_C0, j] = F.heun_predict(sc[_X, j], sc[_Y, j], sc[_GX, j], sc[_GY, j],
+                                                                    sc[_P, j], sc[_CM, j], sc[_SM, j], mc)
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, sc[_XP], sc[_YP], m, sc[_Z], sc[_GX], sc[_GY])
+            for j in range(m):
+                p1 = sc[_P, j] + sc[_DPSI, j]
+                sc[_P, j] = p1
+                x1, y1, clipped = F.heun_correct(sc[_X, j], sc[_Y, j], sc[_GX, j], sc[_GY, j], p1, sc[_CM, j],
+                                                 sc[_SM, j], sc[_C0, j], mc)
+                sc[_X, j] = x1
+                sc[_Y, j] = y1
+                if clipped:
+                    sc[_OFF, j] = mc[F.ONE]
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, sc[_X], sc[_Y], m, sc[_Z], sc[_GX], sc[_GY])
+        for j in range(m):
+            sc[_THETA, j], sc[_MARGIN, j], sc[_PITCH, j], sc[_ROLL, j] = F.pose_of(sc[_GX, j], sc[_GY, j], sc[_P, j],
+                                                                                 mc)
+            sc[_PSI, j] = F.wrap_angle(sc[_P, j], mc)
         for j in range(m):
             q = lo + j
-            _finish(q, x[j], y[j], p[j], z[j], gx[j], gy[j], a[j], w[j], off[j], dist, top0, mc, out_pos, out_f,
-                    out_grad, out_top, out_oob)
+            _finish(q, sc[_X, j], sc[_Y, j], sc[_PSI, j], sc[_Z, j], sc[_GX, j], sc[_GY, j], sc[_A, j], sc[_W, j],
+                    sc[_OFF, j] > 0, sc[_THETA, j], sc[_MARGIN, j], sc[_PITCH, j], sc[_ROLL, j], dist, top0, mc,
+                    out_pos, out_f, out_grad, out_top, out_oob)
 
 
 _FUSED = _twin(_fused)
@@ -174,8 +200,9 @@ def _stage_correct(st: Any, gxp: Any, gyp: Any, mc: Any, pts: Any, off: Any) -> 
 def _stage_finish(st: Any, z: Any, gx: Any, gy: Any, off: Any, dist: Any, top0: Any, mc: Any, out_pos: Any,
                   out_f: Any, out_grad: Any, out_top: Any, out_oob: Any) -> None:  # pragma: no cover
     for q in _numba.prange(st.shape[1]):
-        _finish(q, st[0, q], st[1, q], st[4, q], z[q], gx[q], gy[q], st[5, q], st[6, q], off[q], dist, top0, mc,
-                out_pos, out_f, out_grad, out_top, out_oob)
+        theta, margin, pitch, roll = F.pose_of(gx[q], gy[q], st[4, q], mc)
+        _finish(q, st[0, q], st[1, q], F.wrap_angle(st[4, q], mc), z[q], gx[q], gy[q], st[5, q], st[6, q], off[q],
+                theta, margin, pitch, roll, dist, top0, mc, out_pos, out_f, out_grad, out_top, out_oob)
 
 
 _BEGIN, _PREDICT, _CORRECT, _FINISH = (_twin(f) for f in (_stage_begin, _stage_predict, _stage_correct,

@@ -1,11 +1,18 @@
-"""Terrain kinds: gradients against finite differences, heightmap fidelity, errors."""
+"""Terrain kinds: gradients against finite differences, heightmap fidelity, errors; the
+registry of kinds and the package's names."""
 
+import dataclasses
 import pickle
+import re
 
 import numpy as np
 import pytest
 
+import undulating_marl as um
+from undulating_marl.core import terrain as terrain_pkg
 from undulating_marl.core.terrain import (
+    DEFAULT_BOUNDS,
+    TERRAIN_KINDS,
     Bounds,
     FlatTerrain,
     GaussianHillsTerrain,
@@ -14,7 +21,9 @@ from undulating_marl.core.terrain import (
     SinusoidalTerrain,
     SlopeTerrain,
     TerracesTerrain,
+    Terrain,
     make_terrain,
+    terrain_kind,
 )
 
 ANALYTIC = [
@@ -311,3 +320,85 @@ def test_terraces_finer_than_a_robot_or_beyond_the_height_bound_are_refused(para
 def test_every_kind_is_held_to_the_height_bound(kind, params):
     with pytest.raises(ValueError, match=r"heights over its bounds reach .* beyond the ±100000 m"):
         make_terrain(kind, params)
+
+
+BUILT_IN_KINDS = {"flat": FlatTerrain, "slope": SlopeTerrain, "hills": GaussianHillsTerrain,
+                  "sinusoid": SinusoidalTerrain, "heightmap": HeightmapTerrain, "procedural": ProceduralTerrain,
+                  "terraces": TerracesTerrain}
+
+
+def test_every_built_in_kind_is_registered_and_built_by_its_name():
+    assert {name: TERRAIN_KINDS[name] for name in BUILT_IN_KINDS} == BUILT_IN_KINDS
+    for name, cls in BUILT_IN_KINDS.items():
+        params = {"heights": np.zeros((3, 3))} if name == "heightmap" else {}
+        t = make_terrain(name, params)
+        assert type(t) is cls
+        assert type(pickle.loads(pickle.dumps(t))) is cls
+        assert type(um.EnvConfig(terrain=name, terrain_params=params).build_terrain(seed=0)) is cls
+
+
+def test_the_former_modules_names_still_import_from_the_package():
+    # terrain.py became a package: what was imported from it still is
+    names = ["Bounds", "Terrain", "FlatTerrain", "SlopeTerrain", "GaussianHillsTerrain", "SinusoidalTerrain",
+             "HeightmapTerrain", "ProceduralTerrain", "TerracesTerrain", "ShiftedTerrain", "local_frame", "bicubic",
+             "TERRAIN_KINDS", "make_terrain", "DEFAULT_BOUNDS", "MAX_GEOTIFF_CELLS", "DEFAULT_STEEPNESS_DEG",
+             "MIN_TERRACE_RISER", "_prepare", "_pad_linear", "_surface_slopes"]
+    missing = [n for n in names if not hasattr(terrain_pkg, n)]
+    assert not missing
+    assert set(terrain_pkg.__all__) <= set(dir(terrain_pkg))
+    # a terrain pickled by 0.10 names its class in the former module
+    t = TerracesTerrain(direction=0.7)
+    old = re.sub(rb"undulating_marl\.core\.terrain\.\w+\n", b"undulating_marl.core.terrain\n", pickle.dumps(t, protocol=0))
+    assert b"terrain.terraces" not in old and b"terrain.base" not in old
+    assert pickle.loads(old) == t
+
+
+@dataclasses.dataclass(frozen=True)
+class Ridges(Terrain):
+    """A user kind: h = a sin(2 pi x / wavelength), ridges running north-south."""
+
+    amplitude: float = 2.0
+    wavelength: float = 40.0
+    bounds: Bounds = DEFAULT_BOUNDS
+
+    def evaluate(self, x, y):
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        k = 2 * np.pi / self.wavelength
+        return self.amplitude * np.sin(k * x), self.amplitude * k * np.cos(k * x), np.zeros_like(x)
+
+
+@pytest.fixture
+def ridges_kind():
+    """``Ridges`` registered as the kind ``test_ridges`` for one test."""
+    assert "test_ridges" not in TERRAIN_KINDS
+    terrain_kind("test_ridges")(Ridges)
+    yield Ridges
+    del TERRAIN_KINDS["test_ridges"]
+
+
+def test_a_kind_of_your_own_registers_with_the_decorator(ridges_kind):
+    t = make_terrain("test_ridges", {"amplitude": 1.5})
+    assert t == Ridges(amplitude=1.5)
+    assert pickle.loads(pickle.dumps(t)) == t
+    with pytest.raises(ValueError, match="wavelngth"):
+        make_terrain("test_ridges", {"wavelngth": 3.0})
+    env = um.parallel_env(terrain="test_ridges", terrain_params={"amplitude": 1.5}, max_cycles=5)
+    env.reset(seed=0)
+    assert env.world.terrain == t
+    pos = env.world.robots.pos[0]
+    np.testing.assert_allclose(env.world.robots.z[0], t.height(pos[:, 0], pos[:, 1]), atol=1e-4)
+
+
+def test_registering_a_kind_twice_or_a_class_that_is_no_terrain_is_refused(ridges_kind):
+    with pytest.raises(ValueError, match="'test_ridges' is registered twice"):
+        terrain_kind("test_ridges")(Ridges)
+    with pytest.raises(ValueError, match="'hills' is registered twice.*GaussianHillsTerrain"):
+        terrain_kind("hills")(Ridges)
+    with pytest.raises(TypeError, match="registers Terrain subclasses"):
+        terrain_kind("test_not_a_terrain")(dict)
+    with pytest.raises(TypeError, match=r"does not implement \['evaluate'\]"):
+        terrain_kind("test_abstract")(type("Abstract", (Terrain,), {}))
+    with pytest.raises(ValueError, match="identifier"):
+        terrain_kind("my ridges.npy")
+    assert TERRAIN_KINDS["hills"] is GaussianHillsTerrain
+    assert not {"test_not_a_terrain", "test_abstract"} & set(TERRAIN_KINDS)

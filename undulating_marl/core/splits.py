@@ -150,7 +150,7 @@ def crops_of(dem: Any, cell_size: Any = None, *, crop: int = _REAL_CROP, side: f
     ``task_settings(name, "real", terrain=bank)``. ``split_bank("real")`` is this
     function on the Jacksboro DEM."""
     from undulating_marl.core._validation import check_positive
-    from undulating_marl.core.terrain import HeightmapTerrain, _surface_slopes
+    from undulating_marl.core.terrain.heightmap import HeightmapTerrain, _surface_slopes
 
     if isinstance(dem, str) or hasattr(dem, "__fspath__"):
         import os

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from undulating_marl.core._validation import MAX_HEIGHT, MIN_POSITIVE, check_array, set_field
-from undulating_marl.core.terrain import Bounds, Terrain, _pad_linear, _prepare, bicubic
+from undulating_marl.core.terrain.base import Bounds, Terrain, _prepare
+from undulating_marl.core.terrain.interpolation import _pad_linear, bicubic
 
 __all__ = ["TerrainBank", "BankView"]
 

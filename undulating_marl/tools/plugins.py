@@ -1,8 +1,8 @@
 """Your own code on the command line: ``--import`` for the training scripts and the evaluation.
 
-A reward term (``@reward_term``), a terrain kind or a robot model (``@robot_model``)
-written in your own module registers itself when the module is imported. The
-command-line entry points (``baselines/train_ppo.py``, ``baselines/train_mappo_torchrl.py``,
+A reward term (``@reward_term``), a terrain kind (``@terrain_kind``) or a robot model
+(``@robot_model``) written in your own module registers itself when the module is
+imported. The command-line entry points (``baselines/train_ppo.py``, ``baselines/train_mappo_torchrl.py``,
 ``baselines/train_rllib.py``, ``undulating-marl evaluate``) take ``--import X``, repeatable,
 before they build an env: ``X`` is a module name on ``sys.path`` (``mypkg.terms``) or the
 path of a ``.py`` file (``./my_terms.py``). A run records its imports in ``config.json``,

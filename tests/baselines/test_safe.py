@@ -187,18 +187,18 @@ def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them():
     where paper and paper_no_tilt topple robots: safe keeps every robot on its wheels,
     and the same controller without the floor does not."""
     from baselines.benchmark import _fields, run_cell
-    from undulating_marl.baselines import controller as controller_mod
+    from undulating_marl.baselines.registry import register_variant
     from undulating_marl.envs.tasks import TASKS
 
     fields = _fields("train", TASKS["mission_steep"], 80)[[35, 41, 44, 49]]
     with_floor = run_cell("mission_steep", "train", "safe", fields)
     assert with_floor["topples"].sum() == 0 and with_floor["success"].all()
     no_floor = dataclasses.replace(CONTROLLER_VARIANTS["safe"], margin_floor=None)
-    controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"] = no_floor
+    register_variant("_safe_no_floor", no_floor)
     try:
         without = run_cell("mission_steep", "train", "_safe_no_floor", fields)
     finally:
-        del controller_mod.CONTROLLER_VARIANTS["_safe_no_floor"]
+        del CONTROLLER_VARIANTS["_safe_no_floor"]
     assert without["topples"].sum() >= 1
 
 

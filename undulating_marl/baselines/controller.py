@@ -1,17 +1,20 @@
 """The paper's controller, batched: target chasing (eq. 1), tilt stabilisation (eq. 3)
 and speed consensus (eq. 5), on top of the task's allocation and phases (eq. 4, Fig. 2).
 
-:func:`control` maps the world state (robot states and task state, all (B, n, ...))
-to commands ``v`` (m/s) and ``omega`` (rad/s) for every robot. It runs no simulation of
-its own: the tilt stabiliser's one-step look-ahead calls :func:`~undulating_marl.core.robot.predict`, the
-same motion model the env steps with. Eqs. (1) and (5) and the steering goals live in
-:mod:`undulating_marl.core.guidance`, which the env's scripted leader uses too.
+:func:`paper_control`, the control law ``paper`` of the registry
+(:mod:`~undulating_marl.baselines.registry`), maps the world state (robot states and task
+state, all (B, n, ...)) to commands ``v`` (m/s) and ``omega`` (rad/s) for every robot.
+It runs no simulation of its own: the tilt stabiliser's one-step look-ahead calls
+:func:`~undulating_marl.core.robot.predict`, the same motion model the env steps with.
+Eqs. (1) and (5) and the steering goals live in :mod:`undulating_marl.core.guidance`,
+which the env's scripted leader uses too.
 
 Steering goal of each robot: a follower chases its allocated slot; the leader chases
 the current waypoint while path following (mission task) and holds still while the
 formation gathers around it.
 
-Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
+The variants this module registers
+(:data:`~undulating_marl.baselines.registry.CONTROLLER_VARIANTS`), picked by name:
 
 * ``"paper"``: the paper's controller exactly, tilt stabilisation during gathering only.
 * ``"paper_no_tilt"``: the same without tilt stabilisation (the paper's Fig. 5).
@@ -21,20 +24,28 @@ Variants (:data:`CONTROLLER_VARIANTS`), picked by name:
     look-ahead instead of the next step only;
   - ``"lookahead_pf"``: the same, kept on while path following;
   - ``"safe_lookahead"``: ``lookahead`` plus collision awareness: candidates must keep
-    2.5 m from the other robots, and a robot with none waits;
-  - ``"safe"``: whole commands (v, omega) chosen under a discrete-time control barrier
-    function on spacing, a 3-step terrain look-ahead on tilt with switchbacks and a
-    trigger on its peaks, full-speed followers, parking while gathering, and a
-    side-aware deadlock breaker (:mod:`undulating_marl.baselines.safe`).
+    2.5 m from the other robots, and a robot with none waits.
+
+The variant ``"safe"`` (whole commands (v, omega) chosen under a discrete-time control
+barrier function on spacing, a 3-step terrain look-ahead on tilt with switchbacks and a
+trigger on its peaks, full-speed followers, parking while gathering, and a side-aware
+deadlock breaker) is another law, in :mod:`undulating_marl.baselines.safe`.
+``ControllerConfig``, ``CONTROLLER_VARIANTS``, ``controller_variant`` and ``control``
+are the registry's, importable from here too.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from undulating_marl.core._validation import check_bool, check_int, check_positive, check_real, set_field
+from undulating_marl.baselines.registry import (
+    CONTROLLER_VARIANTS,
+    ControllerConfig,
+    control,
+    control_law,
+    controller_variant,
+    register_variant,
+)
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
 from undulating_marl.core.task import GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
@@ -48,161 +59,9 @@ __all__ = [
     "consensus_speeds",
     "steering_goals",
     "tilt_stabilise",
+    "paper_control",
     "control",
 ]
-
-
-@dataclasses.dataclass(frozen=True)
-class ControllerConfig:
-    """Parameters of the scripted controller (the paper gives none; these are ours)."""
-
-    sigma: float = 0.8
-    """Eq. (1) gain (rad/s): the yaw rate when the target is 90 degrees off the heading."""
-    d0: float = 10.0
-    """Eq. (5) leader slow-down distance (m): v_1 = v_max / (1 + max_j d_j / d0)."""
-    v_max: float | None = None
-    """Eq. (5) top speed (m/s); None uses the robot's ``v_max``."""
-    tilt: bool = True
-    """Tilt stabilisation (eq. 3) during gathering."""
-    tilt_in_path_following: bool = False
-    """Keep tilt stabilisation on during path following (the paper turns it off)."""
-    tilt_candidates: int = 21
-    """Candidate yaw rates, evenly over [-omega_max, omega_max], plus the eq. (1) rate."""
-    lookahead: int = 1
-    """Steps a candidate yaw rate is held for when its tilt is predicted (paper: 1)."""
-    clearance: float = 0.0
-    """Collision awareness (not in the paper; 0 turns it off): a candidate yaw rate must
-    keep the robot's predicted position at least this far (m) from every other robot's
-    current position. Where no approaching candidate does, the robot steps aside with
-    the clear candidate nearest the eq. (1) rate, and waits (v = 0) if none is clear."""
-
-    safe: bool = False
-    """Use the ``safe`` controller (:mod:`undulating_marl.baselines.safe`) instead of
-    eq. (3): whole commands chosen under a discrete-time barrier on spacing, a terrain
-    look-ahead on tilt, parking and a side-aware deadlock breaker. The fields below are its."""
-    speed_scales: tuple[float, ...] = (1.0, 0.5, 0.0)
-    """``safe``: candidate speeds as fractions of the nominal speed (eq. (5)'s, or
-    ``v_max`` while gathering with ``full_speed_gathering``)."""
-    spacing: float = 2.5
-    """``safe``: the barrier's distance D (m); collisions are counted below 2 body radii."""
-    barrier_gamma: float = 0.5
-    """``safe``: the barrier's decay rate gamma in (0, 1]: h(k+1) >= (1 - gamma) h(k)."""
-    theta_cap: float = 0.25
-    """``safe``: candidates whose worst predicted theta exceeds this are dropped while others remain."""
-    progress_slack: float = 0.8
-    """``safe``: candidates that gain at least (1 - this) of the best gain in utility over
-    standing still (progress as a fraction of the nominal command's, less the heading
-    still to turn) compete on tilt."""
-    progress_slack_following: float = 0.0
-    """``safe``: the same slack while path following (0: the most useful safe command)."""
-    heading_weight: float = 1.0
-    """``safe``: weight of the heading still to turn at the horizon, (1 - cos error) / 2."""
-    stall: float = 0.5
-    """``safe``: a robot whose best safe utility is more than this below its best unconstrained one is blocked."""
-    detour: float = 1.5
-    """``safe``: a stalled robot steers for its goal rotated this far (rad), to the side
-    away from the robot that obstructs it or, where none does, its nearest one."""
-    full_speed_gathering: bool = True
-    """``safe``: while gathering, followers drive at ``v_max`` (slowing only so as not to
-    overshoot their slots) instead of eq. (5)'s share, so that near robots arrive early and
-    park instead of crawling on slopes."""
-    margin_floor: float | None = 0.2
-    """``safe``: candidates whose lowest predicted stability margin (1 flat, 0 tipping)
-    falls below this are unsafe while others remain; None turns the floor off."""
-    park_radius: float = 0.8
-    """``safe``: while gathering, a follower this close (m) to its slot, and the waiting
-    leader, stand and turn to their flattest heading (0: the leader only)."""
-    full_speed_following: bool = True
-    """``safe``: while path following too, followers drive at ``v_max`` (no overshoot)
-    instead of eq. (5)'s share, so that one that fell behind (a slot that swung at a
-    waypoint, a detour for tilt) catches up at once and eq. (5) slows the leader less."""
-    tilt_trigger: float | None = 0.2
-    """``safe``: a follower whose most useful safe command has a worst predicted theta
-    above this trades progress for tilt with at least ``trigger_slack`` (while path
-    following too, where ``progress_slack_following`` is 0); None turns it off."""
-    trigger_slack: float = 0.7
-    """``safe``: the progress slack of a follower over ``tilt_trigger``."""
-    leader_tilt_trigger: float | None = 0.24
-    """``safe``: ``tilt_trigger`` for the leader (higher: its detours swing every slot); None: off."""
-    leader_trigger_slack: float = 0.3
-    """``safe``: the progress slack of the leader over ``leader_tilt_trigger``."""
-    switchback: float | None = 0.22
-    """``safe``: while gathering, a follower whose bearing to its slot would tilt it above
-    this theta on the local slope steers instead along the nearest bearing that does not,
-    as a mountain road's switchback (:func:`~undulating_marl.baselines.safe.switchback_goals`);
-    None turns it off."""
-
-    def __post_init__(self) -> None:
-        check_bool("ControllerConfig", "safe", self.safe)
-        check_bool("ControllerConfig", "full_speed_gathering", self.full_speed_gathering)
-        if self.margin_floor is not None:
-            set_field(self, "margin_floor", check_real("ControllerConfig", "margin_floor", self.margin_floor))
-            if not -1.0 <= self.margin_floor < 1.0:
-                raise ValueError(f"ControllerConfig.margin_floor must be in [-1, 1) or None, got {self.margin_floor}")
-        check_bool("ControllerConfig", "full_speed_following", self.full_speed_following)
-        # thetas in [0, 1), the switchback's above 0 (a cap of 0 would leave only the contours)
-        for name, open_low in (("tilt_trigger", False), ("leader_tilt_trigger", False), ("switchback", True)):
-            if getattr(self, name) is not None:
-                value = check_real("ControllerConfig", name, getattr(self, name))
-                set_field(self, name, value)
-                low_ok = value > 0.0 if open_low else value >= 0.0
-                if not (low_ok and value < 1.0):
-                    raise ValueError(f"ControllerConfig.{name} must be a theta in {'(' if open_low else '['}0, 1) "
-                                     f"or None, got {value}")
-        for name in ("trigger_slack", "leader_trigger_slack"):
-            set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"ControllerConfig.{name} must be in [0, 1], got {getattr(self, name)}")
-        set_field(self, "park_radius", check_real("ControllerConfig", "park_radius", self.park_radius))
-        if self.park_radius < 0:
-            raise ValueError(f"ControllerConfig.park_radius must be >= 0, got {self.park_radius}")
-        scales = tuple(float(x) for x in np.atleast_1d(np.asarray(self.speed_scales, dtype=float)))
-        if not scales or not all(np.isfinite(x) and 0.0 <= x <= 1.0 for x in scales):
-            raise ValueError(f"ControllerConfig.speed_scales must be fractions in [0, 1], got {self.speed_scales!r}")
-        set_field(self, "speed_scales", scales)
-        for name in ("spacing", "theta_cap", "detour"):
-            set_field(self, name, check_positive("ControllerConfig", name, getattr(self, name)))
-        for name in ("progress_slack", "progress_slack_following", "heading_weight", "stall"):
-            set_field(self, name, check_real("ControllerConfig", name, getattr(self, name)))
-            if getattr(self, name) < 0:
-                raise ValueError(f"ControllerConfig.{name} must be >= 0, got {getattr(self, name)}")
-        gamma = check_real("ControllerConfig", "barrier_gamma", self.barrier_gamma)
-        if not 0.0 < gamma <= 1.0:
-            raise ValueError(f"ControllerConfig.barrier_gamma must be in (0, 1], got {gamma}")
-        set_field(self, "barrier_gamma", gamma)
-        set_field(self, "sigma", check_positive("ControllerConfig", "sigma", self.sigma))
-        set_field(self, "d0", check_positive("ControllerConfig", "d0", self.d0))
-        if self.v_max is not None:
-            set_field(self, "v_max", check_positive("ControllerConfig", "v_max", self.v_max))
-        check_bool("ControllerConfig", "tilt", self.tilt)
-        check_bool("ControllerConfig", "tilt_in_path_following", self.tilt_in_path_following)
-        check_int("ControllerConfig", "tilt_candidates", self.tilt_candidates, minimum=2)
-        check_int("ControllerConfig", "lookahead", self.lookahead, minimum=1)
-        set_field(self, "clearance", check_real("ControllerConfig", "clearance", self.clearance))
-        if self.clearance < 0:
-            raise ValueError(f"ControllerConfig.clearance must be >= 0, got {self.clearance}")
-
-
-#: Named variants. ``paper`` is the paper's controller exactly (the default baseline);
-#: ``paper_no_tilt`` is it without eq. (3). Beyond the paper: ``lookahead`` scores a
-#: candidate by its worst tilt over 3 steps; ``lookahead_pf`` keeps that on while path
-#: following too; ``safe_lookahead`` adds collision awareness (2.5 m clearance) to
-#: ``lookahead``. ``baselines/reproduce_paper.py`` measures where each helps.
-CONTROLLER_VARIANTS: dict[str, ControllerConfig] = {
-    "paper": ControllerConfig(),
-    "paper_no_tilt": ControllerConfig(tilt=False),
-    "lookahead": ControllerConfig(lookahead=3),
-    "lookahead_pf": ControllerConfig(lookahead=3, tilt_in_path_following=True),
-    "safe_lookahead": ControllerConfig(lookahead=3, clearance=2.5),
-    "safe": ControllerConfig(safe=True, lookahead=3, tilt_candidates=10),
-}
-
-
-def controller_variant(name: str) -> ControllerConfig:
-    """The config of a named variant; unknown names raise ``ValueError``."""
-    if name not in CONTROLLER_VARIANTS:
-        raise ValueError(f"unknown controller variant {name!r}; known: {sorted(CONTROLLER_VARIANTS)}")
-    return CONTROLLER_VARIANTS[name]
 
 
 def tilt_stabilise(
@@ -289,7 +148,8 @@ def _clear_of_others(pred: np.ndarray, pos: np.ndarray, clearance: float) -> np.
     return d2.min(axis=-1) >= clearance * clearance
 
 
-def control(
+@control_law("paper")
+def paper_control(
     robots: RobotState,
     task: TaskState,
     terrain: Terrain,
@@ -298,11 +158,9 @@ def control(
     task_cfg: TaskConfig,
     cfg: ControllerConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Commands (v, omega), each (B, n), for every robot from the world state."""
-    if cfg.safe:
-        from undulating_marl.baselines.safe import safe_control
-
-        return safe_control(robots, task, terrain, robot, sim, task_cfg, cfg)
+    """Commands (v, omega), each (B, n), of the paper's law: eq. (1) chasing, eq. (5)
+    speeds, and eq. (3) tilt stabilisation (with ``cfg.clearance``, collision awareness)
+    where ``cfg`` turns it on."""
     dt = robots.psi.dtype
     v_max = cfg.v_max if cfg.v_max is not None else robot.v_max
     goals, has_goal = steering_goals(robots, task, task_cfg)
@@ -328,3 +186,10 @@ def control(
         omega = np.where(use_cand, stab, omega)
         v = np.where(use_cand & wait, dt.type(0.0), v)
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)
+
+
+register_variant("paper", ControllerConfig())
+register_variant("paper_no_tilt", ControllerConfig(tilt=False))
+register_variant("lookahead", ControllerConfig(lookahead=3))
+register_variant("lookahead_pf", ControllerConfig(lookahead=3, tilt_in_path_following=True))
+register_variant("safe_lookahead", ControllerConfig(lookahead=3, clearance=2.5))

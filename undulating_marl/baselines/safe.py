@@ -88,7 +88,8 @@ states the same controller in numpy, and the tests check that both take the same
 commands.
 
 Everything else is the paper's: the goals and phases (eq. 4, Fig. 2), eq. (1) and
-eq. (5). The variant is ``safe`` in :data:`~undulating_marl.baselines.controller.CONTROLLER_VARIANTS`;
+eq. (5). The law and its one variant are both ``safe`` in the registry
+(:mod:`~undulating_marl.baselines.registry`);
 ``baselines/reproduce_paper.py`` compares it with the others on its own seeds and on
 the held-out seeds, over four terrains.
 """
@@ -98,19 +99,17 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
 
+from undulating_marl.baselines.registry import ControllerConfig, control_law, register_variant
 from undulating_marl.core import _kernels
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, worst_margin
 from undulating_marl.core.task import GATHERING, TaskConfig, TaskState
 from undulating_marl.core.terrain import Terrain
-
-if TYPE_CHECKING:  # pragma: no cover
-    from undulating_marl.baselines.controller import ControllerConfig
 
 __all__ = ["safe_control", "barrier_safe", "detour_goals", "switchback_goals", "tilt_triggers", "goals_and_speeds",
            "GoalsAndSpeeds"]
@@ -590,6 +589,7 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return _POOL["pool"]  # type: ignore[no-any-return]
 
 
+@control_law("safe")
 def safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
                  task_cfg: TaskConfig, cfg: ControllerConfig,
                  threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -757,3 +757,6 @@ def _safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: 
     v = np.where(has_goal, v, dt.type(0.0))
     omega = np.where(has_goal, omega, dt.type(0.0))
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)
+
+
+register_variant("safe", ControllerConfig(safe=True, lookahead=3, tilt_candidates=10))

@@ -53,7 +53,7 @@ def _fields(split: str, task: Any, count: int) -> np.ndarray:
 
 def scripted(variant: str) -> Any:
     """An ``act(vec, obs)`` for the scripted controller ``variant``."""
-    from undulating_marl.baselines.policies import ScriptedPolicy
+    from undulating_marl.policies.policies import ScriptedPolicy
 
     cache: dict[int, Any] = {}
 

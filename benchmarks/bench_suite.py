@@ -223,8 +223,8 @@ CONTROLLER_ROWS = ("paper", "paper_no_tilt", "safe_lookahead", "safe")
 
 
 def section_controller(repeats: int) -> dict[str, Any]:
-    from undulating_marl.baselines.controller import control, controller_variant
     from undulating_marl.core.world import EnvConfig, World
+    from undulating_marl.policies.controller import control, controller_variant
 
     print("scripted controller, batched (robot-steps/s of control())", flush=True)
     out: dict[str, Any] = {}

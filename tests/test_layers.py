@@ -1,5 +1,5 @@
 """The package's layers: each module imports only from its own layer and those below
-(core < envs < baselines < integrations < tools), lazy imports inside functions
+(core < envs < policies < integrations < tools), lazy imports inside functions
 included, and no import cycle joins two modules but the known ones."""
 
 from __future__ import annotations
@@ -10,16 +10,18 @@ import os
 import pytest
 
 ROOT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "undulating_marl")
-LAYERS = ("core", "envs", "baselines", "integrations", "tools")
+LAYERS = ("core", "envs", "policies", "integrations", "tools")
+#: Deprecated folder -> the layer it is an alias of (it stands in that layer until it goes).
+ALIASES = {"baselines": "policies"}
 
 
 def _modules() -> list[tuple[str, str]]:
     out = []
-    for layer in LAYERS:
-        for dirpath, _, files in os.walk(os.path.join(ROOT, layer)):
+    for folder in LAYERS + tuple(ALIASES):
+        for dirpath, _, files in os.walk(os.path.join(ROOT, folder)):
             for f in files:
                 if f.endswith(".py"):
-                    out.append((layer, os.path.join(dirpath, f)))
+                    out.append((ALIASES.get(folder, folder), os.path.join(dirpath, f)))
     return out
 
 
@@ -42,6 +44,8 @@ def _imports(path: str) -> list[str]:
 def test_every_module_is_in_a_layer():
     top = sorted(f for f in os.listdir(ROOT) if f.endswith(".py"))
     assert top == ["__init__.py"], f"modules outside the layers: {top}"
+    folders = {f for f in os.listdir(ROOT) if os.path.isfile(os.path.join(ROOT, f, "__init__.py"))}
+    assert folders == set(LAYERS) | set(ALIASES), f"packages that are no layer: {folders - set(LAYERS)}"
     assert len(_modules()) > 30
 
 
@@ -63,7 +67,7 @@ def test_imports_stay_in_their_layer_or_below(layer, path):
 #: that is resolved may simply be struck out.
 KNOWN_CYCLES = {
     frozenset({"undulating_marl.core.robot", "undulating_marl.core.traction"}):
-        "issue 29: the motion models behind one signature, no circle between robot and traction",
+        "robot imports traction lazily for RobotConfig.traction; the motion models are to sit behind one signature",
     frozenset({"undulating_marl.envs.scenarios", "undulating_marl.envs.tasks"}):
         "scenarios, deprecated and gone in 1.0, maps its old names to tasks; tasks names its aliases",
 }
@@ -133,6 +137,6 @@ def test_the_cycle_finder_finds_a_cycle_and_only_cycles():
 
 def test_no_import_cycle_but_the_known_ones():
     graph = _import_graph()
-    assert "undulating_marl.baselines.registry" in graph["undulating_marl.baselines.safe"]
+    assert "undulating_marl.policies.registry" in graph["undulating_marl.policies.safe"]
     new = _cycles(graph) - set(KNOWN_CYCLES)
     assert not new, f"import cycles: {[sorted(c) for c in new]}"

@@ -9,7 +9,7 @@ The package is in layers, each importing only from those below it:
 ``envs/``              the PettingZoo env (``parallel_env.py``, ``formation_v2.py``), the
                        vector env, the SB3 VecEnv, the Gymnasium env, wrappers,
                        named tasks (``tasks.py``), rendering
-``baselines/``         the paper's scripted controller and the policy classes
+``policies/``          the paper's scripted controller, its variants and the policy classes
 ``integrations/``      Ray RLlib and TorchRL (optional extras)
 ``tools/``             evaluation (measures, reports), the check battery, seed sets, CLI
 =====================  ==============================================================

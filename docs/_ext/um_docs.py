@@ -297,10 +297,10 @@ def task_gif(name: str, out: Path) -> dict[str, Any]:
     import numpy as np
     from PIL import Image
 
-    from undulating_marl.baselines.policies import ScriptedPolicy
     from undulating_marl.core.splits import split_bank
     from undulating_marl.envs.rendering import Renderer
     from undulating_marl.envs.tasks import TASKS, make_task
+    from undulating_marl.policies import ScriptedPolicy
 
     t = TASKS[name]
     env = make_task(name, "test")

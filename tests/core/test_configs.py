@@ -5,10 +5,10 @@ import inspect
 
 import pytest
 
-from undulating_marl.baselines.controller import ControllerConfig
 from undulating_marl.core.robot import RobotConfig, SimConfig
 from undulating_marl.core.task import TaskConfig
 from undulating_marl.core.world import EnvConfig
+from undulating_marl.policies.controller import ControllerConfig
 
 
 def _undocumented(cls: type) -> list[str]:

@@ -153,8 +153,8 @@ def test_safe_controller_splits_a_large_batch_in_a_forked_child(tmp_path):
     child) and asks numba for its thread count: both work after a fork, with the same
     commands as the parent's."""
     _run(tmp_path, """
-    from undulating_marl.baselines.controller import controller_variant
-    from undulating_marl.baselines.safe import safe_control
+    from undulating_marl.policies.controller import controller_variant
+    from undulating_marl.policies.safe import safe_control
     from undulating_marl.core.world import EnvConfig, World
 
     def commands():

@@ -135,8 +135,8 @@ def test_serial_and_parallel_builds_never_share_a_disk_cache_entry():
     and in threads other than the main one). Every kernel pair must have its own files."""
     import numba
 
-    from undulating_marl.baselines import safe
     from undulating_marl.core import _step_kernels
+    from undulating_marl.policies import safe
 
     pairs = [(getattr(mod, name), getattr(mod, name + "_par")) for mod in (_kernels, _step_kernels, safe)
              for name in dir(mod) if name + "_par" in dir(mod)

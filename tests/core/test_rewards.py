@@ -64,8 +64,8 @@ def _team_return(spin_leader: bool, seed: int) -> tuple[float, float, bool]:
     """gathering_all with the paper controller driving every robot; with ``spin_leader``
     the leader turns in place at full rate instead. Returns (team return, the progress
     part of it, success)."""
-    from undulating_marl.baselines.policies import ScriptedPolicy
     from undulating_marl.envs.tasks import task_settings
+    from undulating_marl.policies.policies import ScriptedPolicy
 
     env = um.parallel_env(**task_settings("paper_gather_lead"))
     obs, _ = env.reset(seed=seed)

@@ -160,8 +160,8 @@ def test_splits_are_terrains_of_the_env_and_the_battery_passes():
 
 
 def test_the_scripted_controller_and_sb3_run_on_per_environment_terrain():
-    from undulating_marl.baselines.policies import ScriptedPolicy
     from undulating_marl.envs.sb3 import SB3VecEnv
+    from undulating_marl.policies.policies import ScriptedPolicy
 
     vec = FormationVecEnv(6, terrain="train", terrain_params={"size": 4}, max_cycles=30)
     vec.reset(seed=1)

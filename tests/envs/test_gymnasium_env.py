@@ -37,7 +37,7 @@ def test_episode_flags_reward_and_truncation():
     # flat ground, scripted actions through the same world: the task completes -> terminated
     env = CentralisedFormationEnv(terrain="flat", max_cycles=400)
     env.reset(seed=0)
-    from undulating_marl.baselines.policies import ScriptedPolicy
+    from undulating_marl.policies.policies import ScriptedPolicy
 
     pol = ScriptedPolicy(um.parallel_env(), "paper_no_tilt")
     for _ in range(400):

@@ -7,11 +7,11 @@ import pytest
 from pettingzoo.test import max_cycles_test
 
 import undulating_marl as um
-from undulating_marl.baselines.policies import RandomPolicy, ScriptedPolicy
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.core.terrain import GaussianHillsTerrain, HeightmapTerrain
 from undulating_marl.envs import formation_v2
 from undulating_marl.envs.wrappers import CostChannel, ReweightTerms, TeamReward
+from undulating_marl.policies.policies import RandomPolicy, ScriptedPolicy
 from undulating_marl.tools.checks import run_checks
 
 CONFIGS = {

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.policies import RandomPolicy
 from undulating_marl.envs.rendering import Renderer, VideoWriter, save_video, team_view
+from undulating_marl.policies.policies import RandomPolicy
 
 Image = pytest.importorskip("PIL.Image")
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.policies import ScriptedPolicy
 from undulating_marl.envs.sb3 import SB3VecEnv
+from undulating_marl.policies.policies import ScriptedPolicy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.policies import RandomPolicy
 from undulating_marl.core.rewards import REWARD_TERMS
 from undulating_marl.envs.wrappers import CostChannel, ReweightTerms, TeamReward
+from undulating_marl.policies.policies import RandomPolicy
 
 
 def _steps(env, n=40, seed=0):

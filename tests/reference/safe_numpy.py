@@ -1,4 +1,4 @@
-"""The numpy statement of the ``safe`` controller (``undulating_marl.baselines.safe``),
+"""The numpy statement of the ``safe`` controller (``undulating_marl.policies.safe``),
 kept for the tests only: the package's route is compiled (one kernel per look-ahead
 step, the choice and the deadlock breaker), and ``tests/baselines/test_safe.py`` checks
 that it takes the same commands as this one. The compiled route carries headings as
@@ -12,14 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.baselines.safe import barrier_safe, goals_and_speeds, tilt_triggers
 from undulating_marl.core.guidance import chase_rate
 from undulating_marl.core.robot import _pose, predict, theta_at
+from undulating_marl.policies.safe import barrier_safe, goals_and_speeds, tilt_triggers
 
 
 def detour_goals_numpy(pos: np.ndarray, speed: np.ndarray, d_goal: np.ndarray, dist: np.ndarray, spacing: float,
                  detour: float, v_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`undulating_marl.baselines.safe.detour_goals` (its docstring says what it
+    """:func:`undulating_marl.policies.safe.detour_goals` (its docstring says what it
     does) over (B, i, j) arrays instead of a loop per robot."""
     n = pos.shape[1]
     rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, i, j, 2): robot j seen from robot i

@@ -160,7 +160,7 @@ def test_policy_topples_passes_on_the_env_and_catches_a_policy_answering_for_fin
     res, _ = _run(_KeepsFinishedAgents, ["policy_topples"])
     assert res["policy_topples"].status == "failed"
     # the v0 bug: a policy that answers for the keys of the last observation dict
-    from undulating_marl.baselines.policies import Policy
+    from undulating_marl.policies.policies import Policy
 
     monkeypatch.setattr(Policy, "live_agents", lambda self, obs: list(obs))
     res, _ = _run(lambda env: env, ["policy_topples"])

@@ -218,6 +218,10 @@ def user_stacklevel() -> int:
     # the libraries that build our envs for the user (gymnasium.make, TorchRL, ...) are skipped too
     while frame is not None and str(frame.f_globals.get("__name__", "")).split(".")[0] in _LIBRARY_PACKAGES:
         frame, level = frame.f_back, level + 1
+        # warnings.warn itself passes over the import system's frames (a warning raised while a
+        # module is imported): they take no level
+        while frame is not None and "importlib" in frame.f_code.co_filename and "_bootstrap" in frame.f_code.co_filename:
+            frame = frame.f_back
     return level
 
 

@@ -5,7 +5,7 @@ They belong to the core because the task itself uses them: with
 ``controlled="followers"`` the leader is not an agent and the env drives it by
 :func:`leader_law` (the paper's leader, tilt stabilisation off), and every observation
 and the ``progress`` term are measured against :func:`steering_goals`. The scripted
-controller (:mod:`undulating_marl.baselines.controller`) builds on the same functions, so the
+controller (:mod:`undulating_marl.policies.controller`) builds on the same functions, so the
 env's leader and the scripted policy's leader are one law.
 """
 

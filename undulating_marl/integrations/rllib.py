@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.baselines.policies import Policy
 from undulating_marl.core._validation import check_int
 from undulating_marl.envs.formation_v2 import parallel_env
+from undulating_marl.policies.policies import Policy
 
 try:
     import ray
@@ -255,7 +255,7 @@ def build_algo(config: Any, logdir: str) -> Any:
 class RLlibPolicy(Policy):
     """A saved RLlib checkpoint as a policy over the PettingZoo env's observation dicts
     (deterministic: the mean of the action distribution, clipped to the action space).
-    It acts for ``env.agents`` (see :class:`~undulating_marl.baselines.policies.Policy`).
+    It acts for ``env.agents`` (see :class:`~undulating_marl.policies.policies.Policy`).
 
     Restoring a checkpoint unpickles it, which runs code it holds: load only
     checkpoints you trust."""

@@ -386,7 +386,7 @@ TOPPLE_SETTINGS: dict[str, Any] = {"terrain": "procedural", "terrain_params": {"
 
 
 def _check_policy_topples(make_env: Callable[..., Any], steps: int) -> str:
-    from undulating_marl.baselines.policies import RandomPolicy, ScriptedPolicy
+    from undulating_marl.policies.policies import RandomPolicy, ScriptedPolicy
 
     try:
         env = make_env(**TOPPLE_SETTINGS)

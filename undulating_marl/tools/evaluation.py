@@ -5,7 +5,7 @@ one env per seed, so a policy's numbers do not depend on what else was evaluated
 
 Policies by name (:func:`~undulating_marl.tools.measures.make_policy`): ``random``, the scripted variants
 (``paper``, ``paper_no_tilt``, ``lookahead``, ``lookahead_pf``, ``safe_lookahead``, ``safe``; see
-:mod:`undulating_marl.baselines.registry`),
+:mod:`undulating_marl.policies.registry`),
 or the path of a saved Stable-Baselines3 model (``.zip``; PPO unless written
 ``a2c:path.zip`` and so on), or ``rllib:<checkpoint folder>`` for an RLlib checkpoint
 (:mod:`undulating_marl.integrations.rllib`). A model acts deterministically on each robot's own
@@ -22,7 +22,7 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from undulating_marl.baselines.policies import TRUST_WARNING, SB3Policy
+from undulating_marl.policies.policies import TRUST_WARNING, SB3Policy
 from undulating_marl.tools.measures import (
     MEASURES,
     STOCHASTIC,

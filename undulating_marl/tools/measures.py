@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.baselines.policies import Policy, RandomPolicy, SB3Policy, ScriptedPolicy
-from undulating_marl.baselines.registry import CONTROLLER_VARIANTS
 from undulating_marl.core.rewards import REWARD_TERMS
+from undulating_marl.policies.policies import Policy, RandomPolicy, SB3Policy, ScriptedPolicy
+from undulating_marl.policies.registry import CONTROLLER_VARIANTS
 from undulating_marl.tools.stats import mean_ci, wilson
 
 __all__ = ["MEASURES", "STOCHASTIC", "TRACES", "make_policy", "model_spec", "run_episode", "mean_ci", "summarise", "trace_band",
@@ -62,7 +62,7 @@ STOCHASTIC = "stochastic:"
 
 def make_policy(spec: str, env: Any, seed: int = 0) -> Policy:
     """A policy for ``env`` by name: ``random``, a scripted variant
-    (:data:`~undulating_marl.baselines.registry.CONTROLLER_VARIANTS`), the path of a saved SB3
+    (:data:`~undulating_marl.policies.registry.CONTROLLER_VARIANTS`), the path of a saved SB3
     model (``.zip``; PPO unless written ``a2c:path.zip`` and so on; its deterministic
     action, or with ``stochastic:path.zip`` actions sampled from its distribution, torch
     seeded with the episode's ``seed``) or ``rllib:<checkpoint folder>``. Model files are

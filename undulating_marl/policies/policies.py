@@ -8,7 +8,7 @@ contract); a policy must not answer for them, and the env refuses actions for th
 
 * :class:`ScriptedPolicy`: the paper's controller (or a named variant). It reads the
   privileged world state (``env.world``) that a scripted baseline may use and computes
-  commands with :func:`~undulating_marl.baselines.registry.control`; the env alone advances the simulation.
+  commands with :func:`~undulating_marl.policies.registry.control`; the env alone advances the simulation.
 * :class:`RandomPolicy`: uniform samples of each live agent's action space (seeded).
 * :class:`SB3Policy`: a saved Stable-Baselines3 model acting deterministically on each
   robot's own observation. **Loading a model file unpickles it, which runs code that
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.baselines.registry import ControllerConfig, control, controller_variant
 from undulating_marl.core.world import DISCRETE_ACTIONS, World
+from undulating_marl.policies.registry import ControllerConfig, control, controller_variant
 
 __all__ = ["Policy", "ScriptedPolicy", "RandomPolicy", "SB3Policy", "commands_to_actions", "TRUST_WARNING"]
 

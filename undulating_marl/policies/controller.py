@@ -2,7 +2,7 @@
 and speed consensus (eq. 5), on top of the task's allocation and phases (eq. 4, Fig. 2).
 
 :func:`paper_control`, the control law ``paper`` of the registry
-(:mod:`~undulating_marl.baselines.registry`), maps the world state (robot states and task
+(:mod:`~undulating_marl.policies.registry`), maps the world state (robot states and task
 state, all (B, n, ...)) to commands ``v`` (m/s) and ``omega`` (rad/s) for every robot.
 It runs no simulation of its own: the tilt stabiliser's one-step look-ahead calls
 :func:`~undulating_marl.core.robot.predict`, the same motion model the env steps with.
@@ -14,7 +14,7 @@ the current waypoint while path following (mission task) and holds still while t
 formation gathers around it.
 
 The variants this module registers
-(:data:`~undulating_marl.baselines.registry.CONTROLLER_VARIANTS`), picked by name:
+(:data:`~undulating_marl.policies.registry.CONTROLLER_VARIANTS`), picked by name:
 
 * ``"paper"``: the paper's controller exactly, tilt stabilisation during gathering only.
 * ``"paper_no_tilt"``: the same without tilt stabilisation (the paper's Fig. 5).
@@ -29,7 +29,7 @@ The variants this module registers
 The variant ``"safe"`` (whole commands (v, omega) chosen under a discrete-time control
 barrier function on spacing, a 3-step terrain look-ahead on tilt with switchbacks and a
 trigger on its peaks, full-speed followers, parking while gathering, and a side-aware
-deadlock breaker) is another law, in :mod:`undulating_marl.baselines.safe`.
+deadlock breaker) is another law, in :mod:`undulating_marl.policies.safe`.
 ``ControllerConfig``, ``CONTROLLER_VARIANTS``, ``controller_variant`` and ``control``
 are the registry's, importable from here too.
 """
@@ -38,7 +38,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from undulating_marl.baselines.registry import (
+from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
+from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
+from undulating_marl.core.task import GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
+from undulating_marl.core.terrain import Terrain
+from undulating_marl.policies.registry import (
     CONTROLLER_VARIANTS,
     ControllerConfig,
     control,
@@ -46,10 +50,6 @@ from undulating_marl.baselines.registry import (
     controller_variant,
     register_variant,
 )
-from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
-from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, predict, theta_at
-from undulating_marl.core.task import GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
-from undulating_marl.core.terrain import Terrain
 
 __all__ = [
     "ControllerConfig",

@@ -3,10 +3,10 @@ parameters), the control laws by name (:data:`CONTROL_LAWS`, filled by
 :func:`control_law`) and the named variants (:data:`CONTROLLER_VARIANTS`, filled by
 :func:`register_variant`).
 
-Two laws register here: ``paper`` (:mod:`~undulating_marl.baselines.controller`, eqs.
+Two laws register here: ``paper`` (:mod:`~undulating_marl.policies.controller`, eqs.
 (1), (3) and (5), with the variants ``paper``, ``paper_no_tilt``, ``lookahead``,
 ``lookahead_pf`` and ``safe_lookahead``) and ``safe``
-(:mod:`~undulating_marl.baselines.safe`, the variant ``safe``). Neither imports the
+(:mod:`~undulating_marl.policies.safe`, the variant ``safe``). Neither imports the
 other: :func:`control` runs the law that a config names (:attr:`ControllerConfig.law`).
 The package imports both, so the tables are full once any part of it is imported.
 A variant of your own is ``register_variant("name", ControllerConfig(...))``; every
@@ -55,7 +55,7 @@ class ControllerConfig:
     the clear candidate nearest the eq. (1) rate, and waits (v = 0) if none is clear."""
 
     safe: bool = False
-    """Use the ``safe`` controller (:mod:`undulating_marl.baselines.safe`) instead of
+    """Use the ``safe`` controller (:mod:`undulating_marl.policies.safe`) instead of
     eq. (3): whole commands chosen under a discrete-time barrier on spacing, a terrain
     look-ahead on tilt, parking and a side-aware deadlock breaker. The fields below are its."""
     speed_scales: tuple[float, ...] = (1.0, 0.5, 0.0)
@@ -107,7 +107,7 @@ class ControllerConfig:
     switchback: float | None = 0.22
     """``safe``: while gathering, a follower whose bearing to its slot would tilt it above
     this theta on the local slope steers instead along the nearest bearing that does not,
-    as a mountain road's switchback (:func:`~undulating_marl.baselines.safe.switchback_goals`);
+    as a mountain road's switchback (:func:`~undulating_marl.policies.safe.switchback_goals`);
     None turns it off."""
 
     def __post_init__(self) -> None:
@@ -179,7 +179,7 @@ CONTROL_LAWS: dict[str, ControlLaw] = {}
 #: eq. (3). Beyond the paper: ``lookahead`` scores a candidate by its worst tilt over 3
 #: steps; ``lookahead_pf`` keeps that on while path following too; ``safe_lookahead``
 #: adds collision awareness (2.5 m clearance) to ``lookahead``; ``safe`` is the law of
-#: :mod:`~undulating_marl.baselines.safe`. ``baselines/reproduce_paper.py`` measures
+#: :mod:`~undulating_marl.policies.safe`. ``baselines/reproduce_paper.py`` measures
 #: where each helps.
 CONTROLLER_VARIANTS: dict[str, ControllerConfig] = {}
 
@@ -217,15 +217,8 @@ def controller_variant(name: str) -> ControllerConfig:
     return CONTROLLER_VARIANTS[name]
 
 
-def control(
-    robots: RobotState,
-    task: TaskState,
-    terrain: Terrain,
-    robot: RobotConfig,
-    sim: SimConfig,
-    task_cfg: TaskConfig,
-    cfg: ControllerConfig,
-) -> tuple[np.ndarray, np.ndarray]:
+def control(robots: RobotState, task: TaskState, terrain: Terrain, robot: RobotConfig, sim: SimConfig,
+            task_cfg: TaskConfig, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
     """Commands (v, omega), each (B, n), for every robot from the world state: the law
     that ``cfg`` names (:attr:`ControllerConfig.law`) with ``cfg``."""
     return CONTROL_LAWS[cfg.law](robots, task, terrain, robot, sim, task_cfg, cfg)

@@ -89,7 +89,7 @@ commands.
 
 Everything else is the paper's: the goals and phases (eq. 4, Fig. 2), eq. (1) and
 eq. (5). The law and its one variant are both ``safe`` in the registry
-(:mod:`~undulating_marl.baselines.registry`);
+(:mod:`~undulating_marl.policies.registry`);
 ``baselines/reproduce_paper.py`` compares it with the others on its own seeds and on
 the held-out seeds, over four terrains.
 """
@@ -104,12 +104,12 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
-from undulating_marl.baselines.registry import ControllerConfig, control_law, register_variant
 from undulating_marl.core import _kernels
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, worst_margin
 from undulating_marl.core.task import GATHERING, TaskConfig, TaskState
 from undulating_marl.core.terrain import Terrain
+from undulating_marl.policies.registry import ControllerConfig, control_law, register_variant
 
 __all__ = ["safe_control", "barrier_safe", "detour_goals", "switchback_goals", "tilt_triggers", "goals_and_speeds",
            "GoalsAndSpeeds"]

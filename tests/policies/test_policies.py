@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.policies import Policy, RandomPolicy, ScriptedPolicy
 from undulating_marl.envs.wrappers import BlackDeath
+from undulating_marl.policies.policies import Policy, RandomPolicy, ScriptedPolicy
 from undulating_marl.tools.evaluation import SHIPPED_MODEL
 from undulating_marl.tools.measures import make_policy
 

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.controller import (
+from undulating_marl.policies.controller import (
     ControllerConfig,
     chase_rate,
     consensus_speeds,
     controller_variant,
 )
-from undulating_marl.baselines.policies import ScriptedPolicy
+from undulating_marl.policies.policies import ScriptedPolicy
 
 
 @pytest.mark.parametrize("psi", [0.0, 1.0, -2.5])
@@ -113,9 +113,9 @@ def test_leader_holds_still_while_the_mission_gathers():
 
 
 def test_clearance_makes_a_blocked_robot_wait_and_others_detour():
-    from undulating_marl.baselines.controller import control
     from undulating_marl.core.robot import init_state
     from undulating_marl.core.task import init_task
+    from undulating_marl.policies.controller import control
 
     env = um.parallel_env(terrain="flat", n_robots=3, formation=[[0, 0], [10, 0], [-10, 0]])
     w = env.world

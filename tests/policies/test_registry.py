@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.controller import paper_control
-from undulating_marl.baselines.policies import ScriptedPolicy
-from undulating_marl.baselines.registry import (
+from undulating_marl.policies.controller import paper_control
+from undulating_marl.policies.policies import ScriptedPolicy
+from undulating_marl.policies.registry import (
     CONTROL_LAWS,
     CONTROLLER_VARIANTS,
     ControllerConfig,
@@ -16,7 +16,7 @@ from undulating_marl.baselines.registry import (
     controller_variant,
     register_variant,
 )
-from undulating_marl.baselines.safe import safe_control
+from undulating_marl.policies.safe import safe_control
 from undulating_marl.tools.measures import make_policy
 
 #: The variants the package ships, and the law that runs each.

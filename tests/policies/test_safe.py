@@ -1,4 +1,4 @@
-"""The ``safe`` scripted controller (``undulating_marl.baselines.safe``): its barrier
+"""The ``safe`` scripted controller (``undulating_marl.policies.safe``): its barrier
 test, its config, and a batched gathering on the reproduction's own (tuning) seeds
 that keeps every pair apart. The held-out comparison is ``baselines/reproduce_paper.py``'s
 ``scripted.md``."""
@@ -9,9 +9,13 @@ import numpy as np
 import pytest
 
 import undulating_marl as um
-from undulating_marl.baselines.controller import CONTROLLER_VARIANTS, ControllerConfig, control
-from undulating_marl.baselines.policies import ScriptedPolicy
-from undulating_marl.baselines.safe import (
+from undulating_marl.core.robot import theta_at
+from undulating_marl.core.task import DONE
+from undulating_marl.core.world import World
+from undulating_marl.envs.vector import FormationVecEnv
+from undulating_marl.policies.controller import CONTROLLER_VARIANTS, ControllerConfig, control
+from undulating_marl.policies.policies import ScriptedPolicy
+from undulating_marl.policies.safe import (
     _choose,
     _stable,
     barrier_safe,
@@ -19,10 +23,6 @@ from undulating_marl.baselines.safe import (
     switchback_goals,
     tilt_triggers,
 )
-from undulating_marl.core.robot import theta_at
-from undulating_marl.core.task import DONE
-from undulating_marl.core.world import World
-from undulating_marl.envs.vector import FormationVecEnv
 
 
 def test_barrier_refuses_closing_in_and_allows_passing_by():
@@ -134,8 +134,8 @@ def test_compiled_safe_takes_the_numpy_statements_commands(terrain):
     """The compiled route against tests/reference/safe_numpy.py on the states of a mission
     (gathering, parking, path following), batched over 8 environments."""
     from tests.reference.safe_numpy import detour_goals_numpy, safe_control_numpy
-    from undulating_marl.baselines.controller import controller_variant
-    from undulating_marl.baselines.safe import safe_control
+    from undulating_marl.policies.controller import controller_variant
+    from undulating_marl.policies.safe import safe_control
 
     if terrain == "heightmap":  # crop 10 of the real DEM, as in the reproduction's comparison
         from undulating_marl.core.splits import split_bank
@@ -187,8 +187,8 @@ def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them():
     where paper and paper_no_tilt topple robots: safe keeps every robot on its wheels,
     and the same controller without the floor does not."""
     from baselines.benchmark import _fields, run_cell
-    from undulating_marl.baselines.registry import register_variant
     from undulating_marl.envs.tasks import TASKS
+    from undulating_marl.policies.registry import register_variant
 
     fields = _fields("train", TASKS["mission_steep"], 80)[[35, 41, 44, 49]]
     with_floor = run_cell("mission_steep", "train", "safe", fields)
@@ -203,8 +203,8 @@ def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them():
 
 
 def test_the_look_aheads_margin_is_the_cores():
-    from undulating_marl.baselines.safe import _margin
     from undulating_marl.core.robot import RobotConfig, _pose
+    from undulating_marl.policies.safe import _margin
 
     robot = RobotConfig()
     half_l = 0.5 * robot.wheelbase
@@ -217,7 +217,7 @@ def test_the_look_aheads_margin_is_the_cores():
     np.testing.assert_allclose(np.clip(mine, -1, 1), core, atol=1e-12)
     # where it skips the margin (ground flatter than _flat_enough's bound), no heading is
     # below the floor: checked on 72 headings x slopes up to the bound
-    from undulating_marl.baselines.safe import _flat_enough
+    from undulating_marl.policies.safe import _flat_enough
 
     g_max = np.sqrt(_flat_enough(robot, 0.2))
     psi = np.linspace(-np.pi, np.pi, 720)
@@ -305,8 +305,8 @@ def test_a_robot_with_nothing_safe_keeps_the_barrier_high_only_among_upright_can
 def test_goals_and_speeds_turn_every_gathering_follower_to_its_switchback():
     """goals_and_speeds applies switchback_goals to the gathering followers only where the
     ground is steeper than the cap; the result is the function's on all of them."""
-    from undulating_marl.baselines.safe import goals_and_speeds
     from undulating_marl.core.guidance import steering_goals
+    from undulating_marl.policies.safe import goals_and_speeds
 
     venv = FormationVecEnv(8, controlled="all", terrain="procedural",
                            terrain_params={"seed": 11, "steepness": 26.0})
@@ -340,8 +340,8 @@ def test_a_batch_split_over_threads_takes_the_same_commands_to_the_bit(terrain):
     """Parts of consecutive environments on the pool's threads against the whole batch on
     this one, over a mission (gathering, parking, path following); on a bank each part
     must query its own environments' fields (a wrong view raises on the first axis)."""
-    from undulating_marl.baselines.policies import commands_to_actions
-    from undulating_marl.baselines.safe import safe_control
+    from undulating_marl.policies.policies import commands_to_actions
+    from undulating_marl.policies.safe import safe_control
 
     kwargs = {"terrain": "train", "terrain_params": {"size": 8}} if terrain == "bank" else {}
     venv = FormationVecEnv(12, controlled="all", kind="mission", max_cycles=400, **kwargs)
@@ -364,7 +364,7 @@ def test_a_batch_split_over_threads_takes_the_same_commands_to_the_bit(terrain):
 def test_large_batches_split_by_default_and_the_rest_stay_whole(monkeypatch):
     import numba
 
-    from undulating_marl.baselines import safe
+    from undulating_marl.policies import safe
 
     calls = []
     real_pool = safe._pool
@@ -399,8 +399,8 @@ def test_large_batches_split_by_default_and_the_rest_stay_whole(monkeypatch):
 
 
 def test_a_terrain_that_cannot_be_cut_by_environment_keeps_the_batch_whole(monkeypatch):
-    from undulating_marl.baselines import safe
     from undulating_marl.core.terrain import Terrain
+    from undulating_marl.policies import safe
 
     class PerEnvSlope(Terrain):  # a field per environment that overrides for_env only
         def __init__(self, slopes):
@@ -429,7 +429,7 @@ def test_a_terrain_that_cannot_be_cut_by_environment_keeps_the_batch_whole(monke
 
 @pytest.mark.parametrize("threads", [0, -2, 1.5, True, "2"])
 def test_bad_thread_counts_are_refused_by_name(threads):
-    from undulating_marl.baselines.safe import safe_control
+    from undulating_marl.policies.safe import safe_control
 
     venv = FormationVecEnv(2, controlled="all", max_cycles=5)
     venv.reset(seed=0)
@@ -438,7 +438,7 @@ def test_bad_thread_counts_are_refused_by_name(threads):
 
 
 def test_the_thread_pool_is_made_anew_in_a_forked_child_and_grows_on_demand(monkeypatch):
-    from undulating_marl.baselines import safe
+    from undulating_marl.policies import safe
 
     monkeypatch.setattr(safe, "_POOL", {})
     first = safe._pool(2)

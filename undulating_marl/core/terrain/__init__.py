@@ -62,9 +62,12 @@ from undulating_marl.core.terrain.base import (
     local_frame,
     terrain_kind,
 )
+from undulating_marl.core.terrain.base import _prepare as _prepare  # private: importable as from terrain.py
 from undulating_marl.core.terrain.flat import FlatTerrain
 from undulating_marl.core.terrain.heightmap import HeightmapTerrain
+from undulating_marl.core.terrain.heightmap import _surface_slopes as _surface_slopes  # private, likewise
 from undulating_marl.core.terrain.hills import GaussianHillsTerrain
+from undulating_marl.core.terrain.interpolation import _pad_linear as _pad_linear  # private, likewise
 from undulating_marl.core.terrain.interpolation import bicubic
 from undulating_marl.core.terrain.io import MAX_GEOTIFF_CELLS
 from undulating_marl.core.terrain.procedural import DEFAULT_STEEPNESS_DEG, ProceduralTerrain
@@ -93,11 +96,6 @@ __all__ = [
     "DEFAULT_STEEPNESS_DEG",
     "MIN_TERRACE_RISER",
 ]
-
-# Private helpers that code written against the former single module ``terrain.py`` imports from here.
-from undulating_marl.core.terrain.base import _prepare as _prepare  # noqa: E402
-from undulating_marl.core.terrain.heightmap import _surface_slopes as _surface_slopes  # noqa: E402
-from undulating_marl.core.terrain.interpolation import _pad_linear as _pad_linear  # noqa: E402
 
 for _module in pkgutil.iter_modules(__path__):  # a kind added as a file here registers itself
     importlib.import_module(f"{__name__}.{_module.name}")

@@ -245,3 +245,22 @@ def test_a_terrain_answering_the_wrong_shape_is_named():
     state = init_state(np.zeros((1, 4, 2)), np.zeros((1, 4)), FlatTerrain(), sim)
     with pytest.raises(ValueError, match="Bad.evaluate returned height of shape"):
         step_with_pose(state, 0.5, 0.0, Bad(), RobotConfig(), sim)
+
+
+def test_a_subclass_of_a_built_in_kind_is_queried_through_its_own_evaluate():
+    """The fused step runs only a class's own compiled form: a subclass that overrides
+    ``evaluate`` gets the staged route and its answers."""
+    from undulating_marl.core import _terrain_kernels
+
+    class Tilted(GaussianHillsTerrain):
+        def evaluate(self, x, y):
+            x = np.asarray(x)
+            return 0.5 * x, np.full_like(x, 0.5), np.zeros_like(x)
+
+    ter = Tilted()
+    assert _terrain_kernels.compiled_terrain(ter, 1) is None
+    assert _terrain_kernels.compiled_terrain(GaussianHillsTerrain(), 1) is not None
+    state = init_state(np.zeros((1, 3, 2)), np.zeros((1, 3)), ter, SimConfig())
+    new, _ = step_with_pose(state, 1.0, 0.0, ter, RobotConfig(), SimConfig())
+    np.testing.assert_allclose(new.grad[..., 0], 0.5)
+    np.testing.assert_allclose(new.z, 0.5 * new.pos[..., 0], rtol=1e-6)

@@ -1,8 +1,10 @@
 """The built-in terrain kinds as compiled point queries, for the fused step.
 
-:func:`compiled_terrain` turns a terrain into a :class:`TerrainArrays` when its kind has a
-compiled form (flat, plane, Gaussian hills, heightmap, procedural, a bank of fields) and
-returns None otherwise: the step then queries the terrain's own ``evaluate`` between
+:func:`compiled_terrain` turns a terrain into a :class:`TerrainArrays` when its class has a
+compiled form (flat, plane, Gaussian hills, heightmap, procedural, a bank of fields: each
+kind's ``compiled_form`` method, beside its ``evaluate``, builds it with
+:func:`hills_arrays`, :func:`constant_arrays` or :func:`grid_arrays`) and returns None
+otherwise: the step then queries the terrain's own ``evaluate`` between
 compiled stages, so any Python :class:`~undulating_marl.core.terrain.Terrain` plugs in, at
 the cost of leaving the kernels twice per sub-step. :func:`terrain_at` answers one point
 (height and gradient, float64) of environment ``b``; the step, the height patch and
@@ -18,7 +20,8 @@ import numpy as np
 from undulating_marl.core._fastmath import fexp
 from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
 
-__all__ = ["TerrainArrays", "compiled_terrain", "terrain_at", "terrain_points", "evaluate_points"]
+__all__ = ["TerrainArrays", "compiled_terrain", "hills_arrays", "constant_arrays", "grid_arrays", "terrain_at",
+           "terrain_points", "evaluate_points"]
 
 HILLS, PLANE, GRID = 0, 1, 2
 
@@ -46,27 +49,38 @@ _GF_CONSTS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 4.5, 5.0)
 C0, C05, C1, C15, C2, C25, C3, C4, C45, C5 = range(8, 18)
 
 
-def _cached(obj: Any, key: Any, make: Any) -> Any:
-    cache = obj.__dict__.setdefault("_cast", {})
+def hills_arrays(terrain: Any, batch: int, dt: np.dtype) -> TerrainArrays:
+    """The compiled form of Gaussian hills (``centers``, ``heights``, ``widths``, ``base``),
+    cached on the terrain per dtype."""
+    cache = terrain.__dict__.setdefault("_cast", {})
+    key = ("compiled", dt.str)
     if key not in cache:
-        cache[key] = make()
-    return cache[key]
-
-
-def _hills(terrain: Any, dt: np.dtype) -> np.ndarray:
-    def make() -> np.ndarray:
         inv2s2 = 0.5 / terrain.widths ** 2
-        return np.ascontiguousarray(np.stack([terrain.centers[:, 0], terrain.centers[:, 1], terrain.heights,
-                                              -inv2s2, -2.0 * inv2s2]).astype(dt))
-    return _cached(terrain, ("compiled", dt.str), make)  # type: ignore[no-any-return]
+        cache[key] = np.ascontiguousarray(np.stack([terrain.centers[:, 0], terrain.centers[:, 1], terrain.heights,
+                                                    -inv2s2, -2.0 * inv2s2]).astype(dt))
+    return TerrainArrays(HILLS, cache[key], dt.type(terrain.base), *_no_grid(dt), np.zeros(batch, dtype=np.int64))
 
 
-def _grid(padded: Any, shape: tuple[int, int], origin: Any, cell: Any, dt: np.dtype) -> tuple[np.ndarray, ...]:
+def constant_arrays(height: float, slope_x: float, slope_y: float, batch: int, dt: np.dtype) -> TerrainArrays:
+    """The compiled form of a plane ``height + slope_x x + slope_y y`` (flat: slopes 0)."""
+    if slope_x == 0.0 and slope_y == 0.0:
+        return TerrainArrays(HILLS, np.zeros((5, 0), dtype=dt), dt.type(height), *_no_grid(dt),
+                             np.zeros(batch, dtype=np.int64))
+    hp = np.zeros((5, 1), dtype=dt)
+    hp[0, 0], hp[1, 0] = slope_x, slope_y
+    return TerrainArrays(PLANE, hp, dt.type(height), *_no_grid(dt), np.zeros(batch, dtype=np.int64))
+
+
+def grid_arrays(padded: np.ndarray, shape: tuple[int, int], origin: Any, cell: Any, start: np.ndarray,
+                dt: np.dtype) -> TerrainArrays:
+    """The compiled form of padded Catmull-Rom grids (``interpolation._pad_linear``, raveled,
+    in ``dt``) of ``shape`` (ny, nx) samples; ``start`` (B,) each environment's first sample."""
     ny, nx = shape
     gi = np.array([nx, ny, nx + 2], dtype=np.int64)
     gf = np.array([origin[0], origin[1], 1.0 / cell[0], 1.0 / cell[1], nx - 1, ny - 1, nx - 2, ny - 2,
                    *_GF_CONSTS], dtype=dt)
-    return padded, gi, gf
+    return TerrainArrays(GRID, np.zeros((5, 0), dtype=dt), dt.type(0.0), padded, gi, gf,
+                         np.asarray(start, dtype=np.int64))
 
 
 def _no_grid(dt: np.dtype) -> tuple[np.ndarray, ...]:
@@ -74,37 +88,12 @@ def _no_grid(dt: np.dtype) -> tuple[np.ndarray, ...]:
 
 
 def compiled_terrain(terrain: Any, batch: int, dtype: Any = np.float32) -> TerrainArrays | None:
-    """``terrain``'s compiled form, in ``dtype``, for a batch of ``batch`` environments, or
-    None where its kind has none (then the step calls its ``evaluate``)."""
-    from undulating_marl.core import terrain as T
-    from undulating_marl.core.terrain_bank import BankView
-
-    dt = np.dtype(dtype)
-    kind = type(terrain)
-    zeros = np.zeros(batch, dtype=np.int64)
-    if kind is T.GaussianHillsTerrain:
-        return TerrainArrays(HILLS, _hills(terrain, dt), dt.type(terrain.base), *_no_grid(dt), zeros)
-    if kind is T.FlatTerrain:
-        return TerrainArrays(HILLS, np.zeros((5, 0), dtype=dt), dt.type(terrain.height0), *_no_grid(dt), zeros)
-    if kind is T.SlopeTerrain:
-        hp = np.zeros((5, 1), dtype=dt)
-        hp[0, 0], hp[1, 0] = terrain.slope_x, terrain.slope_y
-        return TerrainArrays(PLANE, hp, dt.type(terrain.height0), *_no_grid(dt), zeros)
-    if kind is T.ProceduralTerrain:
-        terrain = terrain.heightmap
-        kind = T.HeightmapTerrain
-    if kind is T.HeightmapTerrain:
-        flat = terrain._padded(dt)[0]
-        return TerrainArrays(GRID, np.zeros((5, 0), dtype=dt), dt.type(0.0),
-                             *_grid(flat, terrain.shape, terrain.origin, terrain.cell_size, dt), zeros)
-    if kind is BankView:
-        bank = terrain.bank
-        flat, _, stride = bank._padded(dt)
-        index = np.asarray(terrain.index, dtype=np.int64)
-        start = index * stride if len(index) == batch else np.full(batch, int(index[0]) * stride, dtype=np.int64)
-        return TerrainArrays(GRID, np.zeros((5, 0), dtype=dt), dt.type(0.0),
-                             *_grid(flat, bank.shape, bank.origin, bank.cell_size, dt), start)
-    return None
+    """``terrain``'s compiled form, in ``dtype``, for a batch of ``batch`` environments: what
+    its class's own ``compiled_form(batch, dtype)`` returns (the built-in kinds define one
+    beside their ``evaluate``), or None where its class defines none, a subclass included
+    (it may answer otherwise): then the step calls its ``evaluate``."""
+    form = type(terrain).__dict__.get("compiled_form")
+    return None if form is None else form(terrain, batch, np.dtype(dtype))  # type: ignore[no-any-return]
 
 
 @_jit

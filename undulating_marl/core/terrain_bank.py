@@ -23,8 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl.core import _terrain_kernels
 from undulating_marl.core._validation import MAX_HEIGHT, MIN_POSITIVE, check_array, set_field
-from undulating_marl.core.terrain import Bounds, Terrain, _pad_linear, _prepare, bicubic
+from undulating_marl.core.terrain.base import Bounds, Terrain, _prepare
+from undulating_marl.core.terrain.interpolation import _pad_linear, bicubic
 
 __all__ = ["TerrainBank", "BankView"]
 
@@ -151,6 +153,15 @@ class BankView(Terrain):
         self.bank = bank
         self.index = index
         self.bounds = bank.bounds
+
+    def compiled_form(self, batch: int, dtype: np.dtype) -> Any:
+        """The compiled form the step uses (``_terrain_kernels``): every field, each
+        environment starting at its own."""
+        flat, _, stride = self.bank._padded(dtype)
+        index = np.asarray(self.index, dtype=np.int64)
+        start = index * stride if len(index) == batch else np.full(batch, int(index[0]) * stride, dtype=np.int64)
+        return _terrain_kernels.grid_arrays(flat, self.bank.shape, self.bank.origin, self.bank.cell_size, start,
+                                            dtype)
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)

@@ -9,6 +9,10 @@
   independent training runs, stratified by task as rliable does; NaN with fewer than
   two runs, which cannot show spread.
 * :func:`iqm`: rliable's interquartile mean.
+
+rliable's aggregates over runs x tasks (IQM and mean with their intervals, performance
+profiles, the probability of improvement) are in :mod:`undulating_marl.tools.aggregates`,
+whose resampling and IQM these two use.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+
+from undulating_marl.tools.aggregates import iqm_of, stratified_resample
 
 __all__ = ["mean_ci", "wilson", "bootstrap", "iqm", "Z95"]
 
@@ -63,14 +69,12 @@ def bootstrap(values: Any, stat: Callable[[np.ndarray], float] = np.mean, reps: 
     v = np.atleast_2d(np.asarray(values, dtype=np.float64))
     if v.shape[1] < 2:
         return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, v.shape[1], size=(reps, v.shape[0], v.shape[1]))
-    res = np.array([stat(np.take_along_axis(v, i, axis=1).ravel()) for i in idx])
+    replicates = stratified_resample(v.T, reps, np.random.default_rng(seed))  # (reps, runs, tasks)
+    res = np.array([stat(r.T.ravel()) for r in replicates])
     return float(np.percentile(res, 2.5)), float(np.percentile(res, 97.5))
 
 
 def iqm(x: Any) -> float:
-    """Interquartile mean (rliable's IQM): the mean of the middle 50% of the values."""
-    from scipy.stats import trim_mean
-
-    return float(trim_mean(np.ravel(x), 0.25))
+    """Interquartile mean (rliable's IQM): the mean of the middle 50% of the values
+    (:func:`undulating_marl.tools.aggregates.iqm_of`)."""
+    return float(iqm_of(np.ravel(np.asarray(x, dtype=np.float64))[None, :]))

@@ -116,10 +116,12 @@ def suite_tasks(text: str, flag: str = "--tasks") -> list[str]:
     return tasks
 
 
-def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0) -> dict[str, Any]:
+def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0,
+             overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """One episode per field of ``fields`` with the policy ``act(vec, obs) -> actions`` on
-    ``task`` (a scripted variant's name is accepted for ``act``); ``score`` is each
-    episode's normalised score (``tasks.task_score``; None without references)."""
+    ``task`` (a scripted variant's name is accepted for ``act``), the env's settings those
+    of the task on ``split`` with ``overrides`` on top (a trainer's ``--env``); ``score`` is
+    each episode's normalised score (``tasks.task_score``; None without references)."""
     from undulating_marl.core.task import DONE, PATH_FOLLOWING
     from undulating_marl.envs.tasks import TASKS, task_score, task_settings
     from undulating_marl.envs.vector import FormationVecEnv
@@ -127,7 +129,7 @@ def run_cell(task: str, split: str, act: Any, fields: np.ndarray, seed: int = 0)
     if isinstance(act, str):
         act = scripted(act)
     b = len(fields)
-    vec = FormationVecEnv(b, **task_settings(task, split))
+    vec = FormationVecEnv(b, **task_settings(task, split, **(overrides or {})))
     obs, _ = vec.reset(seed=seed, options={"fields": fields})
     done = np.zeros(b, bool)
     returns = np.zeros(b)

@@ -31,19 +31,37 @@ The learning problem is the one ``train_mappo_torchrl.py`` solves, so that the t
 its robot's index (:func:`open_loop_features`), never the observation, so a task it
 solves does not need perception or coordination (``benchmarks/open_loop.py``).
 
+``--eval-every N`` runs the evaluation protocol of Gorsane et al. (2022)
+(:mod:`undulating_marl.tools.protocol`): every N robot-steps (a multiple of the batch) and
+at the end, the current policy plays ``--eval-episodes`` episodes on the task's held-out
+test fields (:func:`~undulating_marl.tools.protocol.eval_fields`), once sampling its
+actions (``stochastic``) and once with its mean action (``deterministic``), recording
+success, the normalised score and the return of every episode. At the end, the
+evaluated policy with the best mean stochastic score (the headline mode; the earliest
+of equals) plays 10x the episodes in both modes: the absolute metric. The evaluations
+run on their own env and their own torch generator, so the training is the same with
+them as without (tested).
+
 Outputs under ``--out``: ``learning_curve.csv`` (per batch: robot-steps, episodes ended,
 their episode return per robot and success rate, seconds: the columns both other
 scripts write, for ``undulating_marl.tools.curves``), ``timing.json`` (robot-steps,
-seconds, rate, why it stopped), ``policy_net.pt`` (the actor's weights and sizes, read
-with ``weights_only=True`` by :func:`load_actor`) and ``checkpoint.pt`` (everything needed
-to continue: ``--resume`` carries on from it to ``--robot-steps``). Deterministic for a
-seed on one machine (torch's and the env's generators are seeded, and saved in the
-checkpoint). ``--time-budget`` stops after that many seconds, at the end of a batch.
+seconds, the training's rate, why it stopped, the arguments, the evaluations' count and
+seconds), ``policy_net.pt`` (the actor's weights and sizes, read with
+``weights_only=True`` by :func:`load_actor`) and ``checkpoint.pt`` (everything needed to
+continue: ``--resume`` carries on from it to ``--robot-steps``). With ``--eval-every``
+also ``metrics.json`` (the run's evaluations in marl-eval's layout, ``absolute_metrics``
+last once the run is complete) and ``best_policy.pt`` (the best evaluated policy, as
+``policy_net.pt``); the checkpoint then holds every evaluated policy's weights and is
+also written after each evaluation, so a killed run resumes from its last one.
+Deterministic for a seed on one machine (torch's and the env's generators are seeded,
+and saved in the checkpoint); a resumed run gives the weights and evaluations of an
+unbroken one. ``--time-budget`` stops after that many seconds, at the end of a batch.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -60,7 +78,13 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 #: What a run writes into ``--out`` (a folder holding any of them is refused without --overwrite or --resume).
-RUN_FILES = ("learning_curve.csv", "timing.json", "policy_net.pt", "checkpoint.pt")
+RUN_FILES = ("learning_curve.csv", "timing.json", "policy_net.pt", "checkpoint.pt", "metrics.json", "best_policy.pt")
+#: Episodes per evaluation without ``--eval-episodes``: the benchmark tables' 40 test fields.
+EVAL_EPISODES = 40
+#: The seed of every evaluation env's reset: every evaluation meets the same fields and start poses.
+EVAL_SEED = 0
+#: What a resumed run must share with the run it continues (``--robot-steps`` and ``--time-budget`` may change).
+RESUME_SAME = ("task", "algo", "open_loop", "num_envs", "steps", "seed", "env", "eval_every", "eval_episodes")
 
 
 class Actor(nn.Module):
@@ -144,6 +168,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--open-loop", action="store_true",
                     help="the open-loop baseline: the actor sees only the time step and its robot's index "
                          "(open_loop_features), not the observation; the critic is unchanged")
+    ap.add_argument("--eval-every", type=int, default=None, metavar="ROBOT_STEPS",
+                    help="evaluate the policy every this many robot-steps (a multiple of the batch, --steps x "
+                         "--num-envs x the task's agents) and at the end, on the task's held-out test fields, "
+                         "stochastic and deterministic; the best policy then plays 10x the episodes (the absolute "
+                         "metric). Off unless given")
+    ap.add_argument("--eval-episodes", type=int, default=None,
+                    help=f"episodes per evaluation (default {EVAL_EPISODES}, the benchmark tables' test fields); "
+                         "needs --eval-every")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--time-budget", type=float, default=0.0, help="stop after this many seconds (0: no limit)")
@@ -178,6 +210,7 @@ def check_args(args: argparse.Namespace) -> None:
     settings = task_settings(args.task, **parse_json_settings(args.env))
     if settings.get("action_type", "continuous") != "continuous":
         raise ValueError("--env: this trainer learns continuous actions (a TanhNormal policy)")
+    check_eval_args(args, settings)
     check_out_path(args.out)
     existing = [n for n in RUN_FILES if os.path.exists(os.path.join(args.out, n))]
     if args.resume and args.overwrite:
@@ -187,6 +220,65 @@ def check_args(args: argparse.Namespace) -> None:
     if existing and not (args.overwrite or args.resume):
         raise ValueError(f"--out {args.out!r} already holds a run ({', '.join(existing)}); pass --resume to continue "
                          "it, --overwrite to replace it, or another --out")
+    if args.resume:
+        check_resume(args)
+
+
+def check_eval_args(args: argparse.Namespace, settings: dict[str, Any]) -> None:
+    """The evaluation flags: ``--eval-every`` >= 1 and a whole number of batches, on a suite
+    task (a paper task has no test fields); ``--eval-episodes`` >= 1, only with
+    ``--eval-every``. Sets ``args.eval_episodes`` to its default where evaluating."""
+    from undulating_marl.core.config import EnvConfig
+    from undulating_marl.envs.tasks import ALL_TASKS, task_name
+
+    if args.eval_every is None:
+        if args.eval_episodes is not None:
+            raise ValueError("--eval-episodes needs --eval-every (how often to evaluate)")
+        return
+    if args.eval_every < 1:
+        raise ValueError(f"--eval-every must be >= 1 robot-steps, got {args.eval_every}")
+    if ALL_TASKS[task_name(args.task)].terrain == "paper":
+        raise ValueError(f"--eval-every evaluates on the task's held-out test fields; the paper task {args.task!r} has "
+                         "none: give a suite task")
+    m = EnvConfig.from_settings(settings).n_agents
+    batch = args.steps * args.num_envs * m
+    if args.eval_every % batch:
+        below = max(batch, args.eval_every // batch * batch)
+        raise ValueError(f"--eval-every must be a multiple of the batch, --steps x --num-envs x {m} agents = "
+                         f"{args.steps} x {args.num_envs} x {m} = {batch:,} robot-steps; got {args.eval_every:,} "
+                         f"(e.g. {below:,} or {below + batch:,})")
+    if args.eval_episodes is None:
+        args.eval_episodes = EVAL_EPISODES
+    if args.eval_episodes < 1:
+        raise ValueError(f"--eval-episodes must be >= 1, got {args.eval_episodes}")
+
+
+def run_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The arguments a run records in its ``timing.json`` (all but where it is written)."""
+    return {k: v for k, v in vars(args).items() if k not in ("out", "overwrite", "resume")}
+
+
+def check_resume(args: argparse.Namespace) -> None:
+    """``ValueError`` where ``--resume`` would continue a run under other settings than
+    it was trained with (:data:`RESUME_SAME`, read from its ``timing.json``): its
+    evaluations and weights would then be of two different runs."""
+    path = os.path.join(args.out, "timing.json")
+    try:
+        with open(path) as f:
+            before = json.load(f).get("args")
+    except (OSError, ValueError):
+        before = None
+    if before is None:
+        if args.eval_every is not None:
+            raise ValueError(f"--resume --eval-every: the run in {args.out!r} records no arguments (a run of an older "
+                             "train_fast.py), so its evaluations cannot be continued; train it again")
+        return
+    asked = run_args(args)
+    for key in RESUME_SAME:
+        if before.get(key) != asked.get(key):
+            raise ValueError(f"--resume: the run in {args.out!r} was trained with --{key.replace('_', '-')} "
+                             f"{before.get(key)!r}, not {asked.get(key)!r}; resume it with the same settings, or "
+                             "--overwrite it")
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -210,6 +302,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     optim = torch.optim.Adam(params, args.lr)
     os.makedirs(args.out, exist_ok=True)
     ckpt_path = os.path.join(args.out, "checkpoint.pt")
+    curve_path = os.path.join(args.out, "learning_curve.csv")
+    evals = Evaluator(args, d_pol, m, int(vec.config.max_cycles), open_loop) if args.eval_every else None
     done_steps, elapsed = 0, 0.0
     obs_np, _ = vec.reset(seed=args.seed)
     if args.resume:
@@ -223,8 +317,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         vec.episode_returns, vec.episode_lengths = ck["episode_returns"], ck["episode_lengths"]
         vec._obs = obs_np = ck["obs"]
         done_steps, elapsed = ck["robot_steps"], ck["seconds"]
+        if evals is not None:
+            evals.restore(ck.get("evals") or {"steps": [], "weights": [], "seconds": 0.0}, done_steps)
+        truncate_curve(curve_path, done_steps)
     mode = "a" if args.resume else "w"
-    curve = open(os.path.join(args.out, "learning_curve.csv"), mode)
+    curve = open(curve_path, mode)
     if not args.resume:
         curve.write("robot_steps,episodes,episode_return,success_rate,seconds\n")
     t_steps = args.steps
@@ -244,10 +341,29 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     full = np.zeros((b, vec.n, 2), np.float32)
     t0 = time.perf_counter() - elapsed
     stopped = "completed"
+    timing: dict[str, Any] = {"robot_steps_asked": args.robot_steps, "task": args.task, "algo": args.algo,
+                              "open_loop": open_loop, "num_envs": b, "steps": t_steps, "epochs": args.epochs,
+                              "minibatch": args.minibatch, "args": run_args(args)}
 
     def value_of(o: np.ndarray, s: np.ndarray | None) -> torch.Tensor:
         with torch.inference_mode():
             return critic(torch.from_numpy(s)) if args.algo == "mappo" else critic(torch.from_numpy(o))
+
+    def save(stopped: str) -> None:
+        """The checkpoint, the evaluations in marl-eval's layout and timing.json, each written whole."""
+        seconds = time.perf_counter() - t0
+        state = {"actor": actor.state_dict(), "critic": critic.state_dict(), "optim": optim.state_dict(),
+                 "torch_rng": torch.get_rng_state(), "world": vec.world.current, "env_rng": vec.world.rng,
+                 "episode_returns": vec.episode_returns, "episode_lengths": vec.episode_lengths, "obs": obs_np,
+                 "robot_steps": done_steps, "seconds": seconds, "evals": evals.state() if evals else None}
+        write_atomically(ckpt_path, lambda tmp: torch.save(state, tmp))
+        if evals is not None:
+            write_json(os.path.join(args.out, "metrics.json"), evals.layout())
+        train_s = max(seconds - (evals.seconds if evals else 0.0), 1e-9)
+        timing.update(robot_steps=done_steps, timesteps=done_steps, seconds=seconds,
+                      timesteps_per_s=done_steps / train_s, stopped=stopped,
+                      eval=evals.summary() if evals else None)
+        write_json(os.path.join(args.out, "timing.json"), timing)
 
     per_batch = t_steps * b * m
     while done_steps < args.robot_steps:
@@ -320,53 +436,200 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                     f"{np.mean(ended_returns) if ended_returns else float('nan'):.5f},"
                     f"{np.mean(ended_success) if ended_success else float('nan'):.4f},{seconds:.2f}\n")
         curve.flush()
-        if args.time_budget and seconds >= args.time_budget and done_steps < args.robot_steps:
+        finished = done_steps >= args.robot_steps
+        if evals is not None and (done_steps % args.eval_every == 0 or finished):
+            evals.record(actor, done_steps)
+            if not finished:
+                save("running")  # a run killed from here on resumes from this evaluation
+        if args.time_budget and seconds >= args.time_budget and not finished:
             stopped = "time_budget"
             break
     curve.close()
-    seconds = time.perf_counter() - t0
-    torch.save({"actor": actor.state_dict(), "critic": critic.state_dict(), "optim": optim.state_dict(),
-                "torch_rng": torch.get_rng_state(), "world": vec.world.current, "env_rng": vec.world.rng,
-                "episode_returns": vec.episode_returns, "episode_lengths": vec.episode_lengths, "obs": obs_np,
-                "robot_steps": done_steps, "seconds": seconds}, ckpt_path)
-    torch.save({"state_dict": actor.state_dict(), "obs_dim": d_pol, "n_agents": m, "task": args.task,
-                "open_loop": open_loop, "max_cycles": int(vec.config.max_cycles)},
-               os.path.join(args.out, "policy_net.pt"))
-    timing = {"robot_steps": done_steps, "timesteps": done_steps, "seconds": seconds,
-              "timesteps_per_s": done_steps / max(seconds, 1e-9), "stopped": stopped, "task": args.task,
-              "algo": args.algo, "open_loop": open_loop, "num_envs": b, "steps": t_steps, "epochs": args.epochs, "minibatch": args.minibatch}
-    with open(os.path.join(args.out, "timing.json"), "w") as f:
-        json.dump(timing, f, indent=2)
-    print(f"trained {done_steps:,} robot-steps in {seconds:.0f} s ({timing['timesteps_per_s']:,.0f} robot-steps/s, "
-          f"{stopped}); {args.out}")
+
+    def policy_file(net: Actor, name: str) -> None:
+        data = {"state_dict": net.state_dict(), "obs_dim": d_pol, "n_agents": m, "task": args.task,
+                "open_loop": open_loop, "max_cycles": int(vec.config.max_cycles)}
+        write_atomically(os.path.join(args.out, name), lambda tmp: torch.save(data, tmp))
+
+    if evals is not None and stopped == "completed":
+        policy_file(evals.finish(actor), "best_policy.pt")
+    policy_file(actor, "policy_net.pt")
+    save(stopped)
+    rate = f"{timing['timesteps_per_s']:,.0f} robot-steps/s of training"
+    if evals is not None:
+        rate += f"; {len(evals.steps)} evaluations in {evals.seconds:.0f} s"
+    print(f"trained {done_steps:,} robot-steps in {timing['seconds']:.0f} s ({rate}, {stopped}); {args.out}")
     return timing
 
 
-def load_actor(path: str) -> Any:
-    """``act(obs, steps=None) -> actions``: the deterministic policy (tanh of the mean) of
-    a run's ``policy_net.pt``, for observations (B, m, obs) as numpy; an open-loop run's
-    policy reads only ``steps`` (B,), each environment's steps since its reset. Read with
-    ``weights_only=True`` (no code in the file runs). ``act.open_loop`` says which."""
-    data = torch.load(path, weights_only=True)
-    actor = Actor(int(data["obs_dim"]))
-    actor.load_state_dict(data["state_dict"])
-    actor.eval()
-    open_loop = bool(data.get("open_loop", False))
-    m, max_cycles = int(data["n_agents"]), int(data.get("max_cycles", 1))
+def actor_fn(actor: Actor, open_loop: bool, m: int, max_cycles: int,
+             generator: torch.Generator | None = None) -> Any:
+    """``act(obs, steps=None) -> actions`` (B, m, 2) as numpy of an :class:`Actor`, for
+    observations (B, m, obs): the deterministic policy (tanh of the mean), or with
+    ``generator`` the stochastic one (tanh of a sample drawn from that generator alone,
+    so acting never moves torch's global stream). An open-loop actor reads only
+    ``steps`` (B,), each environment's steps since its reset. ``act.open_loop`` says which."""
 
     def act(obs: np.ndarray, steps: np.ndarray | None = None) -> np.ndarray:
         if open_loop:
             if steps is None:
-                raise ValueError(f"{path!r} is an open-loop policy: give each environment's steps since its reset")
+                raise ValueError("an open-loop policy: give each environment's steps since its reset")
             x = open_loop_features(np.asarray(steps), max_cycles, m)
         else:
             x = np.asarray(obs, np.float32)
-        with torch.no_grad():
-            loc, _ = actor(torch.as_tensor(x))
-        return torch.tanh(loc).numpy()
+        with torch.inference_mode():
+            loc, scale = actor(torch.as_tensor(x))
+            u = loc if generator is None else loc + scale * torch.randn(loc.shape, generator=generator)
+        return torch.tanh(u).numpy()
 
     act.open_loop = open_loop  # type: ignore[attr-defined]
     return act
+
+
+def load_actor(path: str, stochastic: bool = False, seed: int = 0) -> Any:
+    """:func:`actor_fn` of a run's ``policy_net.pt`` (or ``best_policy.pt``): the
+    deterministic policy, or with ``stochastic`` actions sampled from a generator seeded
+    ``seed``. Read with ``weights_only=True`` (no code in the file runs)."""
+    data = torch.load(path, weights_only=True)
+    with torch.random.fork_rng(devices=[]):  # a new module's initial weights must not move torch's stream
+        actor = Actor(int(data["obs_dim"]))
+    actor.load_state_dict(data["state_dict"])
+    actor.eval()
+    generator = torch.Generator().manual_seed(seed) if stochastic else None
+    return actor_fn(actor, bool(data.get("open_loop", False)), int(data["n_agents"]), int(data.get("max_cycles", 1)),
+                    generator)
+
+
+def noise_seed(seed: int, step_count: int, absolute: bool = False) -> int:
+    """The seed of a stochastic evaluation's actions: one per run, evaluation step and kind."""
+    return int(np.random.SeedSequence([seed, step_count, int(absolute)]).generate_state(1, np.uint64)[0])
+
+
+class Evaluator:
+    """The protocol's evaluations of one run (module docstring): each evaluation step's
+    per-episode results in marl-eval's layout (:func:`undulating_marl.tools.protocol.step_entry`)
+    with the weights of the policy evaluated, and at the end the absolute metric of the best."""
+
+    def __init__(self, args: argparse.Namespace, d_pol: int, m: int, max_cycles: int, open_loop: bool):
+        from undulating_marl.envs.settings import parse_json_settings
+        from undulating_marl.tools.protocol import ABSOLUTE_FACTOR, eval_fields
+
+        self.args, self.d_pol, self.m, self.max_cycles, self.open_loop = args, d_pol, m, max_cycles, open_loop
+        self.overrides = parse_json_settings(args.env)
+        self.fields = eval_fields(args.task, args.eval_episodes)
+        self.absolute_fields = eval_fields(args.task, ABSOLUTE_FACTOR * args.eval_episodes)
+        self.steps: list[dict[str, Any]] = []
+        self.weights: list[dict[str, torch.Tensor]] = []
+        self.absolute: dict[str, Any] | None = None
+        self.best: int | None = None
+        self.seconds = 0.0
+
+    def play(self, actor: Actor, fields: np.ndarray, noise: int) -> dict[str, dict[str, Any]]:
+        """One evaluation of ``actor`` in both modes: one episode per entry of ``fields``."""
+        import benchmark
+
+        from undulating_marl.tools.protocol import MODES
+
+        t0 = time.perf_counter()
+        cells = {}
+        for mode in MODES:
+            gen = torch.Generator().manual_seed(noise) if mode == "stochastic" else None
+            act = benchmark.actor_policy(actor_fn(actor, self.open_loop, self.m, self.max_cycles, gen))
+            cells[mode] = benchmark.run_cell(self.args.task, "test", act, fields, EVAL_SEED, self.overrides)
+        self.seconds += time.perf_counter() - t0
+        return cells
+
+    def record(self, actor: Actor, step_count: int) -> None:
+        """Evaluate ``actor`` after ``step_count`` robot-steps and keep its weights."""
+        from undulating_marl.tools.protocol import step_entry
+
+        self.steps.append(step_entry(step_count, self.play(actor, self.fields, noise_seed(self.args.seed, step_count))))
+        self.weights.append({k: v.detach().clone() for k, v in actor.state_dict().items()})
+
+    def finish(self, live: Actor) -> Actor:
+        """The absolute metric: the best evaluated policy (:func:`~undulating_marl.tools.protocol.best_step`)
+        over 10x the episodes, both modes; returns that policy (a copy of ``live`` with
+        its weights: a new module would draw its initial weights from torch's stream)."""
+        from undulating_marl.tools.protocol import absolute_entry, best_step
+
+        self.best = best_step(self.steps)
+        actor = copy.deepcopy(live)
+        actor.load_state_dict(self.weights[self.best])
+        step_count = self.steps[self.best]["step_count"]
+        self.absolute = absolute_entry(self.play(actor, self.absolute_fields,
+                                                 noise_seed(self.args.seed, step_count, absolute=True)))
+        return actor
+
+    def state(self) -> dict[str, Any]:
+        return {"steps": self.steps, "weights": self.weights, "seconds": self.seconds}
+
+    def restore(self, state: dict[str, Any], robot_steps: int) -> None:
+        """Continue from a checkpoint's :meth:`state`, after ``robot_steps``. An evaluation
+        off the ``--eval-every`` grid was the end of a shorter budget: it is dropped
+        unless it is this run's end too, so a run resumed to a larger budget records what
+        an unbroken one would. The absolute metric is measured again at the new end."""
+        keep = [k for k, s in enumerate(state["steps"])
+                if s["step_count"] % self.args.eval_every == 0 or s["step_count"] >= self.args.robot_steps]
+        self.steps = [state["steps"][k] for k in keep]
+        self.weights = [state["weights"][k] for k in keep]
+        self.seconds = float(state["seconds"])
+        if any(s["step_count"] > robot_steps for s in self.steps):
+            raise ValueError("the checkpoint's evaluations run past its robot-steps: not this run's checkpoint")
+
+    def summary(self) -> dict[str, Any]:
+        """What ``timing.json`` says of the evaluations."""
+        from undulating_marl.tools.protocol import ABSOLUTE_FACTOR, HEADLINE
+
+        best = None if self.best is None else self.steps[self.best]["step_count"]
+        return {"every": self.args.eval_every, "episodes": self.args.eval_episodes,
+                "absolute_episodes": ABSOLUTE_FACTOR * self.args.eval_episodes, "evaluations": len(self.steps),
+                "step_counts": [s["step_count"] for s in self.steps], "best_step_count": best,
+                "best_by": f"mean score_{HEADLINE} (mean success_{HEADLINE} without score references)",
+                "env_seed": EVAL_SEED, "seconds": self.seconds}
+
+    def layout(self) -> dict[str, Any]:
+        """The run in marl-eval's layout (:func:`undulating_marl.tools.protocol.run_layout`)."""
+        from undulating_marl.envs.tasks import ALL_TASKS, task_name
+        from undulating_marl.tools.protocol import run_layout
+
+        return run_layout(ALL_TASKS[task_name(self.args.task)].id, algo_name(self.args), self.args.seed, self.steps,
+                          self.absolute)
+
+
+def algo_name(args: argparse.Namespace) -> str:
+    """The run's algorithm in marl-eval's layout: ``MAPPO``, ``IPPO``, ``MAPPO_open_loop``."""
+    return args.algo.upper() + ("_open_loop" if getattr(args, "open_loop", False) else "")
+
+
+def write_atomically(path: str, save: Any) -> None:
+    """``save(tmp)`` then rename over ``path``: a run killed while writing leaves the old file whole."""
+    tmp = path + ".tmp"
+    save(tmp)
+    os.replace(tmp, path)
+
+
+def write_json(path: str, data: Any) -> None:
+    def save(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=1)
+
+    write_atomically(path, save)
+
+
+def truncate_curve(path: str, robot_steps: int) -> None:
+    """Drop the rows of ``learning_curve.csv`` past ``robot_steps`` (batches trained after
+    the checkpoint by a run that was then killed), so a resumed run's curve has no twice-run batch."""
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        lines = f.read().splitlines()
+    kept = lines[:1] + [ln for ln in lines[1:] if ln and int(ln.split(",", 1)[0]) <= robot_steps]
+    if len(kept) != len(lines):
+        def save(tmp: str) -> None:
+            with open(tmp, "w") as f:
+                f.write("\n".join(kept) + "\n")
+
+        write_atomically(path, save)
 
 
 def main(argv: list[str] | None = None) -> int:

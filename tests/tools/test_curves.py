@@ -68,3 +68,40 @@ def test_plot_writes_png_and_pdf_with_every_algorithm_on_one_axes(tmp_path, monk
     success_axes, return_axes = drawn[0]
     assert success_axes == return_axes == ["IPPO (2 runs)", "MAPPO (1 run)"]
     assert plot_curves({"gather": {}}, str(tmp_path / "none.png"), "empty") == []
+
+
+def test_the_iqr_band_on_the_runs_own_evaluation_steps():
+    x = np.array([0.0, 10.0, 20.0])
+    runs = [{"robot_steps": x, "r": np.array([0.0, v, 2 * v])} for v in (1.0, 2.0, 3.0, 4.0, 5.0)]
+    b = curve_band(runs, "r", band="iqr")
+    np.testing.assert_array_equal(b["x"], x)  # the same steps in every run: no interpolation grid
+    np.testing.assert_allclose(b["median"], [0.0, 3.0, 6.0])
+    np.testing.assert_allclose(b["low"], [0.0, 2.0, 4.0])  # numpy's 25th percentile of 1..5
+    np.testing.assert_allclose(b["high"], [0.0, 4.0, 8.0])
+    wide = curve_band(runs, "r")
+    np.testing.assert_allclose(wide["low"], [0.0, 1.0, 2.0])
+    np.testing.assert_allclose(wide["high"], [0.0, 5.0, 10.0])
+    with pytest.raises(ValueError, match="band must be one of"):
+        curve_band(runs, "r", band="sd")
+
+
+def test_plot_takes_the_quantities_to_draw(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    import matplotlib.figure
+
+    drawn = []
+    real = matplotlib.figure.Figure.savefig
+
+    def spy(self, *a, **k):
+        drawn.append([(ax.get_ylabel(), ax.get_ylim()) for ax in self.axes])
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    x = np.array([0.0, 1e6, 2e6])
+    run = {"robot_steps": x, "success_stochastic": np.array([0.0, 0.5, 1.0]), "score_stochastic": np.array([0, .4, .9])}
+    paths = plot_curves({"gather": {"IPPO": [run, run]}, "gather_lead": {"IPPO": [run]}}, str(tmp_path / "c.png"),
+                        "eval", {"success_stochastic": "success", "score_stochastic": "score"}, band="iqr")
+    assert paths and (tmp_path / "c.pdf").exists()
+    labels = [label for label, _ in drawn[0]]
+    assert labels == ["success", "success", "score", "score"]  # one row per quantity, a column per task
+    assert drawn[0][0][1] == (-0.03, 1.03)  # a success row spans [0, 1]

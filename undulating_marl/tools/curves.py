@@ -10,9 +10,12 @@ rollout or batch, and both rows carry the same three quantities:
 * their success rate (``success_rate``: the task completed).
 
 :func:`read_curve` reads either file into those three, :func:`curve_band` gives the
-median and the band (lowest to highest run) over runs on a common grid, and
-:func:`plot_curves` draws success and return per task, every algorithm on the same
-axes, as PNG and PDF. ``baselines/benchmark.py`` and ``train_ppo.py`` use them.
+median and a band over runs on a common grid (lowest to highest run, or the
+interquartile range), and :func:`plot_curves` draws them per task, every algorithm on
+the same axes, as PNG and PDF: by default success and return from the training logs;
+``baselines/benchmark.py`` also draws the protocol's evaluation curves (success and
+normalised score on the test fields, :func:`undulating_marl.tools.protocol.curves`).
+``train_ppo.py`` uses them too.
 """
 
 from __future__ import annotations
@@ -22,10 +25,12 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["QUANTITIES", "read_curve", "curve_band", "plot_curves"]
+__all__ = ["QUANTITIES", "BANDS", "read_curve", "curve_band", "plot_curves"]
 
 #: What a curve holds, with its axis label.
 QUANTITIES = {"success_rate": "success rate", "episode_return": "episode return per robot"}
+#: The bands of :func:`curve_band`, with what they span.
+BANDS = {"range": "lowest to highest run", "iqr": "interquartile range over runs"}
 
 
 def read_curve(path: str | os.PathLike, agents: int | None = None) -> dict[str, np.ndarray] | None:
@@ -55,10 +60,16 @@ def read_curve(path: str | os.PathLike, agents: int | None = None) -> dict[str, 
             "success_rate": col("success_rate")}
 
 
-def curve_band(curves: Sequence[Mapping[str, np.ndarray]], key: str, points: int = 100) -> dict[str, np.ndarray]:
-    """Median, lowest and highest of quantity ``key`` over ``curves`` (runs), step by
-    step on ``points`` robot-steps up to where the shortest run ends; rows without a value
-    are left out of each run's interpolation. Empty arrays when no run has the quantity."""
+def curve_band(curves: Sequence[Mapping[str, np.ndarray]], key: str, points: int = 100,
+               band: str = "range") -> dict[str, np.ndarray]:
+    """Median and band (``low``, ``high``) of quantity ``key`` over ``curves`` (runs), step
+    by step: on the runs' own robot-steps where every run has the same ones (the
+    protocol's evaluation steps), else on ``points`` robot-steps up to where the shortest
+    run ends, each run interpolated; rows without a value are left out of each run.
+    ``band`` is ``"range"`` (lowest to highest run) or ``"iqr"`` (25th to 75th
+    percentile). Empty arrays when no run has the quantity."""
+    if band not in BANDS:
+        raise ValueError(f"curve_band: band must be one of {sorted(BANDS)}, got {band!r}")
     usable = []
     for c in curves:
         ok = np.isfinite(c[key]) & np.isfinite(c["robot_steps"])
@@ -67,20 +78,27 @@ def curve_band(curves: Sequence[Mapping[str, np.ndarray]], key: str, points: int
     if not usable:
         empty = np.zeros(0)
         return {"x": empty, "median": empty, "low": empty, "high": empty, "runs": 0}
-    end = min(x[-1] for x, _ in usable)
-    start = max(x[0] for x, _ in usable)
-    grid = np.linspace(start, end, points) if end > start else np.array([end])
-    ys = np.array([np.interp(grid, x, y) for x, y in usable])
-    return {"x": grid, "median": np.median(ys, axis=0), "low": ys.min(axis=0), "high": ys.max(axis=0),
-            "runs": len(usable)}
+    if all(np.array_equal(x, usable[0][0]) for x, _ in usable):
+        grid = usable[0][0]
+        ys = np.array([y for _, y in usable])
+    else:
+        end = min(x[-1] for x, _ in usable)
+        start = max(x[0] for x, _ in usable)
+        grid = np.linspace(start, end, points) if end > start else np.array([end])
+        ys = np.array([np.interp(grid, x, y) for x, y in usable])
+    low, high = (ys.min(axis=0), ys.max(axis=0)) if band == "range" else np.percentile(ys, [25, 75], axis=0)
+    return {"x": grid, "median": np.median(ys, axis=0), "low": low, "high": high, "runs": len(usable)}
 
 
 def plot_curves(groups: Mapping[str, Mapping[str, Sequence[Mapping[str, np.ndarray]]]], path: str,
-                title: str) -> list[str]:
-    """One column per group (a task), two rows (success rate, episode return per robot),
-    every algorithm of a group on the same axes: the median over its runs and the band
-    from the lowest to the highest run. Writes ``path`` (PNG) and the same figure as PDF
-    beside it; returns both paths ([] without matplotlib or curves)."""
+                title: str, quantities: Mapping[str, str] = QUANTITIES, band: str = "range",
+                limits: Mapping[str, tuple[float, float]] | None = None) -> list[str]:
+    """One column per group (a task), one row per quantity of ``quantities`` (key -> axis
+    label; by default success rate and episode return per robot), every algorithm of a
+    group on the same axes: the median over its runs and ``band`` (:func:`curve_band`).
+    ``limits`` fixes a row's y-range (a ``success...`` row's is [0, 1] unless given). Writes ``path`` (PNG) and
+    the same figure as PDF beside it; returns both paths ([] without matplotlib or
+    curves)."""
     try:
         import matplotlib
 
@@ -91,20 +109,23 @@ def plot_curves(groups: Mapping[str, Mapping[str, Sequence[Mapping[str, np.ndarr
     groups = {g: algos for g, algos in groups.items() if any(algos.values())}
     if not groups:
         return []
-    fig, axes = plt.subplots(2, len(groups), figsize=(3.3 * len(groups) + 0.6, 5.6), squeeze=False)
+    fig, axes = plt.subplots(len(quantities), len(groups), figsize=(3.3 * len(groups) + 0.6, 2.8 * len(quantities)),
+                             squeeze=False)
     for c, (group, algos) in enumerate(groups.items()):
-        for r, (key, label) in enumerate(QUANTITIES.items()):
+        for r, (key, label) in enumerate(quantities.items()):
             ax = axes[r, c]
             for i, (algo, curves) in enumerate(algos.items()):
-                b = curve_band(curves, key)
+                b = curve_band(curves, key, band=band)
                 if not b["runs"]:
                     continue
                 color = f"C{i}"
                 ax.plot(b["x"] / 1e6, b["median"], color=color, label=f"{algo} ({b['runs']} run{'s' * (b['runs'] != 1)})")
                 if b["runs"] > 1:
                     ax.fill_between(b["x"] / 1e6, b["low"], b["high"], color=color, alpha=0.25, linewidth=0)
-            if key == "success_rate":
-                ax.set_ylim(-0.03, 1.03)
+            lim = (limits or {}).get(key) or ((-0.03, 1.03) if key.startswith("success") else None)
+            if lim:
+                ax.set_ylim(*lim)
+            if r == 0:
                 ax.set_title(group, fontsize=9)
             ax.set_ylabel(label, fontsize=8)
             ax.set_xlabel("robot-steps (M)", fontsize=8)

@@ -149,6 +149,14 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor, 
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The arguments, checked (:func:`check_args`): ``ValueError`` naming the flag."""
+    args = parser().parse_args(argv)
+    check_args(args)
+    return args
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line, unchecked (``baselines/benchmark.py`` reads a cell's batch from it)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="gather", help="a suite task (its train split) or a paper task")
     ap.add_argument("--algo", default="mappo", choices=("mappo", "ippo"),
@@ -185,9 +193,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--resume", action="store_true",
                     help="continue the run in --out from its checkpoint.pt (unpickled: it holds the env's state; resume "
                          "only runs you made)")
-    args = ap.parse_args(argv)
-    check_args(args)
-    return args
+    return ap
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -522,7 +528,8 @@ class Evaluator:
         self.weights: list[dict[str, torch.Tensor]] = []
         self.absolute: dict[str, Any] | None = None
         self.best: int | None = None
-        self.seconds = 0.0
+        self.seconds = 0.0  # of every evaluation, the absolute metric's included
+        self.absolute_seconds = 0.0
 
     def play(self, actor: Actor, fields: np.ndarray, noise: int) -> dict[str, dict[str, Any]]:
         """One evaluation of ``actor`` in both modes: one episode per entry of ``fields``."""
@@ -556,8 +563,10 @@ class Evaluator:
         actor = copy.deepcopy(live)
         actor.load_state_dict(self.weights[self.best])
         step_count = self.steps[self.best]["step_count"]
+        before = self.seconds
         self.absolute = absolute_entry(self.play(actor, self.absolute_fields,
                                                  noise_seed(self.args.seed, step_count, absolute=True)))
+        self.absolute_seconds = self.seconds - before
         return actor
 
     def state(self) -> dict[str, Any]:
@@ -585,7 +594,7 @@ class Evaluator:
                 "absolute_episodes": ABSOLUTE_FACTOR * self.args.eval_episodes, "evaluations": len(self.steps),
                 "step_counts": [s["step_count"] for s in self.steps], "best_step_count": best,
                 "best_by": f"mean score_{HEADLINE} (mean success_{HEADLINE} without score references)",
-                "env_seed": EVAL_SEED, "seconds": self.seconds}
+                "env_seed": EVAL_SEED, "seconds": self.seconds, "absolute_seconds": self.absolute_seconds}
 
     def layout(self) -> dict[str, Any]:
         """The run in marl-eval's layout (:func:`undulating_marl.tools.protocol.run_layout`)."""

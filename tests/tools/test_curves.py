@@ -105,3 +105,28 @@ def test_plot_takes_the_quantities_to_draw(tmp_path, monkeypatch):
     labels = [label for label, _ in drawn[0]]
     assert labels == ["success", "success", "score", "score"]  # one row per quantity, a column per task
     assert drawn[0][0][1] == (-0.03, 1.03)  # a success row spans [0, 1]
+
+
+def test_profiles_draw_one_line_per_label_dashed_for_the_deterministic_mode(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    import matplotlib.figure
+
+    from undulating_marl.tools.aggregates import performance_profile
+    from undulating_marl.tools.curves import plot_profiles
+
+    drawn = []
+    real = matplotlib.figure.Figure.savefig
+
+    def spy(self, *a, **k):
+        drawn.append([(line.get_label(), line.get_linestyle()) for line in self.axes[0].lines])
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    taus = np.linspace(0, 1, 11)
+    scores = np.array([[0.2, 0.9], [0.4, 0.7], [0.5, 0.1]])
+    profiles = {"IPPO stochastic": performance_profile(scores, taus, reps=50),
+                "IPPO deterministic": performance_profile(scores * 0.5, taus, reps=50)}
+    paths = plot_profiles(profiles, str(tmp_path / "p.png"), "profiles")
+    assert paths == [str(tmp_path / "p.png"), str(tmp_path / "p.pdf")] and (tmp_path / "p.pdf").exists()
+    assert drawn[0] == [("IPPO stochastic", "-"), ("IPPO deterministic", "--")]
+    assert plot_profiles({}, str(tmp_path / "none.png"), "empty") == []

@@ -15,7 +15,8 @@ interquartile range), and :func:`plot_curves` draws them per task, every algorit
 the same axes, as PNG and PDF: by default success and return from the training logs;
 ``baselines/benchmark.py`` also draws the protocol's evaluation curves (success and
 normalised score on the test fields, :func:`undulating_marl.tools.protocol.curves`).
-``train_ppo.py`` uses them too.
+``train_ppo.py`` uses them too. :func:`plot_profiles` draws rliable's performance
+profiles (:func:`undulating_marl.tools.aggregates.performance_profile`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["QUANTITIES", "BANDS", "read_curve", "curve_band", "plot_curves"]
+__all__ = ["QUANTITIES", "BANDS", "read_curve", "curve_band", "plot_curves", "plot_profiles"]
 
 #: What a curve holds, with its axis label.
 QUANTITIES = {"success_rate": "success rate", "episode_return": "episode return per robot"}
@@ -99,15 +100,9 @@ def plot_curves(groups: Mapping[str, Mapping[str, Sequence[Mapping[str, np.ndarr
     ``limits`` fixes a row's y-range (a ``success...`` row's is [0, 1] unless given). Writes ``path`` (PNG) and
     the same figure as PDF beside it; returns both paths ([] without matplotlib or
     curves)."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return []
+    plt = _pyplot()
     groups = {g: algos for g, algos in groups.items() if any(algos.values())}
-    if not groups:
+    if plt is None or not groups:
         return []
     fig, axes = plt.subplots(len(quantities), len(groups), figsize=(3.3 * len(groups) + 0.6, 2.8 * len(quantities)),
                              squeeze=False)
@@ -133,10 +128,57 @@ def plot_curves(groups: Mapping[str, Mapping[str, Sequence[Mapping[str, np.ndarr
             if ax.lines:
                 ax.legend(fontsize=7, loc="best")
     fig.suptitle(title, fontsize=10)
+    paths = _save(fig, path)
+    plt.close(fig)
+    return paths
+
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend, or None without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
+
+
+def _save(fig, path: str) -> list[str]:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     pdf = os.path.splitext(path)[0] + ".pdf"
     fig.savefig(pdf, metadata={"CreationDate": None})
-    plt.close(fig)
     return [path, pdf]
 
+
+def plot_profiles(profiles: Mapping[str, Mapping[str, np.ndarray]], path: str, title: str,
+                  xlabel: str = "normalised score tau") -> list[str]:
+    """Performance profiles on one axes: per label (an algorithm, or an algorithm and a
+    policy mode; a label ending in ``deterministic`` is dashed), the fraction of runs x
+    tasks above tau with its bootstrap band (``{"tau", "fraction", "low", "high"}``, as
+    :func:`~undulating_marl.tools.aggregates.performance_profile` returns). Writes
+    ``path`` (PNG) and a PDF beside it; returns both paths ([] without matplotlib or
+    profiles)."""
+    plt = _pyplot()
+    if plt is None or not profiles:
+        return []
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    colors: dict[str, str] = {}
+    for label, prof in profiles.items():
+        base = label.split()[0]
+        color = colors.setdefault(base, f"C{len(colors)}")
+        style = "--" if label.endswith("deterministic") else "-"
+        ax.plot(prof["tau"], prof["fraction"], style, color=color, label=label)
+        if np.isfinite(prof["low"]).all():
+            ax.fill_between(prof["tau"], prof["low"], prof["high"], color=color, alpha=0.15, linewidth=0)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel(xlabel, fontsize=8)
+    ax.set_ylabel("fraction of runs x tasks above tau", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(title, fontsize=9)
+    paths = _save(fig, path)
+    plt.close(fig)
+    return paths

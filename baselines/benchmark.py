@@ -353,9 +353,10 @@ def real_evaluation(cell: Cell) -> dict[str, dict[str, Any]]:
     overrides = parse_json_settings(train_fast.parser().parse_args(list(cell.argv)).env)
     fields = _fields("real", TASKS[cell.task], 0)
     best = os.path.join(cell.out, "best_policy.pt")
-    return {mode: run_cell(cell.task, "real", actor_policy(train_fast.load_actor(best, mode == "stochastic",
-                                                                                 cell.seed)),
-                           fields, 0, overrides) for mode in MODES}
+    with train_fast.one_torch_thread():
+        return {mode: run_cell(cell.task, "real", actor_policy(train_fast.load_actor(best, mode == "stochastic",
+                                                                                     cell.seed)),
+                               fields, 0, overrides) for mode in MODES}
 
 
 def _over_runs(values: list[float], reps: int) -> str:

@@ -61,12 +61,14 @@ unbroken one. ``--time-budget`` stops after that many seconds, at the end of a b
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -506,6 +508,20 @@ def load_actor(path: str, stochastic: bool = False, seed: int = 0) -> Any:
                     generator)
 
 
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """torch on one thread inside (restored after): an evaluation's forwards are small,
+    and between the env's parallel numba kernels torch's spinning workers took the
+    cores from them (a mission evaluation of 40 episodes: 47 s with torch's default 2
+    threads, 6 s with 1, on the 2-core machine under load)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def noise_seed(seed: int, step_count: int, absolute: bool = False) -> int:
     """The seed of a stochastic evaluation's actions: one per run, evaluation step and kind."""
     return int(np.random.SeedSequence([seed, step_count, int(absolute)]).generate_state(1, np.uint64)[0])
@@ -539,10 +555,11 @@ class Evaluator:
 
         t0 = time.perf_counter()
         cells = {}
-        for mode in MODES:
-            gen = torch.Generator().manual_seed(noise) if mode == "stochastic" else None
-            act = benchmark.actor_policy(actor_fn(actor, self.open_loop, self.m, self.max_cycles, gen))
-            cells[mode] = benchmark.run_cell(self.args.task, "test", act, fields, EVAL_SEED, self.overrides)
+        with one_torch_thread():
+            for mode in MODES:
+                gen = torch.Generator().manual_seed(noise) if mode == "stochastic" else None
+                act = benchmark.actor_policy(actor_fn(actor, self.open_loop, self.m, self.max_cycles, gen))
+                cells[mode] = benchmark.run_cell(self.args.task, "test", act, fields, EVAL_SEED, self.overrides)
         self.seconds += time.perf_counter() - t0
         return cells
 

@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-slow lint docs bench benchmark fidelity reproduce train clean
+.PHONY: demo test test-slow lint docs bench benchmark benchmark-quick fidelity reproduce train clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -55,9 +55,14 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_suite.py
 	$(PY) benchmarks/bench_torchrl.py
 
-## The task suite's baseline table (baselines/benchmark.py) into benchmarks/BASELINES.md.
+## The task suite's baselines under the full protocol (baselines/benchmark.py: IPPO and MAPPO with train_fast.py, 30 M robot-steps x 5 seeds per task, 20 evaluations of 40 episodes, the absolute metric) into benchmarks/BASELINES.md: about 9 h on 2 cores. BENCHMARK_ARGS=--reuse goes on where a stopped one left off.
+BENCHMARK_ARGS ?=
 benchmark: $(VENV)/.installed
-	$(PY) baselines/benchmark.py --fields 40 --learned all --seeds 5 --timesteps 3000000 --overwrite
+	$(PY) baselines/benchmark.py --fields 40 --learned all --overwrite $(BENCHMARK_ARGS)
+
+## The same pipeline at the quick protocol (3 M robot-steps x 3 seeds, 10 evaluations of 20 episodes) into out/benchmark_quick/, to check it: about an hour.
+benchmark-quick: $(VENV)/.installed
+	$(PY) baselines/benchmark.py --quick --fields 40 --learned all --overwrite $(BENCHMARK_ARGS)
 
 ## The kinematic robot against the same robot in MuJoCo (benchmarks/fidelity_mujoco.py) into benchmarks/results/fidelity.md.
 fidelity: $(VENV)/.installed

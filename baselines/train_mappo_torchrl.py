@@ -20,7 +20,7 @@ What differs from the tutorial, and why:
 Outputs under ``--out``: ``learning_curve.csv`` (per batch: frames, mean reward per
 robot-step, episodes ended, their success rate, seconds, robot-steps, and their mean
 episode return per robot: the last three are the columns IPPO's curve has too, so
-``baselines/benchmark.py`` plots both algorithms on the same axes), ``timing.json``, ``policy.pt``
+``undulating_marl.tools.curves`` plots both algorithms on the same axes), ``timing.json``, ``policy.pt``
 (the actor's state dict), ``policy_net.pt`` (its network with its sizes, for
 :func:`load_actor`). ``--time-budget`` stops after that many seconds of wall clock.
 """

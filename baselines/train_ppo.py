@@ -12,7 +12,7 @@ them). Outputs, under ``--out``:
 * ``learning_curve.csv`` / ``.png`` / ``.pdf``: per rollout, timesteps (robot-steps),
   the episodes that ended, their mean episode return, mean final formation error (mean
   follower distance to its slot, m) and success rate, and seconds; the figure shows
-  success and return on the axes ``baselines/benchmark.py`` uses for every algorithm.
+  success and return on the axes :mod:`undulating_marl.tools.curves` uses for every algorithm.
 
 * ``timing.json``: timesteps trained, seconds, rate, and why training stopped
   (``completed``, ``time_budget`` or ``interrupted``).
@@ -331,7 +331,7 @@ def make_callbacks(args: Args, out: str, n_slots: int, n_robots: int):
 def plot_curve(csv_path: str, png_path: str, task: str = "") -> list[str]:
     """This run's learning curve (success rate and mean episode return per robot, per
     rollout) as a PNG and a PDF beside it (``undulating_marl.tools.curves``, the axes
-    ``baselines/benchmark.py`` draws every algorithm's runs on)."""
+    it draws every algorithm's runs on)."""
     from undulating_marl.tools.curves import plot_curves, read_curve
 
     curve = read_curve(csv_path)

@@ -422,7 +422,7 @@ def suite_aggregates(data: dict[str, Any], task_ids: list[str], algos: list[str]
                 for a in algos}
         for q in ("success", "score"):
             by[q] = {a.upper(): {k: v.as_dict() for k, v in aggregate(mats[a][q], reps).items()} for a in algos}
-        by["profile"] = {a.upper(): {k: [float(x) for x in v] for k, v in
+        by["profile"] = {a.upper(): {k: [None if math.isnan(x) else float(x) for x in v] for k, v in
                                      performance_profile(mats[a]["score"], TAUS, reps).items()} for a in algos}
         if set(algos) == set(ALGOS):
             poi = probability_of_improvement(mats["mappo"]["score"], mats["ippo"]["score"], reps)
@@ -480,7 +480,8 @@ def plot_protocol(data: dict[str, Any], task_ids: list[str], algos: list[str], a
         png = paths["curves_png"] if mode == "stochastic" else paths["curves_det_png"]
         made += plot_curves(groups, png, f"{mode} policy on the test fields: median over runs, band = interquartile "
                                          "range", keys, band="iqr")[:1]
-    profiles = {f"{a} {mode}": {k: np.asarray(v) for k, v in agg["modes"][mode]["profile"][a].items()}
+    profiles = {f"{a} {mode}": {k: np.array([np.nan if x is None else x for x in v], dtype=np.float64)
+                                for k, v in agg["modes"][mode]["profile"][a].items()}
                 for mode in MODES for a in agg["modes"][mode]["profile"]}
     made += plot_profiles(profiles, paths["profile_png"], "performance profiles (absolute metric)")[:1]
     return made
@@ -611,12 +612,14 @@ def learned_part(args: argparse.Namespace, proto: dict[str, Any], cells: list[Ce
             per_run[task][algo] = run_summary(data, tid, algo, real[(task, algo)], budgets)
         per_task[task] = lines
     agg = suite_aggregates(data, ids, args.algo_list, args.reps)
-    head = [f"Each cell: {proto['seeds']} runs of `baselines/train_fast.py` of at least {proto['robot_steps']:,} "
+    runs_word = "run" if proto["seeds"] == 1 else "runs"
+    head = [f"Each cell: {proto['seeds']} {runs_word} of `baselines/train_fast.py` of at least {proto['robot_steps']:,} "
             f"robot-steps on the task's train split, evaluated {proto['evals']} times at equal intervals (the last "
             f"at the end) with {proto['eval_episodes']} episodes on its held-out test fields, in both policy modes; "
             f"the absolute metric: each run's best policy (by its mean {HEADLINE} score) over "
             f"{ABSOLUTE_FACTOR * proto['eval_episodes']} episodes (Gorsane et al. 2022). Score: the task's normalised "
-            "score (0 random, 1 best scripted). Headline: the stochastic policy.", "",
+            "score (0 random, 1 best scripted). Headline: the stochastic policy. Below: each algorithm's absolute "
+            "metric, the mean over runs [95% stratified-bootstrap interval]; P(MAPPO > IPPO) on the score.", "",
             *glance_table(args, data, ids, agg, best_test), "", "### The suite", "", *aggregate_lines(agg)]
     layout = json.dumps(data, indent=1)
     _write(paths["marl_eval_json"], layout)

@@ -357,8 +357,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         with torch.inference_mode():
             return critic(torch.from_numpy(s)) if args.algo == "mappo" else critic(torch.from_numpy(o))
 
-    def save(stopped: str) -> None:
-        """The checkpoint, the evaluations in marl-eval's layout and timing.json, each written whole."""
+    def save(status: str) -> None:
+        """The checkpoint, the evaluations in marl-eval's layout and timing.json (``stopped``:
+        ``status``), each written whole."""
         seconds = time.perf_counter() - t0
         state = {"actor": actor.state_dict(), "critic": critic.state_dict(), "optim": optim.state_dict(),
                  "torch_rng": torch.get_rng_state(), "world": vec.world.current, "env_rng": vec.world.rng,
@@ -369,7 +370,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             write_json(os.path.join(args.out, "metrics.json"), evals.layout())
         train_s = max(seconds - (evals.seconds if evals else 0.0), 1e-9)
         timing.update(robot_steps=done_steps, timesteps=done_steps, seconds=seconds,
-                      timesteps_per_s=done_steps / train_s, stopped=stopped,
+                      timesteps_per_s=done_steps / train_s, stopped=status,
                       eval=evals.summary() if evals else None)
         write_json(os.path.join(args.out, "timing.json"), timing)
 

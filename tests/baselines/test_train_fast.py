@@ -111,8 +111,12 @@ def test_the_open_loop_policy_sees_only_the_time_and_its_index(tmp_path):
     np.testing.assert_array_equal(f[1], [[0.5, 1, 0, 0], [0.5, 0, 1, 0], [0.5, 0, 0, 1]])
     assert f.shape == (2, 3, 4) and f.dtype == np.float32 and (f[0, :, 0] == 0).all()
     out = tmp_path / "ol"
-    timing = train_fast.train(train_fast.parse_args([*SMALL, "--open-loop", "--robot-steps", "1152", "--out", str(out)]))
+    timing = train_fast.train(train_fast.parse_args([*SMALL, "--open-loop", "--robot-steps", "1152", "--out", str(out),
+                                                     "--eval-every", "1152", "--eval-episodes", "2"]))
     assert timing["open_loop"] is True
+    runs = json.loads((out / "metrics.json").read_text())["undulating_marl"]["gather-v1"]
+    assert list(runs) == ["MAPPO_open_loop"] and len(runs["MAPPO_open_loop"]["seed_0"]["step_0"]["success_stochastic"]) == 2
+    assert train_fast.load_actor(str(out / "best_policy.pt")).open_loop
     act = train_fast.load_actor(str(out / "policy_net.pt"))
     assert act.open_loop
     obs_a, obs_b = np.zeros((2, 9, 30), np.float32), np.ones((2, 9, 30), np.float32)

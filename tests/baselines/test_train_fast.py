@@ -174,6 +174,15 @@ def test_evaluations_leave_the_training_unchanged_and_write_marl_evals_layout(tm
     # the stochastic policy is not the deterministic one; both are reproducible
     modes = {m: run["step_2"][f"return_{m}"] for m in ("stochastic", "deterministic")}
     assert modes["stochastic"] != modes["deterministic"]
+    # best_policy.pt is the policy of the absolute metric: played again, the same episodes
+    import benchmark
+
+    from undulating_marl.tools.protocol import eval_fields
+
+    cell = benchmark.run_cell("gather", "test", benchmark.actor_policy(train_fast.load_actor(str(evald /
+                                                                                             "best_policy.pt"))),
+                              eval_fields("gather", 30), train_fast.EVAL_SEED, {"max_cycles": 20})
+    assert cell["score"] == run["absolute_metrics"]["score_deterministic"]
 
 
 def test_a_run_stopped_and_resumed_records_what_an_unbroken_one_does(tmp_path, monkeypatch):

@@ -20,6 +20,8 @@ Sections
     controller  the scripted controller, batched, with and without tilt stabilisation
     growth      cost per robot-step against the number of robots and the heightmap
                 size; a single env with 300 robots; memory per environment
+    bank        per-environment terrain (a bank of fields) against one shared field
+    tasks       every suite task at B = 1024 with its own settings, against the default
 """
 
 from __future__ import annotations
@@ -317,6 +319,35 @@ def section_bank(repeats: int) -> dict[str, Any]:
     return out
 
 
+def section_tasks(repeats: int) -> dict[str, Any]:
+    """Every suite task batched at B = 1024 with its own settings on its train split (field
+    bank, height patch, self-allocation slots, sensing), random actions, against the
+    default task in the same run: the cost per robot-step of each task, relative."""
+    from undulating_marl.envs.tasks import TASKS, task_settings
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    print("every suite task, B=1024, its own settings (robot-steps/s)", flush=True)
+
+    def rate(settings: dict[str, Any]) -> float:
+        env = FormationVecEnv(1024, **{**settings, "max_cycles": 10**9})
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        acts = [rng.uniform(-1, 1, (1024, env.n, 2)).astype(np.float32) for _ in range(4)]
+        box = {"k": 0}
+
+        def one() -> None:
+            env.step(acts[box["k"] % 4])
+            box["k"] += 1
+
+        return float(median_rate(one, 1024 * env.n, repeats=repeats)["median"])
+
+    out: dict[str, Any] = {"default": rate({})}
+    for name in TASKS:
+        out[name] = rate(dict(task_settings(name, "train")))
+        print(f"  {name}: {out[name]:,.0f} ({out['default'] / out[name]:.2f}x the default's cost)", flush=True)
+    return out
+
+
 # ---------------------------------------------------------------------- report
 def _m(x: Any) -> float:
     return float(x["median"]) if isinstance(x, dict) and "median" in x else float("nan")
@@ -422,6 +453,16 @@ def report(res: dict[str, Any]) -> str:
         for b, r in g["memory"].items():
             lines.append(f"| {b} | {r['peak_kb_per_env']:.1f} | {r['held_kb_per_env']:.1f} |")
         lines.append("")
+    if "tasks" in res:
+        tk = res["tasks"]
+        worst = max(tk["default"] / v for k, v in tk.items() if k != "default")
+        lines += ["## Every suite task (B=1024, its own train settings, random actions)", "",
+                  "| task | robot-steps/s | cost per robot-step against the default task |", "|---|---:|---:|",
+                  f"| default (`paper_gather`) | {tk['default']:,.0f} | 1.00x |"]
+        lines += [f"| `{k}` | {v:,.0f} | {tk['default'] / v:.2f}x |" for k, v in tk.items() if k != "default"]
+        lines.append("")
+        targets.append(("every suite task at most 1.5x the default task's cost per robot-step (B=1024)",
+                        "met" if worst <= 1.5 else f"MISSED (worst {worst:.2f}x)"))
     if "bank" in res:
         bk = res["bank"]
         lines += ["## Per-environment terrain (B=1024, 10 robots, robot-steps/s)", "",
@@ -505,7 +546,7 @@ def kept_history(path: str) -> str:
     return text[text.index(HISTORY_MARKER):] if HISTORY_MARKER in text else HISTORY_MARKER + "\n"
 
 
-SECTIONS = ("single", "batched", "training", "controller", "growth", "bank")
+SECTIONS = ("single", "batched", "training", "controller", "growth", "bank", "tasks")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -542,6 +583,8 @@ def main(argv: list[str] | None = None) -> int:
         res["growth"] = section_growth(rep, args.quick)
     if "bank" in sections:
         res["bank"] = section_bank(rep)
+    if "tasks" in sections:
+        res["tasks"] = section_tasks(rep)
     res["seconds"] = time.perf_counter() - t0
     md = report(res)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)

@@ -331,68 +331,70 @@ def _obs(pos: Any, psi: Any, goals: Any, v: Any, om: Any, grad: Any, pitch: Any,
     for c in _numba.prange((total + CHUNK - 1) // CHUNK):
         lo = c * CHUNK
         m = min(total, lo + CHUNK) - lo
-        sc = np.empty((11, CHUNK), dtype=oc.dtype)
-        cs, sn, gdist, gfwd, gleft, s_fwd, s_right, l_fwd, l_right, r_cos, r_sin = (
-            sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6], sc[7], sc[8], sc[9], sc[10])
+        sc = np.empty((11, CHUNK), dtype=oc.dtype)  # rows: cos, sin, then the values below
+        for j in range(m):
+            sc[1, j], sc[0, j] = fsincos(psi[lo + j])
+        for j in range(m):
+            q = lo + j
+            dx = goals[q, 0] - pos[q, 0]
+            dy = goals[q, 1] - pos[q, 1]
+            f = dx * sc[0, j] + dy * sc[1, j]
+            e = dy * sc[0, j] - dx * sc[1, j]
+            d = math.sqrt(f * f + e * e)
+            near = d > oc[3]
+            sc[3, j] = f / d if near else one
+            sc[4, j] = e / d if near else zero
+            sc[2, j] = ftanh(d * inv_s)
+        for j in range(m):
+            q = lo + j
+            gx = grad[q, 0]
+            gy = grad[q, 1]
+            sc[5, j] = fatan(gx * sc[0, j] + gy * sc[1, j])
+            sc[6, j] = fatan(gx * sc[1, j] - gy * sc[0, j])
         for j in range(m):
             q = lo + j
             lead = q - q % n
-            sn[j], cs[j] = fsincos(psi[q])
-            dx = goals[q, 0] - pos[q, 0]
-            dy = goals[q, 1] - pos[q, 1]
-            f = dx * cs[j] + dy * sn[j]
-            e = dy * cs[j] - dx * sn[j]
-            d = math.sqrt(f * f + e * e)
-            near = d > oc[3]
-            gfwd[j] = f / d if near else one
-            gleft[j] = e / d if near else zero
-            gdist[j] = ftanh(d * inv_s)
-            gx = grad[q, 0]
-            gy = grad[q, 1]
-            s_fwd[j] = fatan(gx * cs[j] + gy * sn[j])
-            s_right[j] = fatan(gx * sn[j] - gy * cs[j])
             lx = pos[lead, 0] - pos[q, 0]
             ly = pos[lead, 1] - pos[q, 1]
-            l_fwd[j] = ftanh((lx * cs[j] + ly * sn[j]) * inv_s)
-            l_right[j] = ftanh((lx * sn[j] - ly * cs[j]) * inv_s)
-            r_sin[j], r_cos[j] = fsincos(psi[lead] - psi[q])
+            sc[7, j] = ftanh((lx * sc[0, j] + ly * sc[1, j]) * inv_s)
+            sc[8, j] = ftanh((lx * sc[1, j] - ly * sc[0, j]) * inv_s)
+            sc[10, j], sc[9, j] = fsincos(psi[lead] - psi[q])
         for j in range(m):
             q = lo + j
-            o = out[q]
-            o[ix[0]] = v[q] * oc[0]
-            o[ix[1]] = om[q] * oc[1]
-            o[ix[2]] = gfwd[j]
-            o[ix[2] + 1] = gleft[j]
-            o[ix[3]] = gdist[j]
-            o[ix[4]] = pitch[q]
-            o[ix[5]] = roll[q]
-            o[ix[6]] = theta[q]
-            o[ix[7]] = margin[q]
-            o[ix[8]] = s_fwd[j]
-            o[ix[8] + 1] = s_right[j]
-            o[ix[9]] = l_fwd[j]
-            o[ix[9] + 1] = l_right[j]
-            o[ix[10]] = r_cos[j]
-            o[ix[10] + 1] = r_sin[j]
+            out[q, ix[0]] = v[q] * oc[0]
+            out[q, ix[1]] = om[q] * oc[1]
+            out[q, ix[2]] = sc[3, j]
+            out[q, ix[2] + 1] = sc[4, j]
+            out[q, ix[3]] = sc[2, j]
+            out[q, ix[4]] = pitch[q]
+            out[q, ix[5]] = roll[q]
+            out[q, ix[6]] = theta[q]
+            out[q, ix[7]] = margin[q]
+            out[q, ix[8]] = sc[5, j]
+            out[q, ix[8] + 1] = sc[6, j]
+            out[q, ix[9]] = sc[7, j]
+            out[q, ix[9] + 1] = sc[8, j]
+            out[q, ix[10]] = sc[9, j]
+            out[q, ix[10] + 1] = sc[10, j]
             ph = phase[q // n]
             for t in range(3):
-                o[ix[11] + t] = one if t == ph else zero
+                out[q, ix[11] + t] = one if t == ph else zero
             for t in range(kk, k):
-                o[ix[12] + 3 * t] = zero
-                o[ix[12] + 1 + 3 * t] = zero
-                o[ix[12] + 2 + 3 * t] = zero
+                out[q, ix[12] + 3 * t] = zero
+                out[q, ix[12] + 1 + 3 * t] = zero
+                out[q, ix[12] + 2 + 3 * t] = zero
         for t in range(kk):
             for j in range(m):
                 q = lo + j
                 a = rx[q, t]
                 e = ry[q, t]
-                s_fwd[j] = ftanh((a * cs[j] + e * sn[j]) * inv_s)
-                s_right[j] = ftanh((a * sn[j] - e * cs[j]) * inv_s)
+                sc[2, j] = ftanh((a * sc[0, j] + e * sc[1, j]) * inv_s)
+                sc[3, j] = ftanh((a * sc[1, j] - e * sc[0, j]) * inv_s)
             for j in range(m):
-                o = out[lo + j]
-                o[ix[12] + 3 * t] = s_fwd[j]
-                o[ix[12] + 1 + 3 * t] = s_right[j]
-                o[ix[12] + 2 + 3 * t] = one
+                q = lo + j
+                out[q, ix[12] + 3 * t] = sc[2, j]
+                out[q, ix[12] + 1 + 3 * t] = sc[3, j]
+                out[q, ix[12] + 2 + 3 * t] = one
 
 
 _OBS = _twin(_obs)

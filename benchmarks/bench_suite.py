@@ -482,7 +482,7 @@ def report(res: dict[str, Any]) -> str:
                   f"the machine of the issues, where mpe2 `simple_spread_v3` ran about 550 env-steps/s; on this "
                   f"machine it ran {spread:,.0f}, so this machine runs the same code at about {spread / 550:.2f}x "
                   "the speed of that one. The ratio targets compare like with like on any machine."]
-    lines += ["", "## What limits each figure (profiled on the AMD machine, 2026-12-13)", "", *_IN_THE_WAY]
+    lines += ["", "## What limits each figure", "", *_IN_THE_WAY]
     return "\n".join(lines) + "\n"
 
 
@@ -507,25 +507,20 @@ def _growth_fit(robots: dict[str, Any]) -> list[str]:
 
 
 _IN_THE_WAY = [
-    "- One environment (B = 1, the 5,000 absolute target; the 8x mpe2 one is met): "
-    "the robot step and pose, the hills terrain, the observations, the reward terms, the reward and the "
-    "flags are compiled kernels with numpy's own ufuncs for every sin, cos, exp, arcsin, arctan and tanh "
-    "in between (bit-identical to the numpy reference in tests/reference; before them a step was about 100 numpy calls, 930 us "
-    "on the AMD machine). Measured there on 2026-12-13 after them (timeit medians, 445 us per step): the "
-    "physics step with its pose and two hills lookups 82 us, eq. (2) targets + eq. (4) + phases "
-    "(`task.update_task`, still numpy: the targets are a float32 matmul, which BLAS may round with fused "
-    "multiply-adds that a kernel could not match) 81 us, the PettingZoo info dicts 46 us, the observation "
-    "dict 24 us, the action check 20 us, the rest (goals, collisions, the reward and flag dicts, "
-    "dataclass construction) about 190 us. Not done: compiling the transcendental functions too, because "
-    "numba's float32 sin/cos/exp/tanh (the C library's) differ from numpy's SIMD ones in the last bit for "
-    "15-40% of inputs, so every result of formation_v2 would change (a version bump) for a gain we have not "
-    "measured.",
-    "- Batched (B = 1024, the 2 M absolute target; the 1.5x VMAS one is met): numpy runs each operation "
-    "on one core, VMAS's torch uses both. The compiled eq. (4) pass and neighbour search removed the "
-    "sequential and the (B, n, n) parts; what is left is elementwise work over (B, n) arrays (terrain "
-    "with its gradient twice per step, pose, observations, terms).",
+    "- Batched (B = 1024; formation_v3, cProfile of 50 steps on the Intel machine, 2026-12-18, 3.2 ms a step): "
+    "the neighbour search 0.6 ms, the observation kernel 0.4 ms, the fused robot step with its terrain "
+    "queries 0.4 ms, the eq. (4) pass 0.16 ms, all parallel over environments; numpy's reductions and the "
+    "task's bookkeeping (slots, eq. (2) targets, phases, goals, the potential, copies; one core) about "
+    "1.5 ms. That bookkeeping in one fused kernel is what is left between this and the machine's limit.",
+    "- Every suite task: the steep tasks' 5 x 5 height patch is a compiled kernel on the built-in terrain "
+    "kinds (numpy on the terrain's evaluate until formation_v2, when they cost 9.4-9.9x the default); "
+    "gather_alloc's slots block (every slot, nearest first, in each robot's frame) is still numpy.",
+    "- One environment (B = 1): the step is a few dozen small numpy calls and kernel launches; under "
+    "formation_v2 (AMD machine, 2026-12-13, 445 us per step) the physics step with its pose took 82 us, "
+    "eq. (2) targets + eq. (4) + phases 81 us, the PettingZoo info dicts 46 us, the observation dict "
+    "24 us, the action check 20 us, the rest about 190 us.",
     "- 300 robots in one env: eq. (4) over all pairs is O(n^2) sequential comparisons per step by its "
-    "definition (compiled now). The neighbour features, the collision term and Q(k) come from a "
+    "definition (compiled). The neighbour features, the collision term and Q(k) come from a "
     "cell-grid neighbour search (about O(n k)), and `swap_neighbours=k` restricts eq. (4) to pairs found "
     "the same way, so the whole step is near-linear. What remains is the PettingZoo API's per-agent "
     "plumbing: under cProfile (2026-12-13) building the 300 info dicts of named terms took 0.9 ms of a "

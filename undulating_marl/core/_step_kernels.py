@@ -15,8 +15,8 @@ pass over memory. A terrain without one (a Python :class:`~undulating_marl.core.
 sinusoid, terraces) gets the staged route: the same formulas, with the step leaving the
 kernels at each terrain query to call the terrain's ``evaluate``.
 
-**Numbers.** Since ``formation_v3`` the kernels compute in float64 with numba's own
-transcendental functions and round once to the state's dtype; the readable numpy
+**Numbers.** Since ``formation_v3`` the kernels compute in the state's dtype with the
+vectorisable transcendental functions of :mod:`undulating_marl.core._fastmath`; the readable numpy
 reference in ``tests/reference/numpy_routes.py`` (the statement of every formula) agrees
 within a stated tolerance, not bit for bit (``tests/core/test_step_kernels.py``). Until
 ``formation_v2`` every sin, cos, exp and arcsin was numpy's own ufunc between serial
@@ -36,7 +36,7 @@ from undulating_marl.core import observations as obs_layout
 from undulating_marl.core._fastmath import fatan, fsincos, ftanh
 from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
 
-__all__ = ["step_arrays", "hills_evaluate", "observations", "height_patch", "reward_terms", "combine", "done_flags"]
+__all__ = ["step_arrays", "observations", "height_patch", "reward_terms", "combine", "done_flags"]
 
 
 def _twin(func: Any) -> tuple[Any, Any]:
@@ -108,6 +108,8 @@ def _fused(pos: Any, psi0: Any, grad: Any, dist: Any, top0: Any, v: Any, om: Any
         m = min(total, lo + CHUNK) - lo
         sc = np.empty((_ROWS, CHUNK), dtype=mc.dtype)
         at = np.empty(CHUNK, dtype=np.int64)
+        # _begin's formulas written out as two loops: a call per robot here kept the loop
+        # from vectorising (the fused kernel ran 15-25% slower at B = 1024 with it)
         for j in range(m):
             q = lo + j
             a, w = F.limit_command(v[q], om[q], mc)
@@ -299,13 +301,6 @@ def _lookup(terrain: Any, x: np.ndarray, y: np.ndarray, dt: np.dtype, shape: tup
             a = a.astype(dt)
         res.append(a)
     return res[0], res[1], res[2]
-
-
-def hills_evaluate(x: np.ndarray, y: np.ndarray, terrain: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``GaussianHillsTerrain.evaluate`` on flat contiguous x, y (one float dtype)."""
-    ta = TK.compiled_terrain(terrain, 1, x.dtype)
-    h, hx, hy = TK.evaluate_points(ta, x.reshape(1, -1), y.reshape(1, -1), x.dtype)  # type: ignore[arg-type]
-    return h[0], hx[0], hy[0]
 
 
 # ---------------------------------------------------------------------- observations

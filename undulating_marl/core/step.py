@@ -31,6 +31,7 @@ One step, in order (:func:`step`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import numpy as np
@@ -452,10 +453,19 @@ def slot_block(state: WorldState, params: Params) -> np.ndarray:
 
 def _patch_offsets(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     """(ahead, right) offsets (m) of the height patch's points, row-major, rows ahead first."""
-    m = cfg.heightmap_patch
-    g = (np.arange(m) - 0.5 * (m - 1)) * cfg.patch_spacing
+    return _offsets_of(cfg.heightmap_patch, cfg.patch_spacing)
+
+
+@functools.lru_cache(maxsize=16)
+def _offsets_of(m: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_patch_offsets` of an m x m patch, made once per (m, spacing): every
+    observation asks for them (read-only)."""
+    g = (np.arange(m) - 0.5 * (m - 1)) * spacing
     fw, rt = np.meshgrid(g[::-1], g, indexing="ij")
-    return fw.ravel(), rt.ravel()
+    fw, rt = fw.ravel(), rt.ravel()
+    fw.setflags(write=False)
+    rt.setflags(write=False)
+    return fw, rt
 
 
 def height_patch(state: WorldState, params: Params, c: np.ndarray, sn: np.ndarray) -> np.ndarray:

@@ -1,6 +1,5 @@
 """The ``hills`` kind: a sum of Gaussian hills, evaluated by a compiled kernel
-(``_terrain_kernels.terrain_at`` through ``_step_kernels.hills_evaluate``; its numpy
-statement is in ``tests/reference``)."""
+(``_terrain_kernels.terrain_at``; its numpy statement is in ``tests/reference``)."""
 
 from __future__ import annotations
 
@@ -9,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _step_kernels, _terrain_kernels
+from undulating_marl.core import _terrain_kernels
 from undulating_marl.core._validation import MIN_POSITIVE, check_array, check_int, check_real, set_field
 from undulating_marl.core.terrain.base import (
     DEFAULT_BOUNDS,
@@ -102,7 +101,7 @@ class GaussianHillsTerrain(Terrain):
             x, y = _prepare(x, y)
         shape = x.shape
         # g_i = a_i exp(-r_i^2 / (2 s_i^2)); d g_i / dx = g_i k_i dx_i, summed in hill order
-        # (compiled, see _terrain_kernels.terrain_at; reference in tests/reference).
-        h, hx, hy = _step_kernels.hills_evaluate(np.ascontiguousarray(x.reshape(-1)),
-                                                 np.ascontiguousarray(y.reshape(-1)), self)
+        # (compiled: _terrain_kernels.terrain_points; reference in tests/reference).
+        h, hx, hy = _terrain_kernels.evaluate_points(self.compiled_form(1, x.dtype), x.reshape(1, -1),
+                                                     y.reshape(1, -1), x.dtype)
         return h.reshape(shape), hx.reshape(shape), hy.reshape(shape)

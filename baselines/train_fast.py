@@ -323,7 +323,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         vec.world.current = ck["world"]
         vec.world.rng = ck["env_rng"]
         vec.episode_returns, vec.episode_lengths = ck["episode_returns"], ck["episode_lengths"]
-        vec._obs = obs_np = ck["obs"]
+        obs_np = ck["obs"]
+        vec._obs = obs_np.copy()  # the rows of robots that have left are their last observations
         done_steps, elapsed = ck["robot_steps"], ck["seconds"]
         if evals is not None:
             evals.restore(ck.get("evals") or {"steps": [], "weights": [], "seconds": 0.0}, done_steps)

@@ -19,7 +19,8 @@ from undulating_marl.core.rewards import (
 def test_every_term_has_one_function_and_one_weight_in_order():
     builtin = tuple(TERM_FUNCTIONS)[:len(REWARD_TERMS)]
     assert builtin == REWARD_TERMS == tuple(f.name for f in dataclasses.fields(RewardWeights) if f.name != "extra")
-    assert REWARD_TERMS[:len(COMPILED_TERMS)] == COMPILED_TERMS
+    assert COMPILED_TERMS == REWARD_TERMS  # every built-in term has its compiled form
+    assert all(hasattr(rewards.COMPILED_FORMS[k], "py_func") for k in REWARD_TERMS)
     env = um.parallel_env(max_cycles=3)
     _, infos = env.reset(seed=0)
     assert tuple(infos["robot_1"]["reward_terms"]) == REWARD_TERMS == env.reward_terms
@@ -143,3 +144,42 @@ def test_no_robot_keeps_progress_credit_by_falling():
     for progress, ret, before in falls:
         assert progress <= 1e-4, falls
         assert ret < before, falls
+
+
+def _random_inputs(seed, b=60, n=6, dtype=np.float32):
+    """TermInputs crossing every branch: robots toppling now or before, with topple_ends
+    on and off, tasks completed on this step or earlier, collisions, climbs and descents."""
+    from undulating_marl.core.rewards import TermInputs
+
+    rng = np.random.default_rng(seed)
+    f = lambda *shape: rng.uniform(-1, 1, shape).astype(dtype)  # noqa: E731
+    phase_before = rng.integers(0, 3, b)
+    return TermInputs(goals_before=f(b, n, 2), pos_before=f(b, n, 2), pos_after=f(b, n, 2), z_before=f(b, n) * 3,
+                      z_after=f(b, n) * 3, slot_distance=np.abs(f(b, n)) * 20, potential_before=np.abs(f(b, n)) * 30,
+                      potential_after=np.abs(f(b, n)) * 30, potential_start=np.abs(f(b, n)) * 30, theta=np.abs(f(b, n)),
+                      margin=f(b, n), toppled_before=rng.random((b, n)) < 0.3, topple_ends=bool(seed % 2),
+                      phase_before=phase_before, phase_after=np.maximum(phase_before, rng.integers(0, 3, b)),
+                      done_phase=2, collision=rng.random((b, n)) < 0.2, effort=np.abs(f(b, n)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("b", [5, 200])  # the serial and the parallel kernel
+def test_each_compiled_form_is_its_numpy_definition(seed, b):
+    """The step's term kernel, written from the registry's compiled forms, against each
+    term's numpy function (the readable definition), term by term."""
+    from undulating_marl.core import step as core_step
+    from undulating_marl.core.rewards import compute_terms
+
+    x = _random_inputs(seed + 10 * b, b=b)
+    alive = np.random.default_rng(seed).random((b, 6)) < 0.8
+    pose = type("P", (), {"theta": x.theta, "margin": x.margin})()
+    fast = np.full((len(REWARD_TERMS), b, 6), np.nan, np.float32)
+    assert core_step._compiled_terms(x, pose, alive, fast, REWARD_TERMS) == []
+    slow = np.empty_like(fast)
+    compute_terms(x, alive.astype(np.float32), slow, REWARD_TERMS)
+    for k, name in enumerate(REWARD_TERMS):
+        np.testing.assert_allclose(fast[k], slow[k], rtol=2e-6, atol=2e-6, err_msg=name)
+    assert np.all(fast[:, ~alive] == 0)
+    if x.topple_ends:  # the branch where a fall gives progress back is taken
+        fell = (x.margin < 0) & ~x.toppled_before & alive
+        assert fell.any() and np.all(fast[REWARD_TERMS.index("toppled")][fell] == 1)

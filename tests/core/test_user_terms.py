@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 
+import numba
 import numpy as np
 import pytest
 
@@ -222,3 +223,45 @@ def test_the_check_battery_runs_on_a_user_term_given_by_import(tmp_path):
                        capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "reward_terms" in r.stdout
+
+
+@numba.njit
+def _double_q(slot_distance, team_error, is_leader, *rest):  # pragma: no cover
+    return 2.0 * slot_distance
+
+
+@pytest.mark.parametrize("where", ["module", "local"])
+def test_a_user_term_with_a_compiled_form_runs_in_the_term_kernel(monkeypatch, tmp_path, where):
+    """A user term registered with ``compiled=`` is computed by the step's term kernel,
+    from a module (the kernel written to a file, its machine code cached on disk) or from
+    a local function (compiled in the process), and equals its numpy definition."""
+    from undulating_marl.core import _step_kernels
+    from undulating_marl.core import step as core_step
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    monkeypatch.setattr(rewards, "TERM_FUNCTIONS", dict(rewards.TERM_FUNCTIONS))
+    monkeypatch.setattr(rewards, "COMPILED_FORMS", dict(rewards.COMPILED_FORMS))
+    monkeypatch.setattr(_step_kernels, "_TERM_KERNELS", {})
+    monkeypatch.setenv("UNDULATING_MARL_CACHE", str(tmp_path))
+    form = _double_q if where == "module" else numba.njit(lambda slot_distance, team_error, is_leader, *rest:
+                                                          2.0 * slot_distance)
+
+    @reward_term("double_slot", compiled=form)
+    def _double(x):
+        return 2.0 * x.slot_distance
+
+    seen = []
+    real = core_step._compiled_terms
+    monkeypatch.setattr(core_step, "_compiled_terms", lambda *a: seen.append(real(*a)) or seen[-1])
+    venv = FormationVecEnv(2, reward_weights={"double_slot": 0.5})
+    venv.reset(seed=0)
+    venv.step(np.zeros((2, venv.n, 2), np.float32))
+    assert seen[-1] == []  # no term was left to numpy: the user term ran in the kernel
+    np.testing.assert_allclose(venv.world.last_terms["double_slot"], 2.0 * venv.world.task.distances, rtol=1e-6)
+    written = list((tmp_path / "term_kernels").glob("terms_*.py"))
+    assert len(written) == (1 if where == "module" else 0)
+    with pytest.raises(ValueError, match="numba-compiled function"):
+        reward_term("double_slot", compiled=lambda *a: 0.0)
+    reward_term("double_slot", compiled=numba.njit(lambda *a: np.inf))(_double)
+    with pytest.raises(ValueError, match="'double_slot' .*compiled form.* NaN or an infinite"):
+        venv.step(np.zeros((2, venv.n, 2), np.float32))

@@ -162,7 +162,9 @@ def test_self_allocation_shares_the_formation_and_progress_terms():
         venv.step(rng.uniform(-1, 1, (3, 10, 2)).astype(np.float32))
         terms = venv.world.last_terms
         team = venv.world.task.distances[:, 1:].mean(axis=1)
-        np.testing.assert_allclose(terms["formation"], np.repeat(team[:, None], 10, axis=1).astype(np.float32))
+        # the team's mean (accumulated in float64 by the task update, so to float32 rounding)
+        np.testing.assert_allclose(terms["formation"], np.repeat(team[:, None], 10, axis=1).astype(np.float32),
+                                   rtol=1e-6)
         assert np.all(terms["progress"][:, 1:] == terms["progress"][:, 1:2])
     plain = FormationVecEnv(3, max_cycles=40)
     plain.reset(seed=2)

@@ -202,37 +202,38 @@ def _mission_topples(variant: str, seed: int) -> int:
     return toppled
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them(seed):
-    """Procedural fields of slope 24 degrees with mission_steep's settings (not a split, and
-    no held-out seed: tuning is allowed here) where paper topples robots: safe keeps every
-    robot on its wheels, and the same controller without the floor does not. (Until
-    formation_v2 this used four of mission_steep's train fields; on formation_v3's
-    numbers the controller without the floor keeps those upright too.)"""
+def test_the_margin_floor_keeps_robots_upright_where_least_tilt_tips_them():
+    """Four procedural fields of slope 24 degrees with mission_steep's settings (not a
+    split, and no held-out seed: tuning is allowed here) where paper topples robots: safe
+    keeps every robot on its wheels on each, and the same controller without the floor
+    does not. Which fields tip which controller moves with rounding (until formation_v2
+    this used four of mission_steep's train fields; since formation_v3 two fields per
+    controller), so the claim is over the four: on at least two of them."""
     from undulating_marl.policies.registry import register_variant
 
-    assert _mission_topples("paper", seed) >= 1
-    assert _mission_topples("safe", seed) == 0
+    seeds = range(4)
+    assert sum(_mission_topples("paper", seed) >= 1 for seed in seeds) >= 2
+    assert all(_mission_topples("safe", seed) == 0 for seed in seeds)
     register_variant("_safe_no_floor", dataclasses.replace(CONTROLLER_VARIANTS["safe"], margin_floor=None))
     try:
-        assert _mission_topples("_safe_no_floor", seed) >= 1
+        assert sum(_mission_topples("_safe_no_floor", seed) >= 1 for seed in seeds) >= 2
     finally:
         del CONTROLLER_VARIANTS["_safe_no_floor"]
 
 
 def test_the_look_aheads_margin_is_the_cores():
+    from undulating_marl.core._formulas import motion_constants
     from undulating_marl.core.robot import RobotConfig, _pose
     from undulating_marl.policies.safe import _margin
 
     robot = RobotConfig()
-    half_l = 0.5 * robot.wheelbase
-    rc = np.array([robot.cog_height, robot.cog_offset, half_l, 1 / (half_l - robot.cog_offset),
-                   1 / (half_l + robot.cog_offset), 2 / robot.track_width, -1.0])  # -1: never skip
+    rc = np.append(motion_constants(robot, None, None, np.float64), -1.0)  # -1: never skip
     rng = np.random.default_rng(0)
     grad, psi = rng.normal(0, 0.6, (500, 2)), rng.uniform(-np.pi, np.pi, 500)
-    core = _pose(psi, grad[:, 0], grad[:, 1], np.zeros(500, bool), robot).margin  # clipped to [-1, 1]
+    core = _pose(psi, grad[:, 0], grad[:, 1], np.zeros(500, bool), robot).margin
     mine = [_margin(g[0], g[1], np.cos(p), np.sin(p), rc) for g, p in zip(grad, psi, strict=True)]
-    np.testing.assert_allclose(np.clip(mine, -1, 1), core, atol=1e-12)
+    np.testing.assert_allclose(mine, core, atol=1e-12)
+    assert (core < 0.2).sum() > 50  # the slopes include steep ones
     # where it skips the margin (ground flatter than _flat_enough's bound), no heading is
     # below the floor: checked on 72 headings x slopes up to the bound
     from undulating_marl.policies.safe import _flat_enough

@@ -14,19 +14,144 @@ within a stated tolerance, which ``tests/core/test_kernels.py`` and
 from __future__ import annotations
 
 import math
+import types
 from typing import Any
 
 import numpy as np
 
 from undulating_marl.core import _step_kernels
 from undulating_marl.core import formation as formation_mod
+from undulating_marl.core import guidance as guidance_mod
 from undulating_marl.core import robot as robot_mod
 from undulating_marl.core import step as step_mod
-from undulating_marl.core.formation import distance_matrix
-from undulating_marl.core.rewards import COMPILED_TERMS, REWARD_TERMS, combine, compute_terms
-from undulating_marl.core.robot import Pose, RobotState, _chord_factor, _pose, _stack2, limit_commands
-from undulating_marl.core.task import DONE
+from undulating_marl.core.formation import (
+    Formation,
+    allocate,
+    assigned_targets,
+    distance_matrix,
+    formation_targets,
+    target_distances,
+)
+from undulating_marl.core.rewards import REWARD_TERMS, combine, compute_terms
+from undulating_marl.core.robot import Pose, RobotConfig, RobotState, _stack2
+from undulating_marl.core.task import DONE, GATHERING, PATH_FOLLOWING, TaskConfig, TaskState
 from undulating_marl.core.terrain import GaussianHillsTerrain, _prepare
+
+# ---------------------------------------------------------------------- robot model formulas
+# (the compiled ones: core/_formulas.py, over arrays in core/_robot_kernels.py)
+
+
+def limit_commands(
+    v: np.ndarray, omega: np.ndarray, robot: RobotConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clip commands to the robot's speed, yaw-rate and wheel-speed limits.
+
+    Non-finite commands raise ``ValueError``: a NaN must never reach the state.
+    """
+    v = np.asarray(v)
+    omega = np.asarray(omega)
+    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
+        raise ValueError("commands v and omega must be finite (got NaN or inf)")
+    dt = v.dtype if v.dtype.kind == "f" else np.dtype(np.float64)
+    v = np.minimum(np.maximum(v, dt.type(-robot.v_max)), dt.type(robot.v_max))
+    omega = np.minimum(np.maximum(omega, dt.type(-robot.omega_max)), dt.type(robot.omega_max))
+    # Largest wheel speed |v| + |omega| W/2, over r2; scale both to keep the curvature.
+    wheel = (np.abs(v) + np.abs(omega) * dt.type(0.5 * robot.track_width)) * dt.type(1.0 / robot.r2)
+    scale = np.minimum(dt.type(1.0), dt.type(robot.wheel_speed_max) / np.maximum(wheel, dt.type(1e-12)))
+    return (v * scale).astype(dt, copy=False), (omega * scale).astype(dt, copy=False)
+
+
+def _slope_factor(grad_x: np.ndarray, grad_y: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """``|e_xy|``: horizontal distance per unit of surface distance along heading psi."""
+    s = grad_x * np.cos(psi) + grad_y * np.sin(psi)
+    return 1.0 / np.sqrt(1.0 + s * s)
+
+
+def _chord_factor(dpsi: np.ndarray) -> np.ndarray:
+    """sin(dpsi/2) / (dpsi/2): chord over arc length for a turn of ``dpsi`` (1 at 0)."""
+    half = 0.5 * dpsi
+    zero = half == 0
+    # At 0 the ratio reads sin(0) / 1 + 1 = 1; elsewhere sin(h) / h + 0 (exact in
+    # floating point even for tiny h, as sin(h) rounds to h).
+    return np.sin(half) / (half + zero) + zero
+
+
+def _arc(x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: np.ndarray, dpsi: np.ndarray):
+    """End point of a planar arc of ``length`` turning by ``dpsi`` (exact, any dpsi)."""
+    chord = length * _chord_factor(dpsi)
+    mid = psi + 0.5 * dpsi
+    return x + chord * np.cos(mid), y + chord * np.sin(mid)
+
+
+def _margin_from_axes(fwd_z: np.ndarray, right_z: np.ndarray, normal_z: np.ndarray, robot: RobotConfig) -> np.ndarray:
+    """Margin from the z components of the orthonormal body axes (forward, lateral right,
+    normal)."""
+    # Gravity (0, 0, -1) in body coordinates: -fwd_z along forward, -right_z along right,
+    # -normal_z along the normal. Moving the CoG along gravity down to the support plane
+    # shifts it by cog_height / normal_z times the in-plane components.
+    dt = fwd_z.dtype.type
+    k = dt(robot.cog_height) / normal_z
+    f = dt(robot.cog_offset) - k * fwd_z
+    half_l = 0.5 * robot.wheelbase
+    half_w = 0.5 * robot.track_width
+    front = (dt(half_l) - f) * dt(1.0 / (half_l - robot.cog_offset))
+    rear = (dt(half_l) + f) * dt(1.0 / (half_l + robot.cog_offset))
+    side = 1.0 - np.abs(k * right_z) * dt(1.0 / half_w)
+    margin = np.minimum(np.minimum(front, rear), side)
+    return np.minimum(np.maximum(margin, dt(-1.0)), dt(1.0))
+
+
+def _pose(psi: np.ndarray, gx: np.ndarray, gy: np.ndarray, toppled: np.ndarray, robot: RobotConfig,
+          cos_psi: np.ndarray | None = None, sin_psi: np.ndarray | None = None) -> Pose:
+    """Pose from heading and gradient, with only the z components of the body axes:
+    e_z = s_f / sqrt(1 + s_f^2), n_z = 1 / sqrt(1 + |grad|^2) and
+    (e x n)_z = e_x n_y - e_y n_x = s_r e_n / (sqrt(1 + s_f^2)), where s_f and s_r are
+    the slopes along the heading and along the right direction. ``cos_psi`` and
+    ``sin_psi`` may be passed when the caller has them."""
+    c = np.cos(psi) if cos_psi is None else cos_psi
+    s = np.sin(psi) if sin_psi is None else sin_psi
+    sf = gx * c + gy * s
+    sr = gx * s - gy * c
+    inv_f = 1.0 / np.sqrt(1.0 + sf * sf)
+    nz = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
+    fz = sf * inv_f
+    lz = sr * inv_f * nz
+    margin = _margin_from_axes(fz, lz, nz, robot)
+    one = fz.dtype.type(1.0)
+    return Pose(
+        # Rounding can put |e_z| a hair above 1 on extreme slopes: clip before asin.
+        pitch=np.arcsin(np.minimum(np.maximum(fz, -one), one)),
+        roll=-np.arcsin(np.minimum(np.maximum(lz, -one), one)),
+        theta=np.abs(fz),
+        margin=margin,
+        toppled=toppled | (margin < 0),
+    )
+
+
+def predict(
+    pos: np.ndarray,
+    psi: np.ndarray,
+    grad: np.ndarray,
+    v: np.ndarray,
+    omega: np.ndarray,
+    terrain: Any,
+    duration: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cheap look-ahead for planners: one arc of ``duration`` seconds under (v, omega).
+
+    The same arc and slope-factor model as :func:`step`, with the slope factor taken
+    at the start only (one terrain lookup instead of two per sub-step, no limits, no
+    border flags). Returns the predicted position (..., 2), heading and gradient
+    (..., 2). The tilt stabiliser evaluates many candidate yaw rates with it.
+    """
+    dt = psi.dtype
+    dpsi = omega * dt.type(duration)
+    c0 = _slope_factor(grad[..., 0], grad[..., 1], psi)
+    x, y = _arc(pos[..., 0], pos[..., 1], psi, v * dt.type(duration) * c0, dpsi)
+    x, y = terrain.bounds.clip(x, y)
+    _, gx, gy = terrain.evaluate(x, y)
+    return _stack2(x, y), psi + dpsi, _stack2(gx, gy)
+
 
 # ---------------------------------------------------------------------- robot step
 
@@ -215,10 +340,11 @@ def nearest(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return order, *(np.take_along_axis(a, order, axis=-1) for a in (dx, dy, d2))
 
 
-def compiled_terms(inputs: Any, pose_after: Any, alive: np.ndarray, out: np.ndarray) -> None:
-    """The built-in terms from their functions in ``core.rewards``."""
-    alive_f = alive.astype(np.float32) if not alive.all() else np.float32(1.0)
-    compute_terms(inputs, alive_f, out, COMPILED_TERMS)
+def compiled_terms(inputs: Any, pose_after: Any, alive: np.ndarray, out: np.ndarray, names: tuple[str, ...]) -> list[int]:
+    """Reference of ``step._compiled_terms``: every term of ``names`` by its numpy function."""
+    alive_f = alive.astype(np.float32)
+    compute_terms(inputs, alive_f, out, names)
+    return []
 
 
 def combine_block(block: np.ndarray, params: Any) -> np.ndarray:
@@ -293,6 +419,154 @@ def observe_parts(state: Any, params: Any) -> np.ndarray:
     return out
 
 
+# ---------------------------------------------------------------------- guidance laws
+
+
+def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float) -> np.ndarray:
+    """Eq. (1): omega = sigma * sign(e x f) * sin(arccos(e . f)) = sigma * sin(alpha).
+
+    ``e`` is the heading and ``f`` the unit vector to the goal, in the ground plane;
+    alpha is the signed angle from e to f (positive: goal on the left, turn left).
+    Zero when the robot is on its goal.
+    """
+    d = goal - pos
+    dist = np.sqrt((d * d).sum(axis=-1))
+    cross = np.cos(psi) * d[..., 1] - np.sin(psi) * d[..., 0]
+    return sigma * np.where(dist > 1e-9, cross / np.maximum(dist, 1e-9), 0.0).astype(psi.dtype)
+
+
+def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) -> np.ndarray:
+    """Eq. (5) speeds (B, n) from each robot's distance to its slot (B, n).
+
+    Leader (column 0): v_max / (1 + max_j d_j / d0). Follower i: v_max * d_i / max_j d_j,
+    so the farthest moves at v_max and all arrive together; 0 when every follower is
+    on its slot (the division is guarded). No follower overshoots its slot in one step:
+    its speed is capped at d_i / dt here.
+    """
+    dist_f = distances[:, 1:]
+    dmax = dist_f.max(axis=-1, keepdims=True) if dist_f.shape[-1] else np.zeros_like(distances[:, :1])
+    leader = v_max / (1.0 + dmax / d0)
+    follow = v_max * dist_f / np.maximum(dmax, 1e-9)
+    follow = np.minimum(follow, dist_f / dt)
+    return np.concatenate([leader, follow], axis=-1).astype(distances.dtype, copy=False)
+
+
+
+# ---------------------------------------------------------------------- task update
+
+
+def _small(distances: np.ndarray, cfg: Any) -> np.ndarray:
+    n_f = max(distances.shape[-1] - 1, 1)
+    return distances[:, 1:].sum(axis=-1) / n_f <= cfg.formation_tolerance
+
+
+def update_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Formation,
+                cfg: TaskConfig, step_count: np.ndarray) -> TaskState:
+    """After a physics step: reallocate targets, then advance phases and waypoints.
+
+    ``step_count`` (B,) is the number of steps taken so far in each environment (used
+    to record the first step at which the formation was reached).
+    """
+    slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
+    asg = allocate(cfg.allocation, pos, slots, task.assignment, cfg.swap_neighbours)
+    targets = assigned_targets(slots, asg)
+    d = target_distances(pos, targets)
+    small = _small(d, cfg)
+    phase = task.phase.copy()
+    waypoint = task.waypoint.copy()
+    passed = task.waypoints_passed.copy()
+    first = small & ~task.formation_reached
+    steps_to = np.where(first, step_count, task.steps_to_formation)
+    reached = task.formation_reached | small
+
+    gathering = phase == GATHERING
+    if cfg.kind == "gathering":
+        phase = np.where(gathering & small, DONE, phase)
+    else:
+        phase = np.where(gathering & small, PATH_FOLLOWING, phase)
+        following = task.phase == PATH_FOLLOWING
+        wp = cfg.route[np.minimum(waypoint, len(cfg.route) - 1)]
+        near = np.linalg.norm(pos[:, 0] - wp.astype(pos.dtype), axis=-1) <= cfg.waypoint_radius
+        advance = following & near & small
+        waypoint = waypoint + advance
+        passed = passed + advance
+        phase = np.where(following & (waypoint >= len(cfg.route)), DONE, phase)
+        waypoint = np.minimum(waypoint, len(cfg.route) - 1)
+    return TaskState(
+        assignment=asg,
+        targets=targets,
+        distances=d,
+        phase=phase,
+        waypoint=waypoint,
+        formation_reached=reached,
+        steps_to_formation=steps_to,
+        waypoints_passed=passed,
+    )
+
+
+
+def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's steering goal (B, n, 2) and whether it has one (B, n).
+
+    Followers steer to their allocated slots. The leader steers to the current
+    waypoint while path following and has no goal otherwise (Figure 2: the followers
+    gather around a leader that waits; its "goal" is then its own position)."""
+    goals = task.targets.copy()
+    has = np.ones(task.distances.shape, dtype=bool)
+    following = task.phase == PATH_FOLLOWING
+    if task_cfg.kind == "mission" and following.any():
+        wp = task_cfg.route[task.waypoint].astype(goals.dtype)
+        goals[following, 0] = wp[following]
+    has[:, 0] = following
+    return goals, has
+
+
+
+def team_slot_distances(distances: np.ndarray) -> np.ndarray:
+    """(B, n) a copy of the slot distances with every follower's replaced by the
+    followers' mean (the formation error, in metres, of ``TaskConfig.formation_tolerance``):
+    what each follower is paid on with ``TaskConfig.self_allocation``."""
+    out = distances.copy()
+    if out.shape[1] > 1:
+        out[:, 1:] = distances[:, 1:].mean(axis=1, keepdims=True)
+    return out
+
+
+def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> np.ndarray:
+    """(B, n) each robot's distance still to go (m), the potential whose change is the
+    ``progress`` reward term: a follower's distance to its allocated slot; the leader's,
+    in the mission task, the distance to its current waypoint plus the length of the
+    route from there to the last waypoint (0 in the gathering task, where the leader
+    has no goal of its own). Slot motion and reallocation are part of the change, so
+    the term's sum over an episode telescopes to (start - end potential): a goal that
+    moves cannot be farmed (a spinning leader's followers gain nothing by chasing).
+    With ``task_cfg.self_allocation`` every follower's is the team's, the followers' mean."""
+    pot = team_slot_distances(task.distances) if task_cfg.self_allocation else task.distances.copy()
+    if task_cfg.kind == "mission":
+        route = task_cfg.route
+        seg = np.sqrt(((route[1:] - route[:-1]) ** 2).sum(axis=-1))
+        rest = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # route length from waypoint w on
+        wp = route[task.waypoint]
+        d = wp - robots.pos[:, 0].astype(np.float64)
+        pot[:, 0] = np.sqrt((d * d).sum(axis=-1)) + rest[task.waypoint]
+    else:
+        pot[:, 0] = 0.0
+    return pot
+
+
+
+def advance_task(task: Any, pos: np.ndarray, psi: np.ndarray, params: Any,
+                 steps: np.ndarray) -> tuple[TaskState, dict[str, np.ndarray]]:
+    """step._advance_task's reference: the task update, then the new state's goals,
+    distances to go and formation-term distances, each by its numpy function above."""
+    cfg = params.task
+    new = update_task(task, pos, psi, params.formation, cfg, steps)
+    robots = types.SimpleNamespace(pos=pos)
+    slot_d = team_slot_distances(new.distances) if cfg.self_allocation else new.distances
+    return new, {"goals": steering_goals(robots, new, cfg)[0], "potential": progress_potential(robots, new, cfg),
+                 "slot_distance": slot_d}
+
+
 # ---------------------------------------------------------------------- swap them in
 
 
@@ -308,5 +582,11 @@ def install(monkeypatch: Any) -> None:
     monkeypatch.setattr(step_mod, "_combine", combine_block)
     monkeypatch.setattr(step_mod, "_done_flags", done_flags)
     monkeypatch.setattr(step_mod, "_observe_parts", observe_parts)
+    monkeypatch.setattr(step_mod, "_advance_task", advance_task)
+    for mod in (guidance_mod, step_mod):
+        monkeypatch.setattr(mod, "steering_goals", steering_goals)
+        monkeypatch.setattr(mod, "progress_potential", progress_potential)
+    monkeypatch.setattr(guidance_mod, "chase_rate", chase_rate)
+    monkeypatch.setattr(guidance_mod, "consensus_speeds", consensus_speeds)
     # the height patch then takes step.height_patch, numpy on the terrain's evaluate
     monkeypatch.setattr(_step_kernels, "height_patch", lambda *args: False)

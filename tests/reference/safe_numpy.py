@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from tests.reference.numpy_routes import _pose, predict
 from undulating_marl.core.guidance import chase_rate
-from undulating_marl.core.robot import _pose, predict, theta_at
+from undulating_marl.core.robot import theta_at
 from undulating_marl.policies.safe import barrier_safe, goals_and_speeds, tilt_triggers
 
 

@@ -32,9 +32,8 @@ def check_continuous(actions: Any, shape: tuple[int, ...], name_of: Callable[[tu
         raise ValueError(f"actions must be a numeric array of shape {shape}, got {type(actions).__name__}") from exc
     if a.shape != shape:
         raise ValueError(f"actions must have shape {shape}, got {a.shape}")
-    finite = np.isfinite(a).all(axis=-1)
-    if not finite.all():
-        idx = _where(~finite)
+    if not np.isfinite(a).all():  # one pass; the per-robot reduction only to name the culprit
+        idx = _where(~np.isfinite(a).all(axis=-1))
         raise ValueError(f"action of {name_of(idx)} is not finite: {a[idx].tolist()}")
     return a
 

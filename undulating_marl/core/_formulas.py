@@ -35,7 +35,8 @@ N_CONSTANTS = 23
 
 
 def motion_constants(robot: Any, sim: Any, bounds: Any, dtype: Any = np.float64) -> np.ndarray:
-    """The constants array of one (robot, sim, bounds), in the state's dtype: the
+    """The constants array of one (robot, sim, bounds) (sim and bounds may be None: no
+    time step, no bounds), in the state's dtype: the
     formulas compute in the dtype of their arguments, and every constant they use comes
     from here (a Python float literal would promote float32 to float64)."""
     half_l = 0.5 * robot.wheelbase
@@ -43,11 +44,14 @@ def motion_constants(robot: Any, sim: Any, bounds: Any, dtype: Any = np.float64)
     c[ZERO], c[HALF], c[ONE], c[TINY], c[PI], c[TWO_PI] = 0.0, 0.5, 1.0, 1e-12, np.pi, 2.0 * np.pi
     c[V_MAX], c[W_MAX] = robot.v_max, robot.omega_max
     c[HALF_TRACK], c[INV_R2], c[WHEEL_MAX] = 0.5 * robot.track_width, 1.0 / robot.r2, robot.wheel_speed_max
-    c[H], c[DT] = sim.dt / sim.substeps, sim.dt
+    c[H], c[DT] = (sim.dt / sim.substeps, sim.dt) if sim is not None else (0.0, 0.0)
     c[COG_H], c[COG_OFF], c[HALF_L] = robot.cog_height, robot.cog_offset, half_l
     c[INV_FRONT], c[INV_REAR] = 1.0 / (half_l - robot.cog_offset), 1.0 / (half_l + robot.cog_offset)
     c[INV_HALF_W] = 1.0 / (0.5 * robot.track_width)
-    c[XMIN], c[XMAX], c[YMIN], c[YMAX] = bounds.xmin, bounds.xmax, bounds.ymin, bounds.ymax
+    if bounds is None:  # the array kernels of _robot_kernels: unbounded
+        c[XMIN], c[XMAX], c[YMIN], c[YMAX] = -np.inf, np.inf, -np.inf, np.inf
+    else:
+        c[XMIN], c[XMAX], c[YMIN], c[YMAX] = bounds.xmin, bounds.xmax, bounds.ymin, bounds.ymax
     return c.astype(dtype)
 
 

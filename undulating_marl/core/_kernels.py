@@ -64,6 +64,10 @@ _numba = _load()
 #: kernels.
 PARALLEL_MIN_BATCH = 64
 
+#: Up to this many robots per environment the neighbour search takes all pairs
+#: (:func:`_knn_small`); above, a cell grid (:func:`_knn_env`).
+SMALL_TEAM = 32
+
 
 #: In a forked child, whether it must run the serial kernels: None until the first batch
 #: large enough for the parallel ones asks (:func:`_fork_serial`). GNU OpenMP (libgomp) is
@@ -236,36 +240,55 @@ def _emit(pos: np.ndarray, i: int, k: int, best: np.ndarray, bi: np.ndarray, ord
         dk[i, q] = best[q]
 
 @_jit
+def _knn_small(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray, dk: np.ndarray,
+               best: np.ndarray, bi: np.ndarray) -> None:  # pragma: no cover
+    """All pairs of one environment of at most 32 robots, every robot's k best kept at
+    once: ``best``/``bi`` (k, n) scratch, both in the dtype of ``pos`` (indices are small
+    whole numbers, exact in float32), so that the loop over robots runs as one vector.
+
+    Candidates arrive in index order; each enters the sorted list of robot i by a chain
+    of compare-and-swaps with no branch: it goes in front of the first entry it is
+    strictly nearer than, and every entry after that moves down one place (the entry it
+    displaces precedes the ones after it). So among equal distances the lower index comes
+    first, as in the insertion search."""
+    n = pos.shape[0]
+    inf = pos.dtype.type(np.inf)
+    for q in range(k):
+        for i in range(n):
+            best[q, i] = inf
+            bi[q, i] = n
+    for j in range(n):
+        xj, yj = pos[j, 0], pos[j, 1]
+        for i in range(n):
+            ddx = xj - pos[i, 0]
+            ddy = yj - pos[i, 1]
+            x = ddx * ddx + ddy * ddy
+            x = inf if j == i else x
+            c = pos.dtype.type(j)
+            moving = False
+            for q in range(k):
+                bq = best[q, i]
+                cq = bi[q, i]
+                moving = moving | (x < bq)
+                best[q, i] = x if moving else bq
+                bi[q, i] = c if moving else cq
+                x = bq if moving else x
+                c = cq if moving else c
+    for i in range(n):
+        xi, yi = pos[i, 0], pos[i, 1]
+        for q in range(k):
+            j = int(bi[q, i])
+            order[i, q] = j
+            rx[i, q] = pos[j, 0] - xi
+            ry[i, q] = pos[j, 1] - yi
+            dk[i, q] = best[q, i]
+
+@_jit
 def _knn_env(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray, dk: np.ndarray,
              best: np.ndarray, bi: np.ndarray, cell: np.ndarray, items: np.ndarray) -> None:  # pragma: no cover
-    """One environment's k nearest (``pos`` (n, 2), outputs (n, k)); the last four
-    arrays are scratch: ``best``/``bi`` (k,), ``cell``/``items`` (n,)."""
+    """One environment's k nearest through a cell grid (``pos`` (n, 2), outputs (n, k));
+    the last four arrays are scratch: ``best``/``bi`` (k,), ``cell``/``items`` (n,)."""
     n = pos.shape[0]
-    if n <= 32:  # few robots: all pairs, in index order
-        for i in range(n):
-            xi, yi = pos[i, 0], pos[i, 1]
-            m = 0
-            for j in range(n):
-                if j == i:
-                    continue
-                ddx = pos[j, 0] - xi
-                ddy = pos[j, 1] - yi
-                v = ddx * ddx + ddy * ddy
-                if m == k:
-                    if not v < best[k - 1]:
-                        continue
-                    q = k - 1
-                else:
-                    q = m
-                    m += 1
-                while q > 0 and v < best[q - 1]:
-                    best[q] = best[q - 1]
-                    bi[q] = bi[q - 1]
-                    q -= 1
-                best[q] = v
-                bi[q] = j
-            _emit(pos, i, k, best, bi, order, rx, ry, dk)
-        return
     x0, x1 = np.float64(pos[0, 0]), np.float64(pos[0, 0])
     y0, y1 = np.float64(pos[0, 1]), np.float64(pos[0, 1])
     for i in range(1, n):
@@ -339,6 +362,12 @@ def _knn_env(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.
 def _knn_grid(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry: np.ndarray,
               dk: np.ndarray) -> None:  # pragma: no cover
     bsz, n, _ = pos.shape
+    if n <= SMALL_TEAM:
+        sb = np.empty((k, n), dtype=pos.dtype)
+        sbi = np.empty((k, n), dtype=pos.dtype)
+        for b in range(bsz):
+            _knn_small(pos[b], k, order[b], rx[b], ry[b], dk[b], sb, sbi)
+        return
     best = np.empty(k, dtype=pos.dtype)  # the k best so far, ascending, and their indices
     bi = np.empty(k, dtype=np.int64)
     cell = np.empty(n, dtype=np.int64)
@@ -352,6 +381,12 @@ def _knn_grid_par(pos: np.ndarray, k: int, order: np.ndarray, rx: np.ndarray, ry
     bsz, n, _ = pos.shape
     per = 32  # environments per task: scratch allocated once per task, not per environment
     for c in _numba.prange((bsz + per - 1) // per):  # environments are independent: the serial search's numbers
+        if n <= SMALL_TEAM:
+            sb = np.empty((k, n), dtype=pos.dtype)
+            sbi = np.empty((k, n), dtype=pos.dtype)
+            for b in range(c * per, min(bsz, (c + 1) * per)):
+                _knn_small(pos[b], k, order[b], rx[b], ry[b], dk[b], sb, sbi)
+            continue
         best = np.empty(k, dtype=pos.dtype)
         bi = np.empty(k, dtype=np.int64)
         cell = np.empty(n, dtype=np.int64)

@@ -25,7 +25,12 @@ kernels, for bit-identity with that reference, which kept most of the step on on
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import inspect
 import math
+import os
+import sys
 from typing import Any
 
 import numpy as np
@@ -471,31 +476,6 @@ def height_patch(pos: np.ndarray, psi: np.ndarray, z: np.ndarray, terrain: Any, 
 # ---------------------------------------------------------------------- terms and flags
 
 
-def _terms(pot0: Any, pot1: Any, pot_start: Any, formation: Any, theta: Any, margin: Any, top_before: Any,
-           topple_ends: bool,
-           phase1: Any, phase0: Any, done: int, collision: Any, effort: Any, alive: Any, one: Any,
-           block: Any) -> None:  # pragma: no cover
-    """The reward-term block (terms in rewards.COMPILED_TERMS order, B, n), float32."""
-    nb, n = theta.shape
-    for b in _numba.prange(nb):
-        done_now = phase1[b] == done and phase0[b] != done
-        for i in range(n):
-            al = one[0] if alive[b, i] else one[1]
-            toppled = margin[b, i] < 0
-            if topple_ends and top_before[b, i]:
-                toppled = False
-            block[0, b, i] = formation[b, i] * al
-            progress = pot0[b, i] - pot1[b, i]
-            if topple_ends and toppled:  # a robot that falls gives back its progress
-                progress = min(pot_start[b, i] - pot1[b, i], one[1]) - (pot_start[b, i] - pot0[b, i])
-            block[1, b, i] = progress * al
-            block[2, b, i] = theta[b, i] * al
-            block[3, b, i] = (one[0] if collision[b, i] else one[1]) * al
-            block[4, b, i] = (one[0] if toppled else one[1]) * al
-            block[5, b, i] = effort[b, i] * al
-            block[6, b, i] = (one[0] if done_now else one[1]) * al
-
-
 def _combine(block: Any, w: Any, out: Any) -> None:  # pragma: no cover
     """sum_k w_k block_k, in order (as rewards.combine)."""
     nb, n = out.shape
@@ -522,24 +502,120 @@ def _done(phase: Any, done: int, toppled: Any, oob: Any, topple_ends: bool, boun
             trunc[b, i] = over and not t
 
 
-_TERMS, _COMBINE, _DONE = _twin(_terms), _twin(_combine), _twin(_done)
+_COMBINE, _DONE = _twin(_combine), _twin(_done)
 _ONE = np.array([1.0, 0.0], dtype=np.float32)
 
+# The term kernel is written from the registry: one row per term with a compiled form
+# (``rewards.COMPILED_FORMS``), each row that term's function of one robot, so the
+# kernel is the terms' own definitions inlined, whatever terms an env computes.
+_TERM_SOURCE = """
+def terms_kernel(slot_d, pot0, pot1, pot_start, theta, margin, top_before, topple_ends, phase1, phase0, done,
+                 collision, effort, z0, z1, alive, one, block):
+    nb, n = theta.shape
+    for b in prange(nb):
+        completed = phase1[b] == done and phase0[b] != done
+        acc = 0.0
+        for i in range(1, n):
+            acc += slot_d[b, i]
+        team = slot_d.dtype.type(acc / max(n - 1, 1))
+        for i in range(n):
+            al = one[0] if alive[b, i] else one[1]
+            sd, p0, p1, ps = slot_d[b, i], pot0[b, i], pot1[b, i], pot_start[b, i]
+            th, mg, tb, co, ef = theta[b, i], margin[b, i], top_before[b, i], collision[b, i], effort[b, i]
+            za, zb = z0[b, i], z1[b, i]
+{rows}
+"""
+_TERM_KERNELS: dict[tuple[Any, ...], tuple[Any, Any]] = {}
 
-def reward_terms(pot0: np.ndarray, pot1: np.ndarray, pot_start: np.ndarray, formation: np.ndarray, pose: Any,
-                 top_before: np.ndarray, topple_ends: bool, phase1: np.ndarray, phase0: np.ndarray,
-                 done: int, collision: np.ndarray, effort: np.ndarray, alive: np.ndarray,
-                 out: np.ndarray | None = None) -> np.ndarray:
-    """The terms ``rewards.COMPILED_TERMS`` of one step, into ``out`` (7, B, n) float32
-    if given: ``formation`` is the given (``rewards.formation_term``), ``progress`` is
-    ``pot0 - pot1``, and on the step a robot topples (with ``topple_ends``)
-    ``min(pot_start - pot1, 0) - (pot_start - pot0)``."""
-    block = np.empty((7,) + alive.shape, dtype=np.float32) if out is None else out
-    _pick(_TERMS, alive.shape[0])(pot0, pot1, pot_start, formation, pose.theta, pose.margin, top_before, topple_ends, phase1,
-                                  phase0, done, collision,
-                                  effort if effort.shape == alive.shape else np.broadcast_to(effort, alive.shape),
-                                  alive, _ONE, block)
-    return block
+
+def _importable(form: Any) -> bool:
+    """Whether a compiled form can be imported by name from its module (not __main__)."""
+    mod = sys.modules.get(getattr(form.py_func, "__module__", "") or "")
+    return (mod is not None and mod.__name__ != "__main__" and getattr(mod, form.py_func.__name__, None) is form
+            and getattr(mod, "__file__", None) is not None)
+
+
+def _cache_dir() -> str | None:
+    """Where generated term kernels are written, so that numba caches their machine code on
+    disk: ``$UNDULATING_MARL_CACHE`` or ``$XDG_CACHE_HOME/undulating_marl`` (``~/.cache``);
+    None where it is not writable (then each process compiles its own)."""
+    root = os.environ.get("UNDULATING_MARL_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "undulating_marl")
+    path = os.path.join(root, "term_kernels")
+    try:
+        os.makedirs(path, exist_ok=True)
+        return path if os.access(path, os.W_OK) else None
+    except OSError:
+        return None
+
+
+def _term_kernel(names: tuple[str, ...], forms: tuple[Any, ...], rows: tuple[int, ...]) -> tuple[Any, Any]:
+    """(serial, parallel) builds of the kernel of ``forms`` into block rows ``rows``, made
+    once per process and set of forms. Where every form is importable (the built-in
+    terms, a user term defined in a module), the kernel is written to a file named by
+    the hash of its source and its forms' sources, so that its compiled code is cached on
+    disk like the package's own kernels; otherwise it is compiled in the process (a few
+    seconds, once)."""
+    key = (names, forms, rows)
+    got = _TERM_KERNELS.get(key)
+    if got is not None:
+        return got
+    body = _TERM_SOURCE.replace("{rows}", "\n".join(
+        f"            block[{r}, b, i] = f{k}(sd, team, i == 0, p0, p1, ps, th, mg, tb, topple_ends, "
+        f"completed, co, ef, za, zb) * al" for k, r in enumerate(rows)))
+    where = _cache_dir() if all(_importable(f) for f in forms) else None
+    if where is not None:
+        header = "".join(f"from {f.py_func.__module__} import {f.py_func.__name__} as f{k}\n"
+                         for k, f in enumerate(forms))
+        src = ('"""Generated by undulating_marl.core._step_kernels: the reward-term kernel of '
+               f'{", ".join(names)}."""\n'
+               "from numba import prange\n\nfrom undulating_marl.core._kernels import _jit, _jit_parallel\n"
+               + header + body + "\n\nserial = _jit(terms_kernel)\nparallel = _jit_parallel(terms_kernel)\n")
+        digest = hashlib.sha1("\0".join([src, _version()] + [inspect.getsource(f.py_func) for f in forms])
+                              .encode()).hexdigest()[:16]
+        path = os.path.join(where, f"terms_{digest}.py")
+        if not os.path.exists(path):
+            tmp = f"{path}.{os.getpid()}.tmp"
+            with open(tmp, "w") as fh:
+                fh.write(src)
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(f"_undulating_marl_terms_{digest}", path)
+        module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+        sys.modules[spec.name] = module  # type: ignore[union-attr]  # numba's disk cache imports it by name
+        spec.loader.exec_module(module)  # type: ignore[union-attr]
+        got = (module.serial, module.parallel)
+    else:
+        scope: dict[str, Any] = {"prange": _numba.prange, **{f"f{k}": f for k, f in enumerate(forms)}}
+        exec(compile(body, f"<reward terms {', '.join(names)}>", "exec"), scope)
+        opts = {"cache": False, "nogil": True, "fastmath": False, "error_model": "numpy"}
+        fn = scope["terms_kernel"]
+        got = (_numba.njit(**opts)(fn), _numba.njit(parallel=True, **opts)(fn))
+    _TERM_KERNELS[key] = got
+    return got
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("undulating_marl")
+    except Exception:
+        return "unknown"
+
+
+def reward_terms(names: tuple[str, ...], rows: tuple[int, ...], slot_distance: np.ndarray, pot0: np.ndarray,
+                 pot1: np.ndarray, pot_start: np.ndarray, pose: Any, top_before: np.ndarray, topple_ends: bool,
+                 phase1: np.ndarray, phase0: np.ndarray, done: int, collision: np.ndarray, effort: np.ndarray,
+                 z0: np.ndarray, z1: np.ndarray, alive: np.ndarray, out: np.ndarray) -> None:
+    """The terms ``names`` (each with a compiled form in ``rewards.COMPILED_FORMS``) of
+    one step, times the alive mask, into rows ``rows`` of ``out`` (terms, B, n) float32."""
+    from undulating_marl.core.rewards import COMPILED_FORMS
+
+    pair = _term_kernel(names, tuple(COMPILED_FORMS[k] for k in names), rows)
+    _pick(pair, alive.shape[0])(slot_distance, pot0, pot1, pot_start, pose.theta, pose.margin, top_before,
+                                topple_ends, phase1, phase0, done, collision,
+                                effort if effort.shape == alive.shape else np.broadcast_to(effort, alive.shape),
+                                z0, z1, alive, _ONE, out)
 
 
 def combine(block: np.ndarray, weights: np.ndarray) -> np.ndarray:

@@ -179,15 +179,14 @@ def formation_targets(leader_pos: np.ndarray, leader_psi: np.ndarray, offsets: n
     """
     dt = leader_pos.dtype
     off = np.asarray(offsets, dtype=dt)
-    c = np.cos(leader_psi)
-    s = np.sin(leader_psi)
-    # [x, y] = p_L + [fwd, rgt] @ [[c, s], [s, -c]]
-    rot = np.empty(c.shape + (2, 2), dtype=dt)
-    rot[..., 0, 0] = c
-    rot[..., 0, 1] = s
-    rot[..., 1, 0] = s
-    rot[..., 1, 1] = -c
-    return leader_pos[..., None, :] + off @ rot
+    c = np.cos(leader_psi)[..., None]
+    s = np.sin(leader_psi)[..., None]
+    f, r = off[..., 0], off[..., 1]
+    out = np.empty(np.broadcast_shapes(c.shape, f.shape) + (2,), dtype=dt)
+    # written out (not a matrix product) so that it rounds as the compiled task update does
+    out[..., 0] = leader_pos[..., None, 0] + (f * c + r * s)
+    out[..., 1] = leader_pos[..., None, 1] + (f * s - r * c)
+    return out
 
 
 def distance_matrix(pos: np.ndarray, slots: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from undulating_marl.core import _guidance_kernels, _task_kernels
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig
 from undulating_marl.core.task import PATH_FOLLOWING, TaskConfig, TaskState
 
@@ -31,10 +32,7 @@ def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float)
     alpha is the signed angle from e to f (positive: goal on the left, turn left).
     Zero when the robot is on its goal.
     """
-    d = goal - pos
-    dist = np.sqrt((d * d).sum(axis=-1))
-    cross = np.cos(psi) * d[..., 1] - np.sin(psi) * d[..., 0]
-    return sigma * np.where(dist > 1e-9, cross / np.maximum(dist, 1e-9), 0.0).astype(psi.dtype)
+    return _guidance_kernels.chase_rate(pos, psi, goal, sigma)
 
 
 def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) -> np.ndarray:
@@ -45,12 +43,7 @@ def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) 
     on its slot (the division is guarded). No follower overshoots its slot in one step:
     its speed is capped at d_i / dt here.
     """
-    dist_f = distances[:, 1:]
-    dmax = dist_f.max(axis=-1, keepdims=True) if dist_f.shape[-1] else np.zeros_like(distances[:, :1])
-    leader = v_max / (1.0 + dmax / d0)
-    follow = v_max * dist_f / np.maximum(dmax, 1e-9)
-    follow = np.minimum(follow, dist_f / dt)
-    return np.concatenate([leader, follow], axis=-1).astype(distances.dtype, copy=False)
+    return _guidance_kernels.consensus_speeds(distances, v_max, d0, dt)
 
 
 def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -58,25 +51,18 @@ def steering_goals(robots: RobotState, task: TaskState, task_cfg: TaskConfig) ->
 
     Followers steer to their allocated slots. The leader steers to the current
     waypoint while path following and has no goal otherwise (Figure 2: the followers
-    gather around a leader that waits; its "goal" is then its own position)."""
-    goals = task.targets.copy()
+    gather around a leader that waits; its "goal" is then its own position). Compiled
+    (``_task_kernels.goals_potential``, the kernel the step's task update runs)."""
+    goals = _of_task(robots, task, task_cfg)[0]
     has = np.ones(task.distances.shape, dtype=bool)
-    following = task.phase == PATH_FOLLOWING
-    if task_cfg.kind == "mission" and following.any():
-        wp = task_cfg.route[task.waypoint].astype(goals.dtype)
-        goals[following, 0] = wp[following]
-    has[:, 0] = following
+    has[:, 0] = task.phase == PATH_FOLLOWING
     return goals, has
 
 
-def team_slot_distances(distances: np.ndarray) -> np.ndarray:
-    """(B, n) a copy of the slot distances with every follower's replaced by the
-    followers' mean (the formation error, in metres, of ``TaskConfig.formation_tolerance``):
-    what each follower is paid on with ``TaskConfig.self_allocation``."""
-    out = distances.copy()
-    if out.shape[1] > 1:
-        out[:, 1:] = distances[:, 1:].mean(axis=1, keepdims=True)
-    return out
+def _of_task(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return _task_kernels.goals_potential(robots.pos, task.targets, task.distances, task.phase, task.waypoint,
+                                         task_cfg.route, task_cfg.kind == "mission", task_cfg.self_allocation,
+                                         PATH_FOLLOWING)
 
 
 def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig) -> np.ndarray:
@@ -88,17 +74,7 @@ def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig
     the term's sum over an episode telescopes to (start - end potential): a goal that
     moves cannot be farmed (a spinning leader's followers gain nothing by chasing).
     With ``task_cfg.self_allocation`` every follower's is the team's, the followers' mean."""
-    pot = team_slot_distances(task.distances) if task_cfg.self_allocation else task.distances.copy()
-    if task_cfg.kind == "mission":
-        route = task_cfg.route
-        seg = np.sqrt(((route[1:] - route[:-1]) ** 2).sum(axis=-1))
-        rest = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # route length from waypoint w on
-        wp = route[task.waypoint]
-        d = wp - robots.pos[:, 0].astype(np.float64)
-        pot[:, 0] = np.sqrt((d * d).sum(axis=-1)) + rest[task.waypoint]
-    else:
-        pot[:, 0] = 0.0
-    return pot
+    return _of_task(robots, task, task_cfg)[1]
 
 
 def leader_law(robots: RobotState, task: TaskState, task_cfg: TaskConfig, robot: RobotConfig, sim: SimConfig,

@@ -53,10 +53,14 @@ built-in ones (:attr:`RewardWeights.names`), on every entry point.
 
 **A built-in term** is one function and one weight in this module: decorate a function
 with ``@reward_term("name")`` below and add a field ``name`` to :class:`RewardWeights`.
-The module checks at import that the two lists agree, in order. Terms are multiplied by the robot's alive mask (a finished robot earns 0). The first
-:data:`COMPILED_TERMS` are also computed by the compiled route
-(``_step_kernels.reward_terms``, the same numbers to rounding, ``tests/core``); terms
-after them run as numpy on either route.
+Give it its compiled form beside it, a ``@numba.njit`` function of one robot's
+:data:`COMPILED_INPUTS` (``reward_term("name", compiled=_name_q)``): the step runs every
+term that has one in one kernel written from the registry
+(``_step_kernels.reward_terms``), and the numpy function is the term's readable
+definition, which ``tests/core/test_rewards.py`` holds the compiled form to. The module
+checks at import that the two lists agree, in order, and that every built-in term has a
+compiled form. Terms are multiplied by the robot's alive mask (a finished robot earns 0).
+A user term without a compiled form runs as numpy after the kernel.
 
 ``progress`` of a robot that topples and leaves (``topple="terminate"``): on the step it
 falls, the term gives back what progress paid it, so that its episode's progress is
@@ -72,9 +76,10 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl.core import _kernels
 from undulating_marl.core._validation import check_real, from_mapping, set_field
 
-__all__ = ["REWARD_TERMS", "COMPILED_TERMS", "TERM_FUNCTIONS", "TermInputs", "RewardWeights", "reward_term",
+__all__ = ["REWARD_TERMS", "COMPILED_TERMS", "COMPILED_FORMS", "COMPILED_INPUTS", "TERM_FUNCTIONS", "TermInputs", "RewardWeights", "reward_term",
            "user_terms", "compute_terms", "combine", "formation_term"]
 
 
@@ -125,11 +130,33 @@ class TermInputs:
 #: built-in terms (:data:`REWARD_TERMS`), then any registered from user code.
 TERM_FUNCTIONS: dict[str, Callable[[TermInputs], Any]] = {}
 
+#: name -> the term's compiled form (``reward_term(name, compiled=...)``), where it has one.
+COMPILED_FORMS: dict[str, Any] = {}
+
+#: The scalars a compiled term form takes, in this order, for one robot after one step:
+#: its slot distance (m, 0 for the leader), the team's formation error (the followers'
+#: mean slot distance, m), whether it is the leader (robot 0), its distance still to go
+#: before and after the step and at the start of its episode (m), theta, the stability
+#: margin, whether it had toppled before the step, whether a topple ends its episode,
+#: whether the task was completed on this step, whether it is within two body radii of
+#: another robot, its control effort, and its height before and after (m). The fields of
+#: :class:`TermInputs` of the same names, one robot's values.
+COMPILED_INPUTS = ("slot_distance", "team_error", "is_leader", "potential_before", "potential_after",
+                   "potential_start", "theta", "margin", "toppled_before", "topple_ends", "completed",
+                   "collision", "effort", "z_before", "z_after")
+
 _BUILTIN_DONE = False  # set once the package's own terms are registered (end of this module)
 
 
-def reward_term(name: str) -> Callable[[Callable[[TermInputs], Any]], Callable[[TermInputs], Any]]:
+def reward_term(name: str, compiled: Any = None) -> Callable[[Callable[[TermInputs], Any]], Callable[[TermInputs], Any]]:
     """Register ``fn(inputs) -> (B, n)`` as the reward term ``name``.
+
+    ``compiled``, optional, is the same term as a numba-compiled function of one robot
+    (``@numba.njit``), taking the scalars :data:`COMPILED_INPUTS` in that order and
+    returning one number. Where a term has one, the step computes it inside the compiled
+    term kernel, with the other compiled terms, in parallel over environments; without
+    one, ``fn`` runs in numpy after the kernel (the cost of a few array operations per
+    step). The two must agree (the package's tests check its own terms; check yours).
 
     From your own code (no package edit), this adds a **user term**: an env computes it
     when its ``reward_weights`` names it (weight 0 reports it without paying it), e.g.
@@ -149,12 +176,20 @@ def reward_term(name: str) -> Callable[[Callable[[TermInputs], Any]], Callable[[
         raise ValueError(f"{name!r} cannot name a reward term: it is a name of RewardWeights itself (or private); "
                          "choose another")
 
+    if compiled is not None and not (callable(compiled) and hasattr(compiled, "py_func")):
+        raise ValueError(f"reward_term({name!r}, compiled=...) takes a numba-compiled function (@numba.njit) of "
+                         f"the scalars {COMPILED_INPUTS}, got {compiled!r}")
+
     def register(fn: Callable[[TermInputs], Any]) -> Callable[[TermInputs], Any]:
         if not callable(fn):
             raise ValueError(f"@reward_term({name!r}) decorates a function of TermInputs, got {fn!r}")
         if not _BUILTIN_DONE and name in TERM_FUNCTIONS:
             raise ValueError(f"reward term {name!r} is registered twice")
         TERM_FUNCTIONS[name] = fn
+        if compiled is None:
+            COMPILED_FORMS.pop(name, None)
+        else:
+            COMPILED_FORMS[name] = compiled
         return fn
 
     return register
@@ -165,6 +200,11 @@ def user_terms() -> tuple[str, ...]:
     return tuple(k for k in TERM_FUNCTIONS if k not in REWARD_TERMS)
 
 
+def _compiled(fn: Callable[..., Any]) -> Any:
+    """A built-in term's compiled form (``reward_term(..., compiled=)``)."""
+    return _kernels._jit(fn)
+
+
 def formation_term(slot_distance: np.ndarray) -> np.ndarray:
     """The ``formation`` term from slot distances (B, n): the followers' own; the
     leader's (column 0, slot distance 0) the mean of the followers'."""
@@ -173,12 +213,26 @@ def formation_term(slot_distance: np.ndarray) -> np.ndarray:
     return out
 
 
-@reward_term("formation")
+@_compiled
+def _formation_q(slot_distance: Any, team_error: Any, is_leader: Any, *_: Any) -> Any:  # pragma: no cover
+    return team_error if is_leader else slot_distance
+
+
+@reward_term("formation", compiled=_formation_q)
 def _formation(x: TermInputs) -> Any:
     return formation_term(x.slot_distance)
 
 
-@reward_term("progress")
+@_compiled
+def _progress_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+                potential_start: Any, theta: Any, margin: Any, toppled_before: Any, topple_ends: Any,
+                *_: Any) -> Any:  # pragma: no cover
+    if topple_ends and margin < 0 and not toppled_before:  # falling gives back what progress paid
+        return min(potential_start - potential_after, 0.0) - (potential_start - potential_before)
+    return potential_before - potential_after
+
+
+@reward_term("progress", compiled=_progress_q)
 def _progress(x: TermInputs) -> Any:
     step = x.potential_before - x.potential_after
     if not x.topple_ends:
@@ -190,41 +244,83 @@ def _progress(x: TermInputs) -> Any:
     return np.where(fell, kept, step)
 
 
-@reward_term("tilt")
+@_compiled
+def _tilt_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+            potential_start: Any, theta: Any, *_: Any) -> Any:  # pragma: no cover
+    return theta
+
+
+@reward_term("tilt", compiled=_tilt_q)
 def _tilt(x: TermInputs) -> Any:
     return x.theta
 
 
-@reward_term("collision")
+@_compiled
+def _collision_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+                 potential_start: Any, theta: Any, margin: Any, toppled_before: Any, topple_ends: Any,
+                 completed: Any, collision: Any, *_: Any) -> Any:  # pragma: no cover
+    return 1.0 if collision else 0.0
+
+
+@reward_term("collision", compiled=_collision_q)
 def _collision(x: TermInputs) -> Any:
     return x.collision
 
 
-@reward_term("toppled")
+@_compiled
+def _toppled_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+               potential_start: Any, theta: Any, margin: Any, toppled_before: Any, topple_ends: Any,
+               *_: Any) -> Any:  # pragma: no cover
+    return 1.0 if margin < 0 and not (topple_ends and toppled_before) else 0.0
+
+
+@reward_term("toppled", compiled=_toppled_q)
 def _toppled(x: TermInputs) -> Any:
     now = x.margin < 0
     return now & ~x.toppled_before if x.topple_ends else now
 
 
-@reward_term("control")
+@_compiled
+def _control_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+               potential_start: Any, theta: Any, margin: Any, toppled_before: Any, topple_ends: Any,
+               completed: Any, collision: Any, effort: Any, *_: Any) -> Any:  # pragma: no cover
+    return effort
+
+
+@reward_term("control", compiled=_control_q)
 def _control(x: TermInputs) -> Any:
     return x.effort
 
 
-@reward_term("success")
+@_compiled
+def _success_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+               potential_start: Any, theta: Any, margin: Any, toppled_before: Any, topple_ends: Any,
+               completed: Any, *_: Any) -> Any:  # pragma: no cover
+    return 1.0 if completed else 0.0
+
+
+@reward_term("success", compiled=_success_q)
 def _success(x: TermInputs) -> Any:
     return ((x.phase_after == x.done_phase) & (x.phase_before != x.done_phase))[:, None]
 
 
-@reward_term("climb")
+@_compiled
+def _climb_q(slot_distance: Any, team_error: Any, is_leader: Any, potential_before: Any, potential_after: Any,
+             potential_start: Any, theta: Any, margin: Any, toppled_before: Any, topple_ends: Any,
+             completed: Any, collision: Any, effort: Any, z_before: Any, z_after: Any) -> Any:  # pragma: no cover
+    return max(z_after - z_before, 0.0)
+
+
+@reward_term("climb", compiled=_climb_q)
 def _climb(x: TermInputs) -> Any:
     return np.maximum(x.z_after - x.z_before, 0.0)
 
 
 #: The built-in terms, in order: every env computes these.
 REWARD_TERMS = tuple(TERM_FUNCTIONS)
-#: The terms the compiled route computes in one kernel, in this order.
-COMPILED_TERMS = ("formation", "progress", "tilt", "collision", "toppled", "control", "success")
+#: The built-in terms with a compiled form (every one of them): the step computes these,
+#: and user terms registered with ``compiled=``, in one kernel.
+COMPILED_TERMS = tuple(k for k in REWARD_TERMS if k in COMPILED_FORMS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -304,8 +400,9 @@ def _check_registry() -> None:
     if fields != REWARD_TERMS:
         raise ImportError(f"undulating_marl.core.rewards: RewardWeights fields {fields} must be the registered reward "
                           f"terms {REWARD_TERMS}, in order: a term is one @reward_term function and one weight")
-    if REWARD_TERMS[:len(COMPILED_TERMS)] != COMPILED_TERMS:
-        raise ImportError(f"undulating_marl.core.rewards: the first terms must be the compiled ones {COMPILED_TERMS}")
+    if COMPILED_TERMS != REWARD_TERMS:
+        raise ImportError("undulating_marl.core.rewards: every built-in term needs its compiled form "
+                          f"(reward_term(name, compiled=...)); missing: {set(REWARD_TERMS) - set(COMPILED_TERMS)}")
 
 
 _check_registry()

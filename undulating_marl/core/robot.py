@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _step_kernels
+from undulating_marl.core import _robot_kernels, _step_kernels
 from undulating_marl.core._validation import (
     check_bool,
     check_choice,
@@ -250,7 +250,10 @@ def init_state(
 def limit_commands(
     v: np.ndarray, omega: np.ndarray, robot: RobotConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Clip commands to the robot's speed, yaw-rate and wheel-speed limits.
+    """Clip commands to the robot's speed and yaw-rate limits, then scale both by one
+    factor where a wheel would turn faster than ``wheel_speed_max`` (which keeps the
+    path's curvature): ``_formulas.limit_command``, the step's own formula. Fresh arrays
+    in the dtype of ``v`` (float64 for integers), broadcast to one shape.
 
     Non-finite commands raise ``ValueError``: a NaN must never reach the state.
     """
@@ -259,12 +262,7 @@ def limit_commands(
     if not (np.isfinite(v).all() and np.isfinite(omega).all()):
         raise ValueError("commands v and omega must be finite (got NaN or inf)")
     dt = v.dtype if v.dtype.kind == "f" else np.dtype(np.float64)
-    v = np.minimum(np.maximum(v, dt.type(-robot.v_max)), dt.type(robot.v_max))
-    omega = np.minimum(np.maximum(omega, dt.type(-robot.omega_max)), dt.type(robot.omega_max))
-    # Largest wheel speed |v| + |omega| W/2, over r2; scale both to keep the curvature.
-    wheel = (np.abs(v) + np.abs(omega) * dt.type(0.5 * robot.track_width)) * dt.type(1.0 / robot.r2)
-    scale = np.minimum(dt.type(1.0), dt.type(robot.wheel_speed_max) / np.maximum(wheel, dt.type(1e-12)))
-    return (v * scale).astype(dt, copy=False), (omega * scale).astype(dt, copy=False)
+    return _robot_kernels.limit(v.astype(dt, copy=False), omega.astype(dt, copy=False), robot)
 
 
 def wheel_speeds(v: np.ndarray, omega: np.ndarray, robot: RobotConfig) -> np.ndarray:
@@ -273,26 +271,9 @@ def wheel_speeds(v: np.ndarray, omega: np.ndarray, robot: RobotConfig) -> np.nda
     return np.stack([(v - omega * half) / robot.r2, (v + omega * half) / robot.r2], axis=-1)
 
 
-def _slope_factor(grad_x: np.ndarray, grad_y: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """``|e_xy|``: horizontal distance per unit of surface distance along heading psi."""
-    s = grad_x * np.cos(psi) + grad_y * np.sin(psi)
-    return 1.0 / np.sqrt(1.0 + s * s)
-
-
 def _chord_factor(dpsi: np.ndarray) -> np.ndarray:
     """sin(dpsi/2) / (dpsi/2): chord over arc length for a turn of ``dpsi`` (1 at 0)."""
-    half = 0.5 * dpsi
-    zero = half == 0
-    # At 0 the ratio reads sin(0) / 1 + 1 = 1; elsewhere sin(h) / h + 0 (exact in
-    # floating point even for tiny h, as sin(h) rounds to h).
-    return np.sin(half) / (half + zero) + zero
-
-
-def _arc(x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: np.ndarray, dpsi: np.ndarray):
-    """End point of a planar arc of ``length`` turning by ``dpsi`` (exact, any dpsi)."""
-    chord = length * _chord_factor(dpsi)
-    mid = psi + 0.5 * dpsi
-    return x + chord * np.cos(mid), y + chord * np.sin(mid)
+    return _robot_kernels.chord_factor(dpsi)
 
 
 def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -382,8 +363,8 @@ def predict(
     """
     dt = psi.dtype
     dpsi = omega * dt.type(duration)
-    c0 = _slope_factor(grad[..., 0], grad[..., 1], psi)
-    x, y = _arc(pos[..., 0], pos[..., 1], psi, v * dt.type(duration) * c0, dpsi)
+    c0 = _robot_kernels.slope_factor(grad[..., 0], grad[..., 1], psi)
+    x, y = _robot_kernels.arc(pos[..., 0], pos[..., 1], psi, v * dt.type(duration) * c0, dpsi)
     x, y = terrain.bounds.clip(x, y)
     _, gx, gy = terrain.evaluate(x, y)
     return _stack2(x, y), psi + dpsi, _stack2(gx, gy)
@@ -407,49 +388,14 @@ def body_axes(state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     return fwd, right, normal, lateral
 
 
-def _margin_from_axes(fwd_z: np.ndarray, right_z: np.ndarray, normal_z: np.ndarray, robot: RobotConfig) -> np.ndarray:
-    """Margin from the z components of the orthonormal body axes (forward, lateral right,
-    normal)."""
-    # Gravity (0, 0, -1) in body coordinates: -fwd_z along forward, -right_z along right,
-    # -normal_z along the normal. Moving the CoG along gravity down to the support plane
-    # shifts it by cog_height / normal_z times the in-plane components.
-    dt = fwd_z.dtype.type
-    k = dt(robot.cog_height) / normal_z
-    f = dt(robot.cog_offset) - k * fwd_z
-    half_l = 0.5 * robot.wheelbase
-    half_w = 0.5 * robot.track_width
-    front = (dt(half_l) - f) * dt(1.0 / (half_l - robot.cog_offset))
-    rear = (dt(half_l) + f) * dt(1.0 / (half_l + robot.cog_offset))
-    side = 1.0 - np.abs(k * right_z) * dt(1.0 / half_w)
-    margin = np.minimum(np.minimum(front, rear), side)
-    return np.minimum(np.maximum(margin, dt(-1.0)), dt(1.0))
-
-
-def _pose(psi: np.ndarray, gx: np.ndarray, gy: np.ndarray, toppled: np.ndarray, robot: RobotConfig,
-          cos_psi: np.ndarray | None = None, sin_psi: np.ndarray | None = None) -> Pose:
-    """Pose from heading and gradient, with only the z components of the body axes:
-    e_z = s_f / sqrt(1 + s_f^2), n_z = 1 / sqrt(1 + |grad|^2) and
-    (e x n)_z = e_x n_y - e_y n_x = s_r e_n / (sqrt(1 + s_f^2)), where s_f and s_r are
-    the slopes along the heading and along the right direction. ``cos_psi`` and
-    ``sin_psi`` may be passed when the caller has them."""
-    c = np.cos(psi) if cos_psi is None else cos_psi
-    s = np.sin(psi) if sin_psi is None else sin_psi
-    sf = gx * c + gy * s
-    sr = gx * s - gy * c
-    inv_f = 1.0 / np.sqrt(1.0 + sf * sf)
-    nz = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
-    fz = sf * inv_f
-    lz = sr * inv_f * nz
-    margin = _margin_from_axes(fz, lz, nz, robot)
-    one = fz.dtype.type(1.0)
-    return Pose(
-        # Rounding can put |e_z| a hair above 1 on extreme slopes: clip before asin.
-        pitch=np.arcsin(np.minimum(np.maximum(fz, -one), one)),
-        roll=-np.arcsin(np.minimum(np.maximum(lz, -one), one)),
-        theta=np.abs(fz),
-        margin=margin,
-        toppled=toppled | (margin < 0),
-    )
+def _pose(psi: np.ndarray, gx: np.ndarray, gy: np.ndarray, toppled: np.ndarray, robot: RobotConfig) -> Pose:
+    """Pose from heading and gradient by ``_formulas.pose_of``, with only the z
+    components of the body axes: e_z = s_f / sqrt(1 + s_f^2), n_z = 1 / sqrt(1 + |grad|^2)
+    and (e x n)_z = e_x n_y - e_y n_x = s_r e_n / (sqrt(1 + s_f^2)), where s_f and s_r are
+    the slopes along the heading and along the right direction; the margin by
+    ``_formulas.stability_margin``."""
+    theta, margin, pitch, roll = _robot_kernels.pose(psi, gx, gy, robot)
+    return Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=toppled | (margin < 0))
 
 
 def stability_margin(state: RobotState, robot: RobotConfig) -> np.ndarray:

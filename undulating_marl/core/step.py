@@ -15,7 +15,7 @@ One step, in order (:func:`step`):
    paper's leader law (``guidance.leader_law``);
 2. the robots move (``robot.step_with_pose``; robots that have left their episode do
    not), the step counter advances, targets are reallocated and phases advance
-   (``task.update_task``);
+   (``task.advance_task``, one compiled pass with the steering goals and distances to go);
 3. the reward terms of the registry (``rewards``) are computed for robots alive before
    the step, and weighted into rewards;
 4. episode bookkeeping: terminated / truncated are True on the step a robot's episode
@@ -36,17 +36,16 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _kernels, _step_kernels
+from undulating_marl.core import _kernels, _step_kernels, rewards
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core._validation import check_field_indices
 from undulating_marl.core.config import DISCRETE_ACTIONS, EnvConfig
 from undulating_marl.core.formation import Formation
-from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals, team_slot_distances
+from undulating_marl.core.guidance import leader_law, progress_potential, steering_goals
 from undulating_marl.core.rewards import (
-    COMPILED_TERMS,
+    REWARD_TERMS,
     TermInputs,
     compute_terms,
-    formation_term,
 )
 from undulating_marl.core.robot import (
     Pose,
@@ -58,7 +57,7 @@ from undulating_marl.core.robot import (
     step_with_pose,
 )
 from undulating_marl.core.starts import sample_starts
-from undulating_marl.core.task import DONE, TaskConfig, TaskState, init_task, update_task
+from undulating_marl.core.task import DONE, TaskConfig, TaskState, advance_task, init_task
 from undulating_marl.core.terrain import Terrain, local_frame
 from undulating_marl.core.terrain_bank import TerrainBank
 
@@ -216,6 +215,11 @@ def _nearest(pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return _kernels.nearest_from_positions(pos, k)
 
 
+def _advance_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, params: Params,
+                  steps: np.ndarray) -> tuple[TaskState, dict[str, np.ndarray]]:
+    return advance_task(task, pos, psi, params.formation, params.task, steps)
+
+
 def _derived(robots: RobotState, task: TaskState, params: Params) -> dict[str, Any]:
     """The state's derived fields: steering goals, distances to go, neighbour lists."""
     return {"goals": steering_goals(robots, task, params.task)[0],
@@ -223,14 +227,24 @@ def _derived(robots: RobotState, task: TaskState, params: Params) -> dict[str, A
             "near": _nearest(robots.pos, params.neighbours)}
 
 
-def _compiled_terms(inputs: TermInputs, pose_after: Pose, alive: np.ndarray, out: np.ndarray) -> None:
-    """The built-in terms (``rewards.COMPILED_TERMS``) in one kernel, into ``out``: the
-    numbers of their functions in :mod:`undulating_marl.core.rewards`."""
-    _step_kernels.reward_terms(
-        inputs.potential_before, inputs.potential_after, inputs.potential_start,
-        formation_term(inputs.slot_distance), pose_after,
-        inputs.toppled_before, inputs.topple_ends, inputs.phase_after, inputs.phase_before, DONE,
-        inputs.collision, inputs.effort, alive, out=out)
+def _compiled_terms(inputs: TermInputs, pose_after: Pose, alive: np.ndarray, out: np.ndarray,
+                   names: tuple[str, ...]) -> list[int]:
+    """The terms of ``names`` that have a compiled form (``rewards.COMPILED_FORMS``: every
+    built-in one, and user terms registered with one), in one kernel, into their rows of
+    ``out``. Returns the rows it left for the others."""
+    forms = rewards.COMPILED_FORMS  # read at each step: a term registered later is seen
+    rows = tuple(i for i, k in enumerate(names) if k in forms)
+    if rows:
+        _step_kernels.reward_terms(
+            tuple(names[i] for i in rows), rows, inputs.slot_distance, inputs.potential_before,
+            inputs.potential_after, inputs.potential_start, pose_after, inputs.toppled_before, inputs.topple_ends,
+            inputs.phase_after, inputs.phase_before, DONE, inputs.collision, inputs.effort, inputs.z_before,
+            inputs.z_after, alive, out)
+        for i in rows:  # a user's compiled form is held to what its numpy form is held to
+            if names[i] not in REWARD_TERMS and not np.isfinite(out[i]).all():
+                raise ValueError(f"user reward term {names[i]!r} (its compiled form) returned a NaN or an infinite "
+                                 "value, or one beyond float32's range; a reward must be finite")
+    return [i for i in range(len(names)) if i not in rows]
 
 
 def _combine(block: np.ndarray, params: Params) -> np.ndarray:
@@ -341,12 +355,12 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     new, p = step_with_pose(robots, v, omega, terrain_of(params, state.field), params.robot, params.sim,
                             active=was_alive)
     steps = state.steps + 1
-    new_task = update_task(task, new.pos, new.psi, params.formation, params.task, steps)
-    derived = _derived(new, new_task, params)
-    near = derived["near"]
+    new_task, of_task = _advance_task(task, new.pos, new.psi, params, steps)
+    near = _nearest(new.pos, params.neighbours)
+    derived = {"goals": of_task["goals"], "potential": of_task["potential"], "near": near}
     thr = (2.0 * params.robot.body_radius) ** 2
     # with self-allocation every follower's formation term is the team's
-    slot_distance = team_slot_distances(new_task.distances) if params.task.self_allocation else new_task.distances
+    slot_distance = of_task["slot_distance"]
     inputs = TermInputs(goals_before=state.goals, pos_before=robots.pos, pos_after=new.pos, z_before=robots.z,
                         z_after=new.z, slot_distance=slot_distance, potential_before=state.potential,
                         potential_after=derived["potential"], potential_start=state.potential_start,
@@ -359,11 +373,11 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     # computed in the state's dtype and rounded once to float32 on the way in.
     names = params.term_names
     block = np.empty((len(names),) + was_alive.shape, dtype=np.float32)
-    k = len(COMPILED_TERMS)
-    _compiled_terms(inputs, p, was_alive, block[:k])
-    if len(names) > k:  # the built-in terms after the compiled ones, then user terms: their Python functions
+    rest = _compiled_terms(inputs, p, was_alive, block, names)
+    if rest:  # terms without a compiled form: their numpy functions, row by row
         alive_f = was_alive.astype(np.float32) if not was_alive.all() else np.float32(1.0)
-        compute_terms(inputs, alive_f, block[k:], names[k:])
+        for i in rest:
+            compute_terms(inputs, alive_f, block[i:i + 1], names[i:i + 1])
     rewards = _combine(block, params)
     term, trunc = _done_flags(new, new_task, steps, params)
     term &= was_alive

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from undulating_marl.core import _task_kernels
 from undulating_marl.core._validation import (
     check_array,
     check_choice,
@@ -48,6 +49,7 @@ __all__ = [
     "circle_waypoints",
     "init_task",
     "update_task",
+    "advance_task",
 ]
 
 GATHERING, PATH_FOLLOWING, DONE = 0, 1, 2
@@ -141,11 +143,6 @@ def _targets(pos: np.ndarray, psi: np.ndarray, formation: Formation, assignment:
     return assigned_targets(slots, assignment)
 
 
-def _small(distances: np.ndarray, cfg: TaskConfig) -> np.ndarray:
-    n_f = max(distances.shape[-1] - 1, 1)
-    return distances[:, 1:].sum(axis=-1) / n_f <= cfg.formation_tolerance
-
-
 def init_task(pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskConfig) -> TaskState:
     """Task state at reset: initial allocation, phase GATHERING."""
     bsz, n = psi.shape
@@ -168,45 +165,41 @@ def init_task(pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskC
     )
 
 
+def advance_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskConfig,
+                 step_count: np.ndarray) -> tuple[TaskState, dict[str, np.ndarray]]:
+    """After a physics step: reallocate targets, then advance phases and waypoints, in one
+    compiled pass (:func:`undulating_marl.core._task_kernels.advance`). Returns the new
+    task state and, of it, each robot's steering ``goals`` (B, n, 2), its distance to go
+    (``potential``, B, n) and the distances its formation term is paid on
+    (``slot_distance``, B, n; see ``guidance``).
+
+    ``step_count`` (B,) is the number of steps taken so far in each environment (used
+    to record the first step at which the formation was reached). Eq. (4) over all
+    follower pairs runs in the kernel; over neighbour pairs, and the optimal assignment,
+    allocate first (``formation.allocate``).
+    """
+    if cfg.allocation == "fixed":
+        asg, code = task.assignment, _task_kernels.ALLOC_FIXED
+    elif cfg.allocation == "swap" and not 0 < cfg.swap_neighbours < pos.shape[1] - 1:
+        asg, code = task.assignment, _task_kernels.ALLOC_SWAP
+    else:
+        slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
+        asg = allocate(cfg.allocation, pos, slots, task.assignment, cfg.swap_neighbours)
+        code = _task_kernels.ALLOC_FIXED
+    out = _task_kernels.advance(pos, psi, formation.offsets, asg, code, task.phase, task.waypoint,
+                                task.waypoints_passed, task.formation_reached, task.steps_to_formation, step_count,
+                                cfg.route, cfg.waypoint_radius, cfg.formation_tolerance, cfg.kind == "mission",
+                                cfg.self_allocation, (GATHERING, PATH_FOLLOWING, DONE))
+    new = TaskState(**{f.name: out.pop(f.name) for f in dataclasses.fields(TaskState)})
+    return new, out
+
+
 def update_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Formation,
                 cfg: TaskConfig, step_count: np.ndarray) -> TaskState:
-    """After a physics step: reallocate targets, then advance phases and waypoints.
+    """After a physics step: reallocate targets, then advance phases and waypoints
+    (:func:`advance_task`'s task state).
 
     ``step_count`` (B,) is the number of steps taken so far in each environment (used
     to record the first step at which the formation was reached).
     """
-    slots = formation_targets(pos[:, 0], psi[:, 0], formation.offsets)
-    asg = allocate(cfg.allocation, pos, slots, task.assignment, cfg.swap_neighbours)
-    targets = assigned_targets(slots, asg)
-    d = target_distances(pos, targets)
-    small = _small(d, cfg)
-    phase = task.phase.copy()
-    waypoint = task.waypoint.copy()
-    passed = task.waypoints_passed.copy()
-    first = small & ~task.formation_reached
-    steps_to = np.where(first, step_count, task.steps_to_formation)
-    reached = task.formation_reached | small
-
-    gathering = phase == GATHERING
-    if cfg.kind == "gathering":
-        phase = np.where(gathering & small, DONE, phase)
-    else:
-        phase = np.where(gathering & small, PATH_FOLLOWING, phase)
-        following = task.phase == PATH_FOLLOWING
-        wp = cfg.route[np.minimum(waypoint, len(cfg.route) - 1)]
-        near = np.linalg.norm(pos[:, 0] - wp.astype(pos.dtype), axis=-1) <= cfg.waypoint_radius
-        advance = following & near & small
-        waypoint = waypoint + advance
-        passed = passed + advance
-        phase = np.where(following & (waypoint >= len(cfg.route)), DONE, phase)
-        waypoint = np.minimum(waypoint, len(cfg.route) - 1)
-    return TaskState(
-        assignment=asg,
-        targets=targets,
-        distances=d,
-        phase=phase,
-        waypoint=waypoint,
-        formation_reached=reached,
-        steps_to_formation=steps_to,
-        waypoints_passed=passed,
-    )
+    return advance_task(task, pos, psi, formation, cfg, step_count)[0]

@@ -79,6 +79,8 @@ class FormationVecEnv:
         self.state_space = spaces.state_space(self.config)
         self.episode_returns = np.zeros((num_envs, self.n), dtype=np.float64)
         self.episode_lengths = np.zeros(num_envs, dtype=np.int64)
+        # each robot's last observation before it left its episode (rows read only
+        # for robots that have left; None before the first reset)
         self._obs: np.ndarray | None = None
 
     @property
@@ -95,8 +97,9 @@ class FormationVecEnv:
         self.world.reset(seed=seed, fields=fields)
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0
-        self._obs = self.world.observations()
-        return self._obs, {"terms": self.world.last_terms, **self.world.measures()}
+        obs = self.world.observations()
+        self._obs = np.empty_like(obs)
+        return obs, {"terms": self.world.last_terms, **self.world.measures()}
 
     def check_actions(self, actions: Any) -> np.ndarray:
         """Validate (B, n, 2) continuous or (B, n) discrete actions; ``ValueError`` names
@@ -129,6 +132,9 @@ class FormationVecEnv:
         # a robot that has finished keeps its terminal observation
         if not was_alive.all():
             obs[~was_alive] = self._obs[~was_alive]
+        left = was_alive & ~w.alive
+        if left.any():  # kept apart from the array handed out, which the caller may change
+            self._obs[left] = obs[left]
         self.episode_returns += rewards
         self.episode_lengths += 1
         infos: dict[str, Any] = {"terms": terms, **w.measures()}
@@ -147,8 +153,7 @@ class FormationVecEnv:
             obs[ended] = fresh[ended]
             self.episode_returns[ended] = 0.0
             self.episode_lengths[ended] = 0
-        self._obs = obs
-        return obs.copy(), rewards, term, trunc, infos
+        return obs, rewards, term, trunc, infos
 
     def set_difficulty(self, difficulty: float) -> None:
         """Curriculum knob of a terrain bank: each environment's next reset draws its

@@ -104,6 +104,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
+from undulating_marl.core import _formulas as F
 from undulating_marl.core import _kernels
 from undulating_marl.core.guidance import chase_rate, consensus_speeds, steering_goals
 from undulating_marl.core.robot import RobotConfig, RobotState, SimConfig, worst_margin
@@ -144,31 +145,28 @@ _barrier_worst = _kernels._jit(_barrier_worst_py)  # prange runs as range here
 _barrier_worst_par = _kernels._jit_parallel(_barrier_worst_py)
 
 
+#: Index, in ``rc`` (the robot's ``_formulas.motion_constants`` in float64 and one more
+#: entry), of g2: where |grad|^2 <= g2 no heading has a margin below the floor in use.
+_FLAT_G2 = F.N_CONSTANTS
+
+
 def _margin_py(gx: float, gy: float, c: float, s: float, rc: np.ndarray) -> float:  # pragma: no cover
     """The static stability margin (:func:`~undulating_marl.core.robot.stability_margin`)
-    of heading (cos c, sin s) on gradient (gx, gy); ``rc`` = (cog_height, cog_offset,
-    wheelbase / 2, 1 / (wheelbase / 2 - cog_offset), 1 / (wheelbase / 2 + cog_offset),
-    2 / track_width, g2): where |grad|^2 <= g2 no heading has a margin below the floor
-    in use, and 1 is returned without computing it."""
+    of heading (cos c, sin s) on gradient (gx, gy); 1 without computing it where the
+    ground is flatter than ``rc[_FLAT_G2]``."""
     sf = gx * c + gy * s
     return _margin_sf(gx, gy, c, s, sf, 1.0 / np.sqrt(1.0 + sf * sf), rc)
 
 
 def _margin_sf_py(gx: float, gy: float, c: float, s: float, sf: float, inv_f: float,
                   rc: np.ndarray) -> float:  # pragma: no cover
-    """:func:`_margin_py` given the slope along the heading ``sf`` and 1 / sqrt(1 + sf^2).
-    The core's formula with the normal's z component cancelled where it divides out:
-    k = cog_height / n_z, forward offset f = cog_offset - k e_z, sideways |k (e x n)_z|
-    = cog_height |s_r| / sqrt(1 + s_f^2)."""
+    """:func:`_margin_py` given the slope along the heading ``sf`` and 1 / sqrt(1 + sf^2):
+    the core's formula (``_formulas.stability_margin``) on the body axes' z components."""
     g2 = gx * gx + gy * gy
-    if g2 <= rc[6]:  # no heading tips below the floor this flat: skip the margin
+    if g2 <= rc[_FLAT_G2]:  # no heading tips below the floor this flat: skip the margin
         return 1.0
-    k = rc[0] * np.sqrt(1.0 + g2)
-    f = rc[1] - k * sf * inv_f
-    front = (rc[2] - f) * rc[3]
-    rear = (rc[2] + f) * rc[4]
-    side = 1.0 - abs(rc[0] * (gx * s - gy * c) * inv_f) * rc[5]
-    return min(front, rear, side)
+    nz = 1.0 / np.sqrt(1.0 + g2)
+    return F.stability_margin(sf * inv_f, (gx * s - gy * c) * inv_f * nz, nz, rc)
 
 
 _margin_sf = _kernels._jit(_margin_sf_py)
@@ -680,10 +678,8 @@ def _safe_control(robots: RobotState, task: TaskState, terrain: Terrain, robot: 
     worst = np.zeros((m_all, n_cand), dtype=dt)
     first_theta = np.empty((m_all, n_cand), dtype=dt)  # read for the standing candidates only
     fx, fy, fc, fs = (np.empty((m_all, n_cand), dtype=dt) for _ in range(4))  # the first step's
-    half_l = 0.5 * robot.wheelbase
-    rc = np.array([robot.cog_height, robot.cog_offset, half_l, 1.0 / (half_l - robot.cog_offset),
-                   1.0 / (half_l + robot.cog_offset), 2.0 / robot.track_width,
-                   np.inf if cfg.margin_floor is None else _flat_enough(robot, cfg.margin_floor)])
+    rc = np.append(F.motion_constants(robot, None, None, np.float64),
+                   np.inf if cfg.margin_floor is None else _flat_enough(robot, cfg.margin_floor))
     low = np.full((m_all, n_cand), np.inf, dtype=dt)  # the lowest stability margin over the look-ahead
     (_still_par if par else _still)(x0, y0, c0, s0, gx0, gy0, c2, s2, n_rates, n_move, cfg.lookahead, fx, fy,
                                     fc, fs, first_theta, worst, rc, low)

@@ -162,7 +162,7 @@ def observation_table(cfg: Any) -> str:
     """The observation of one agent under ``cfg``, from the core's layout table."""
     from undulating_marl.core import observations
 
-    lay = observations.layout(cfg.n_neighbours, cfg.heightmap_patch, cfg.observed_slots)
+    lay = observations.layout(cfg.n_neighbours, cfg.heightmap_patch, cfg.observed_slots, cfg.observes_role)
     rows = ["| entries | part | low | high | meaning |", "|---|---|---:|---:|---|"]
     for name, (sl, field) in lay.items():
         if sl.stop == sl.start:

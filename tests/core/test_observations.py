@@ -38,3 +38,25 @@ def test_the_table_documents_every_part():
     for f in obs.FIELDS:
         assert f"``{f.name}``" in text
     assert obs.table() in obs.__doc__  # the module's documentation is generated from the table
+
+
+@pytest.mark.parametrize("settings", [{}, {"heightmap_patch": 3}, {"self_allocation": True}])
+def test_the_leader_is_told_it_leads_where_it_is_an_agent(settings):
+    """With controlled="all" one policy may drive every robot: the ``role`` entry (after the
+    patch, before the slots) is 1 for robot 0 and 0 for the others, in the space's bounds;
+    with a scripted leader there is no such entry."""
+    env = um.parallel_env(controlled="all", max_cycles=4, **settings)
+    cfg = env.config
+    assert cfg.observes_role
+    lay = obs.layout(cfg.n_neighbours, cfg.heightmap_patch, cfg.observed_slots, True)
+    col = lay["role"][0].start
+    assert lay["role"][0].stop == col + 1 == lay["slots"][0].start
+    o, _ = env.reset(seed=0)
+    for _ in range(2):
+        assert o["robot_0"][col] == 1.0 and all(o[a][col] == 0.0 for a in env.agents if a != "robot_0")
+        assert all(env.observation_space(a).contains(o[a]) for a in env.agents)
+        o, *_ = env.step({a: np.array([0.5, 0.2], np.float32) for a in env.agents})
+    plain = um.parallel_env(max_cycles=4, **settings).config
+    assert not plain.observes_role and plain.obs_size == cfg.obs_size - 1
+    assert obs.layout(plain.n_neighbours, plain.heightmap_patch, plain.observed_slots)["role"][0].stop == \
+        obs.layout(plain.n_neighbours, plain.heightmap_patch, plain.observed_slots)["role"][0].start

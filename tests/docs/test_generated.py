@@ -36,6 +36,7 @@ def test_every_task_page_has_its_card_observation_reward_settings_baselines_and_
     assert covered == list(range(cfg.obs_size))
     assert ("slots" in {r[2] for r in rows}) == bool(cfg.observed_slots)
     assert ("patch" in {r[2] for r in rows}) == bool(cfg.heightmap_patch)
+    assert ("role" in {r[2] for r in rows}) == cfg.observes_role
     for term, weight in cfg.reward_weights.as_dict().items():
         assert f"| `{term}` | {weight:g} |" in page
     for key in task_settings(name, "train"):

@@ -275,13 +275,20 @@ class EnvConfig:
     @property
     def obs_size(self) -> int:
         """Length of one robot's observation (:func:`undulating_marl.core.observations.size`)."""
-        return obs_layout.size(self.n_neighbours, self.heightmap_patch, self.observed_slots)
+        return obs_layout.size(self.n_neighbours, self.heightmap_patch, self.observed_slots, self.observes_role)
 
     @property
     def observed_slots(self) -> int:
         """Slots in each observation's ``slots`` block: the followers' with
         ``task.self_allocation``, else 0."""
         return self.n_robots - 1 if self.task.self_allocation else 0
+
+    @property
+    def observes_role(self) -> bool:
+        """Whether each observation ends (before the slots) with the ``role`` bit, 1 for the
+        leader: where the leader is an agent (``controlled="all"``), so that a policy shared
+        by every robot can tell the leader's part from a follower's."""
+        return self.controlled == "all"
 
     @property
     def state_size(self) -> int:

@@ -38,7 +38,8 @@ class ObsField:
     name: str
     width: int | str
     """Entries, or ``"neighbours"`` (3 per neighbour) / ``"patch"`` (patch side squared) /
-    ``"slots"`` (2 per follower slot, with ``TaskConfig.self_allocation``; else none)."""
+    ``"role"`` (1 where the leader is an agent, else none) / ``"slots"`` (2 per follower
+    slot, with ``TaskConfig.self_allocation``; else none)."""
     low: float
     high: float
     meaning: str
@@ -63,28 +64,35 @@ FIELDS: tuple[ObsField, ...] = (
     ObsField("neighbours", "neighbours", -1.0, 1.0,
              "k-th nearest neighbour: forward, right (tanh(. / s)), present (1, or 0 for padding)"),
     ObsField("patch", "patch", -1.0, 1.0, "egocentric height patch, tanh(dz / 2 m), row-major, rows ahead first"),
+    ObsField("role", "role", 0.0, 1.0,
+             "1 for the leader (robot 0), 0 for a follower; only where the leader is an agent (controlled=\"all\")"),
     ObsField("slots", "slots", -1.0, 1.0,
              "every follower slot, nearest first: forward, right (tanh(. / s)); only with self_allocation"),
 )
 
 
-def _width(field: ObsField, n_neighbours: int, heightmap_patch: int, n_slots: int) -> int:
+def _width(field: ObsField, n_neighbours: int, heightmap_patch: int, n_slots: int, role: bool) -> int:
     if field.width == "neighbours":
         return 3 * n_neighbours
     if field.width == "patch":
         return heightmap_patch * heightmap_patch
+    if field.width == "role":
+        return 1 if role else 0
     if field.width == "slots":
         return 2 * n_slots
     return int(field.width)
 
 
-def layout(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> dict[str, tuple[slice, ObsField]]:
-    """``name -> (slice, field)`` for a config's neighbour count, patch side and observed
-    slots (``EnvConfig.observed_slots``: the followers' count with self-allocation, else 0)."""
+def layout(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0,
+           role: bool = False) -> dict[str, tuple[slice, ObsField]]:
+    """``name -> (slice, field)`` for a config's neighbour count, patch side, observed
+    slots (``EnvConfig.observed_slots``: the followers' count with self-allocation, else 0)
+    and whether the role bit is observed (``EnvConfig.observes_role``: the leader is an
+    agent)."""
     out: dict[str, tuple[slice, ObsField]] = {}
     start = 0
     for f in FIELDS:
-        w = _width(f, n_neighbours, heightmap_patch, n_slots)
+        w = _width(f, n_neighbours, heightmap_patch, n_slots, role)
         out[f.name] = (slice(start, start + w), f)
         start += w
     return out
@@ -103,16 +111,17 @@ def index(name: str) -> int:
 FIXED = _START["phase"] + 3
 
 
-def size(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> int:
+def size(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0, role: bool = False) -> int:
     """Length of one robot's observation."""
-    return FIXED + 3 * n_neighbours + heightmap_patch * heightmap_patch + 2 * n_slots
+    return FIXED + 3 * n_neighbours + heightmap_patch * heightmap_patch + int(bool(role)) + 2 * n_slots
 
 
-def bounds(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def bounds(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0,
+           role: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(low, high), float32, of the observation space."""
-    lo = np.empty(size(n_neighbours, heightmap_patch, n_slots), dtype=np.float32)
+    lo = np.empty(size(n_neighbours, heightmap_patch, n_slots, role), dtype=np.float32)
     hi = np.empty_like(lo)
-    for sl, f in layout(n_neighbours, heightmap_patch, n_slots).values():
+    for sl, f in layout(n_neighbours, heightmap_patch, n_slots, role).values():
         lo[sl], hi[sl] = f.low, f.high
     return lo, hi
 
@@ -121,14 +130,16 @@ def _fmt(v: float) -> str:
     return "pi/2" if v == _HALF_PI else "-pi/2" if v == -_HALF_PI else f"{v:g}"
 
 
-def table(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0) -> str:
+def table(n_neighbours: int = 4, heightmap_patch: int = 0, n_slots: int = 0, role: bool = True) -> str:
     """The layout as a reStructuredText table (index, quantity, bounds)."""
     rows = []
-    for sl, f in layout(n_neighbours, heightmap_patch, n_slots).values():
+    for sl, f in layout(n_neighbours, heightmap_patch, n_slots, role).values():
         if f.width == "neighbours":
             where = f"{sl.start} + 3k"
         elif f.width == "patch":
             where = "... (m x m)"
+        elif f.width == "role":
+            where = "... (1, or none)"
         elif f.width == "slots":
             where = "... (2 per slot)"
         else:

@@ -19,7 +19,8 @@ __all__ = ["observation_space", "action_space", "state_space"]
 
 def observation_space(config: EnvConfig) -> gymnasium.spaces.Box:
     """One robot's observation: ``Box`` of ``config.obs_size`` with the layout's bounds."""
-    low, high = obs_layout.bounds(config.n_neighbours, config.heightmap_patch, config.observed_slots)
+    low, high = obs_layout.bounds(config.n_neighbours, config.heightmap_patch, config.observed_slots,
+                                  config.observes_role)
     return gymnasium.spaces.Box(low, high, dtype=np.float32)
 
 

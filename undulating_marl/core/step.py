@@ -408,12 +408,16 @@ def observe(state: WorldState, params: Params) -> np.ndarray:
         out = _observe_parts(state, params)
     if cfg.n_neighbours and (cfg.sensing_range is not None or cfg.sensing_dropout > 0):
         _limit_sensing(out, state, params)
+    col = obs_layout.FIXED + 3 * cfg.n_neighbours
     if cfg.heightmap_patch:
         r = state.robots
-        col = obs_layout.FIXED + 3 * cfg.n_neighbours
         fw, rt = _patch_offsets(cfg)
         if not _step_kernels.height_patch(r.pos, r.psi, r.z, terrain_of(params, state.field), fw, rt, col, out):
             out[..., col:col + fw.size] = height_patch(state, params, np.cos(r.psi), np.sin(r.psi))
+    if cfg.observes_role:  # after the patch, before the slots
+        role = col + cfg.heightmap_patch * cfg.heightmap_patch
+        out[..., role] = 0.0
+        out[:, 0, role] = 1.0
     return out
 
 

@@ -198,8 +198,16 @@ _V3 = ("`formation_v3` (0.11.0): the env's parallel step moves every number by f
        "robot that topples gives back its progress reward; settings, terrain range and success test unchanged.")
 
 
+_V3_ROLE = (" Where the leader is an agent (`controlled=\"all\"`) each observation has one more entry, "
+            "`role` (1 for the leader), so that a policy shared by every robot can tell the leader's part.")
+
+
 def _on_v3(tasks: dict[str, Task]) -> dict[str, Task]:
-    return {k: dataclasses.replace(t, version=t.version + 1, history=(*t.history, _V3)) for k, t in tasks.items()}
+    out = {}
+    for k, t in tasks.items():
+        line = _V3 + (_V3_ROLE if t.settings.get("controlled") == "all" else "")
+        out[k] = dataclasses.replace(t, version=t.version + 1, history=(*t.history, line))
+    return out
 
 
 TASKS = _on_v3(TASKS)
@@ -389,7 +397,8 @@ def card(name: str) -> str:
     if cfg.sensing_range is not None:
         sensing = f"; neighbours within {cfg.sensing_range:g} m, each lost with p = {cfg.sensing_dropout:g}"
     parts = ", ".join(f"{f.name}" for f in obs_layout.FIELDS
-                      if (f.width != "patch" or cfg.heightmap_patch) and (f.width != "slots" or cfg.observed_slots))
+                      if (f.width != "patch" or cfg.heightmap_patch) and (f.width != "slots" or cfg.observed_slots)
+                      and (f.width != "role" or cfg.observes_role))
     w = cfg.reward_weights.as_dict()
     dp, lo = difficulty_params(t.difficulty), difficulty_params(t.min_difficulty)
     rows = [

@@ -59,8 +59,14 @@ def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float)
     psi = np.asarray(psi)
     dt = psi.dtype if psi.dtype.kind == "f" else np.dtype(np.float64)
     shape = psi.shape
-    p = np.ascontiguousarray(np.broadcast_to(pos, shape + (2,)), dtype=dt).reshape(-1, 2)
-    g = np.ascontiguousarray(np.broadcast_to(goal, shape + (2,)), dtype=dt).reshape(-1, 2)
+
+    def flat2(a: Any) -> np.ndarray:
+        a = np.asarray(a)
+        if a.shape != shape + (2,):
+            a = np.broadcast_to(a, shape + (2,))
+        return np.ascontiguousarray(a, dtype=dt).reshape(-1, 2)
+
+    p, g = flat2(pos), flat2(goal)
     h = np.ascontiguousarray(psi, dtype=dt).reshape(-1)
     out = np.empty(h.shape, dtype=dt)
     (_CHASE[1] if _parallel(h.size // 16) else _CHASE[0])(p, h, g, dt.type(sigma), out)

@@ -93,7 +93,21 @@ def compiled_terrain(terrain: Any, batch: int, dtype: Any = np.float32) -> Terra
     beside their ``evaluate``), or None where its class defines none, a subclass included
     (it may answer otherwise): then the step calls its ``evaluate``."""
     form = type(terrain).__dict__.get("compiled_form")
-    return None if form is None else form(terrain, batch, np.dtype(dtype))  # type: ignore[no-any-return]
+    if form is None:
+        return None
+    dt = np.dtype(dtype)
+    key = (id(terrain), batch, dt.char)
+    got = _FORMS.get(key)
+    if got is None or got[0] is not terrain:  # a terrain's compiled form is made once per batch and dtype
+        if len(_FORMS) > 64:
+            _FORMS.clear()
+        got = _FORMS[key] = (terrain, form(terrain, batch, dt))
+    return got[1]  # type: ignore[no-any-return]
+
+
+#: (id(terrain), batch, dtype) -> (terrain, its compiled form): terrains do not change
+#: once built (a new field is a new terrain, or a new view of a bank).
+_FORMS: dict[tuple[int, int, str], tuple[Any, Any]] = {}
 
 
 @_jit

@@ -78,20 +78,24 @@ def progress_potential(robots: RobotState, task: TaskState, task_cfg: TaskConfig
 
 
 def leader_law(robots: RobotState, task: TaskState, task_cfg: TaskConfig, robot: RobotConfig, sim: SimConfig,
-               sigma: float = LEADER_SIGMA, d0: float = LEADER_D0) -> tuple[np.ndarray, np.ndarray]:
+               sigma: float = LEADER_SIGMA, d0: float = LEADER_D0,
+               goals: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Commands (v, omega), each (B,), of the scripted leader (robot 0): the paper's
     law with tilt stabilisation off, exactly column 0 of the scripted controller's
     ``paper_no_tilt`` commands. It waits while the formation gathers, then chases the
-    current waypoint at its eq. (5) speed, never overshooting it in one step."""
+    current waypoint at its eq. (5) speed, never overshooting it in one step. ``goals``
+    may pass the state's steering goals where the caller has them (``WorldState.goals``:
+    :func:`steering_goals` of the same robots and task)."""
     dt = robots.psi.dtype
-    goals, has_goal = steering_goals(robots, task, task_cfg)
+    if goals is None:
+        goals = steering_goals(robots, task, task_cfg)[0]
     omega = np.clip(chase_rate(robots.pos[:, :1], robots.psi[:, :1], goals[:, :1], min(sigma, robot.omega_max)),
                     -robot.omega_max, robot.omega_max)[:, 0]
     v = consensus_speeds(task.distances.astype(dt, copy=False), robot.v_max, d0, sim.dt)[:, 0]
     if task_cfg.kind == "mission":
         wd = np.sqrt(((goals[:, 0] - robots.pos[:, 0]) ** 2).sum(axis=-1))
         v = np.minimum(v, wd / sim.dt)
-    has = has_goal[:, 0]
+    has = task.phase == PATH_FOLLOWING  # the leader has a goal only then (steering_goals)
     v = np.where(has, v, dt.type(0.0))
     omega = np.where(has, omega, dt.type(0.0))
     return v.astype(dt, copy=False), omega.astype(dt, copy=False)

@@ -348,7 +348,7 @@ def step(state: WorldState, actions: np.ndarray, params: Params) -> tuple[WorldS
     v, omega = cfg.robot_model.commands(a, params.robot)
     robots, task, was_alive = state.robots, state.task, state.alive
     if cfg.controlled == "followers":
-        lv, lw = leader_law(robots, task, params.task, params.robot, params.sim)
+        lv, lw = leader_law(robots, task, params.task, params.robot, params.sim, goals=state.goals)
         v = np.array(v, dtype=lv.dtype, copy=True)
         omega = np.array(omega, dtype=lw.dtype, copy=True)
         v[:, 0], omega[:, 0] = lv, lw

@@ -264,3 +264,48 @@ def test_a_subclass_of_a_built_in_kind_is_queried_through_its_own_evaluate():
     new, _ = step_with_pose(state, 1.0, 0.0, ter, RobotConfig(), SimConfig())
     np.testing.assert_allclose(new.grad[..., 0], 0.5)
     np.testing.assert_allclose(new.z, 0.5 * new.pos[..., 0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("b", [3, 100])  # the serial and the parallel build
+def test_the_slots_block_kernel_equals_its_numpy_statement(b):
+    """Nearest first, ties (two slots at one place) by slot index, as numpy's stable sort."""
+    import types
+
+    from undulating_marl.core import _step_kernels
+    from undulating_marl.core.step import slot_block
+
+    rng = np.random.default_rng(b)
+    pos = rng.uniform(-20, 20, (b, 6, 2)).astype(np.float32)
+    psi = rng.uniform(-3, 3, (b, 6)).astype(np.float32)
+    targets = rng.uniform(-20, 20, (b, 6, 2)).astype(np.float32)
+    targets[:, 4] = targets[:, 2]  # a tie in every environment
+    state = types.SimpleNamespace(robots=types.SimpleNamespace(pos=pos, psi=psi),
+                                  task=types.SimpleNamespace(targets=targets))
+    want = slot_block(state, types.SimpleNamespace(config=types.SimpleNamespace(obs_scale=10.0)))
+    out = np.full((b, 6, 3 + 10), np.nan, np.float32)
+    _step_kernels.slot_block(pos, psi, targets[:, 1:], 10.0, 3, out)
+    assert np.isnan(out[..., :3]).all()
+    np.testing.assert_allclose(out[..., 3:], want, rtol=2e-6, atol=2e-6)
+
+
+@pytest.mark.parametrize("settings", [{"sensing_range": 12.0}, {"sensing_dropout": 0.3},
+                                      {"sensing_range": 15.0, "sensing_dropout": 0.2, "n_neighbours": 9}])
+@pytest.mark.parametrize("b", [3, 100])
+def test_limited_sensing_kernel_blanks_what_its_numpy_statement_blanks(settings, b):
+    """The same neighbours hidden, entry for entry (the dropout draws are splitmix64 of the
+    same key, step, robot and neighbour)."""
+    from undulating_marl.core import step as step_mod
+    from undulating_marl.envs.vector import FormationVecEnv
+
+    venv = FormationVecEnv(b, **settings)
+    venv.reset(seed=5)
+    for _ in range(3):
+        venv.step(np.random.default_rng(0).uniform(-1, 1, (b, venv.n, 2)).astype(np.float32))
+    w = venv.world
+    state, params = w._state(), w.params
+    base = step_mod._observe_parts(state, params)
+    fast, slow = base.copy(), base.copy()
+    step_mod._sensing_kernel(fast, state, params)
+    step_mod._limit_sensing(slow, state, params)
+    np.testing.assert_array_equal(fast, slow)
+    assert (fast != base).any()  # something was hidden

@@ -567,6 +567,14 @@ def advance_task(task: Any, pos: np.ndarray, psi: np.ndarray, params: Any,
                  "slot_distance": slot_d}
 
 
+def slot_kernel(pos: np.ndarray, psi: np.ndarray, slots: np.ndarray, obs_scale: float, col: int,
+                out: np.ndarray) -> None:
+    """Reference of ``step._slot_kernel``: ``step.slot_block``'s numpy statement."""
+    state = types.SimpleNamespace(robots=types.SimpleNamespace(pos=pos, psi=psi),
+                                  task=types.SimpleNamespace(targets=np.concatenate([pos[:, :1], slots], axis=1)))
+    out[..., col:] = step_mod.slot_block(state, types.SimpleNamespace(config=types.SimpleNamespace(obs_scale=obs_scale)))
+
+
 # ---------------------------------------------------------------------- swap them in
 
 
@@ -583,6 +591,8 @@ def install(monkeypatch: Any) -> None:
     monkeypatch.setattr(step_mod, "_done_flags", done_flags)
     monkeypatch.setattr(step_mod, "_observe_parts", observe_parts)
     monkeypatch.setattr(step_mod, "_advance_task", advance_task)
+    monkeypatch.setattr(step_mod, "_slot_kernel", slot_kernel)
+    monkeypatch.setattr(step_mod, "_sensing_kernel", step_mod._limit_sensing)
     for mod in (guidance_mod, step_mod):
         monkeypatch.setattr(mod, "steering_goals", steering_goals)
         monkeypatch.setattr(mod, "progress_potential", progress_potential)

@@ -41,7 +41,7 @@ from undulating_marl.core import observations as obs_layout
 from undulating_marl.core._fastmath import fatan, fsincos, ftanh
 from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
 
-__all__ = ["step_arrays", "observations", "height_patch", "reward_terms", "combine", "done_flags"]
+__all__ = ["step_arrays", "observations", "height_patch", "slot_block", "limit_sensing", "reward_terms", "combine", "done_flags"]
 
 
 def _twin(func: Any) -> tuple[Any, Any]:
@@ -471,6 +471,92 @@ def height_patch(pos: np.ndarray, psi: np.ndarray, z: np.ndarray, terrain: Any, 
                       box, ta.code, ta.hp, ta.base, ta.flat, ta.gi, ta.gf, ta.start, col, dt.type(0.5),
                       out.reshape(total, out.shape[-1]))
     return True
+
+
+def _slots(pos: Any, c: Any, s: Any, slots: Any, inv: Any, col: int, out: Any) -> None:  # pragma: no cover
+    """Every follower slot in each robot's body frame, nearest first (ties by slot index),
+    as (forward, right) pairs of tanh(. / obs_scale), into ``out[..., col:]``."""
+    nb, n, _ = pos.shape
+    m = slots.shape[1]
+    for b in _numba.prange(nb):
+        key = np.empty(m, dtype=pos.dtype)
+        fw = np.empty(m, dtype=pos.dtype)
+        rt = np.empty(m, dtype=pos.dtype)
+        order = np.empty(m, dtype=np.int64)
+        for i in range(n):
+            for j in range(m):
+                dx = slots[b, j, 0] - pos[b, i, 0]
+                dy = slots[b, j, 1] - pos[b, i, 1]
+                f = dx * c[b, i] + dy * s[b, i]
+                r = dx * s[b, i] - dy * c[b, i]
+                fw[j] = f
+                rt[j] = r
+                v = f * f + r * r
+                q = j  # insertion in index order, strict: a stable sort
+                while q > 0 and v < key[q - 1]:
+                    key[q] = key[q - 1]
+                    order[q] = order[q - 1]
+                    q -= 1
+                key[q] = v
+                order[q] = j
+            for q in range(m):
+                j = order[q]
+                out[b, i, col + 2 * q] = ftanh(fw[j] * inv)
+                out[b, i, col + 2 * q + 1] = ftanh(rt[j] * inv)
+
+
+_SLOTS = _twin(_slots)
+
+
+def slot_block(pos: np.ndarray, psi: np.ndarray, slots: np.ndarray, obs_scale: float, col: int,
+               out: np.ndarray) -> None:
+    """``step.slot_block`` into ``out[..., col:]``: ``slots`` (B, m, 2) every follower
+    slot. numpy's cos and sin of the headings, so that distances round, and near-ties
+    order, as in the numpy statement."""
+    dt = pos.dtype
+    _pick(_SLOTS, pos.shape[0])(np.ascontiguousarray(pos), np.cos(psi), np.sin(psi), np.ascontiguousarray(slots),
+                                dt.type(1.0 / obs_scale), col, out)
+
+
+@_jit
+def _splitmix(z: Any) -> Any:  # pragma: no cover
+    """splitmix64's finaliser on a uint64 (wrapping arithmetic), as ``step._splitmix``."""
+    z = z + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def _sensing(near_i: Any, near_d: Any, key: Any, steps: Any, kk: int, use_range: bool, r2: float, p: float,
+             col: int, out: Any) -> None:  # pragma: no cover
+    """Blank (all three entries 0) each neighbour beyond the range or lost to dropout."""
+    nb, n = near_d.shape[0], near_d.shape[1]
+    for b in _numba.prange(nb):
+        kb = np.uint64(key[b]) ^ (np.uint64(steps[b]) << np.uint64(40))
+        for i in range(n):
+            ki = kb ^ (np.uint64(i) << np.uint64(20))
+            for q in range(kk):
+                hidden = use_range and near_d[b, i, q] > r2
+                if p > 0 and not hidden:
+                    u = np.float64(_splitmix(ki ^ np.uint64(near_i[b, i, q])) >> np.uint64(11)) * (1.0 / 2 ** 53)
+                    hidden = u < p
+                if hidden:
+                    out[b, i, col + 3 * q] = 0.0
+                    out[b, i, col + 3 * q + 1] = 0.0
+                    out[b, i, col + 3 * q + 2] = 0.0
+
+
+_SENSING = _twin(_sensing)
+
+
+def limit_sensing(near_i: np.ndarray, near_d: np.ndarray, key: np.ndarray, steps: np.ndarray, kk: int,
+                  sensing_range: float | None, dropout: float, col: int, out: np.ndarray) -> None:
+    """``step._limit_sensing`` compiled: neighbours (order ``near_i``, squared distances
+    ``near_d``, (B, n, k)) beyond ``sensing_range`` or lost with probability ``dropout``
+    (splitmix64 of the env's key, step, robot and neighbour) are blanked in place."""
+    _pick(_SENSING, out.shape[0])(near_i, near_d, np.ascontiguousarray(key, dtype=np.uint64),
+                                  np.ascontiguousarray(steps, dtype=np.int64), kk, sensing_range is not None,
+                                  float(sensing_range or 0.0) ** 2, float(dropout), col, out)
 
 
 # ---------------------------------------------------------------------- terms and flags

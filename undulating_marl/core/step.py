@@ -403,11 +403,13 @@ def observe(state: WorldState, params: Params) -> np.ndarray:
         goals = state.goals.copy()
         goals[:, 1:] = state.robots.pos[:, 1:]
         out = _observe_parts(dataclasses.replace(state, goals=goals), params)
-        out[..., cfg.obs_size - 2 * cfg.observed_slots:] = slot_block(state, params)
+        r = state.robots
+        _slot_kernel(r.pos, r.psi, state.task.targets[:, 1:], cfg.obs_scale, cfg.obs_size - 2 * cfg.observed_slots,
+                     out)
     else:
         out = _observe_parts(state, params)
     if cfg.n_neighbours and (cfg.sensing_range is not None or cfg.sensing_dropout > 0):
-        _limit_sensing(out, state, params)
+        _sensing_kernel(out, state, params)
     col = obs_layout.FIXED + 3 * cfg.n_neighbours
     if cfg.heightmap_patch:
         r = state.robots
@@ -432,9 +434,17 @@ def _splitmix(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> np.uint64(31))  # type: ignore[no-any-return]
 
 
+def _sensing_kernel(out: np.ndarray, state: WorldState, params: Params) -> None:
+    cfg = params.config
+    kk = min(cfg.n_neighbours, cfg.n_robots - 1)
+    _step_kernels.limit_sensing(state.near[0], state.near[3], state.key, state.steps, kk, cfg.sensing_range,
+                                cfg.sensing_dropout, obs_layout.FIXED, out)
+
+
 def _limit_sensing(out: np.ndarray, state: WorldState, params: Params) -> None:
     """Blank the neighbour entries beyond ``sensing_range`` or lost to ``sensing_dropout``
-    (all three entries 0: not present)."""
+    (all three entries 0: not present). The readable statement; the observation runs
+    ``_step_kernels.limit_sensing``."""
     cfg = params.config
     k = cfg.n_neighbours
     kk = min(k, cfg.n_robots - 1)
@@ -453,9 +463,15 @@ def _limit_sensing(out: np.ndarray, state: WorldState, params: Params) -> None:
         out[..., obs_layout.FIXED + c:obs_layout.FIXED + 3 * kk:3][hidden] = 0.0
 
 
+def _slot_kernel(pos: np.ndarray, psi: np.ndarray, slots: np.ndarray, obs_scale: float, col: int,
+                 out: np.ndarray) -> None:
+    _step_kernels.slot_block(pos, psi, slots, obs_scale, col, out)
+
+
 def slot_block(state: WorldState, params: Params) -> np.ndarray:
     """(B, n, 2 (n - 1)) float32: every follower slot in each robot's body frame, nearest
-    first, as (forward, right) pairs of tanh(. / obs_scale) (the layout's ``slots``)."""
+    first, as (forward, right) pairs of tanh(. / obs_scale) (the layout's ``slots``). The
+    readable statement; the observation writes it by ``_step_kernels.slot_block``."""
     r = state.robots
     slots = state.task.targets[:, 1:]  # (B, n - 1, 2): the slots, whoever holds them
     d = slots[:, None, :, :] - r.pos[:, :, None, :]  # (B, n, n - 1, 2)

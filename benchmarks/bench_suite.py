@@ -507,14 +507,18 @@ def _growth_fit(robots: dict[str, Any]) -> list[str]:
 
 
 _IN_THE_WAY = [
-    "- Batched (B = 1024; formation_v3, cProfile of 50 steps on the Intel machine, 2026-12-18, 3.2 ms a step): "
-    "the neighbour search 0.6 ms, the observation kernel 0.4 ms, the fused robot step with its terrain "
-    "queries 0.4 ms, the eq. (4) pass 0.16 ms, all parallel over environments; numpy's reductions and the "
-    "task's bookkeeping (slots, eq. (2) targets, phases, goals, the potential, copies; one core) about "
-    "1.5 ms. That bookkeeping in one fused kernel is what is left between this and the machine's limit.",
-    "- Every suite task: the steep tasks' 5 x 5 height patch is a compiled kernel on the built-in terrain "
-    "kinds (numpy on the terrain's evaluate until formation_v2, when they cost 9.4-9.9x the default); "
-    "gather_alloc's slots block (every slot, nearest first, in each robot's frame) is still numpy.",
+    "- Batched (B = 1024; formation_v3, cProfile of 50 steps on the Intel machine, 2026-12-18 17:00 UTC, "
+    "3.0 ms a profiled step): the observation kernel 0.48 ms, the fused robot step with its terrain queries "
+    "0.46 ms, the neighbour search 0.44 ms, the task update (slots, eq. (4), phases, goals, distances to go) "
+    "0.24 ms, the term kernel, sum and flags 0.1 ms, all parallel over environments; numpy's reductions, "
+    "copies and the step's Python about 0.6 ms. What is left between this and the machine's limit is one "
+    "kernel of all of it (the stages' passes over memory and their launches). On this VM a figure moves by "
+    "up to 40% from one run to the next (three runs of this suite on 2026-12-18 gave B = 1024 at 3.0, 4.8 "
+    "and 3.1 M): compare ratios, and repeat.",
+    "- Every suite task: the steep tasks' 5 x 5 height patch on a bank of fields is most of their cost "
+    "(cProfile: 8.5 ms of a 13.6 ms step at B = 1024, 25 bicubic samples per robot, about 66 ns each per "
+    "core); a height-only variant of the sample (no gradient) did not measure faster, so it is not in. "
+    "gather_alloc's slots block and gather_sparse's limited sensing are compiled.",
     "- One environment (B = 1): the step is a few dozen small numpy calls and kernel launches; under "
     "formation_v2 (AMD machine, 2026-12-13, 445 us per step) the physics step with its pose took 82 us, "
     "eq. (2) targets + eq. (4) + phases 81 us, the PettingZoo info dicts 46 us, the observation dict "
@@ -570,8 +574,6 @@ def main(argv: list[str] | None = None) -> int:
         res["single"] = section_single(rep)
     if "batched" in sections:
         res["batched"] = section_batched(rep, (1, 64, 1024) if args.quick else (1, 64, 1024, 8192))
-    if "training" in sections:
-        res["training"] = section_training(rep)
     if "controller" in sections:
         res["controller"] = section_controller(rep)
     if "growth" in sections:
@@ -580,6 +582,10 @@ def main(argv: list[str] | None = None) -> int:
         res["bank"] = section_bank(rep)
     if "tasks" in sections:
         res["tasks"] = section_tasks(rep)
+    # last: torch's threads (SB3) in this process slowed the numba sections run after them
+    # (safe 264 k against 387 k robot-steps/s alone, 300 robots 482 against 850 env-steps/s)
+    if "training" in sections:
+        res["training"] = section_training(rep)
     res["seconds"] = time.perf_counter() - t0
     md = report(res)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)

@@ -65,7 +65,7 @@ _numba = _load()
 PARALLEL_MIN_BATCH = 64
 
 #: Up to this many robots per environment the neighbour search takes all pairs
-#: (:func:`_knn_small`); above, a cell grid (:func:`_knn_env`).
+#: (``_knn_small``); above, a cell grid (``_knn_env``).
 SMALL_TEAM = 32
 
 

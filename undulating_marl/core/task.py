@@ -168,7 +168,7 @@ def init_task(pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskC
 def advance_task(task: TaskState, pos: np.ndarray, psi: np.ndarray, formation: Formation, cfg: TaskConfig,
                  step_count: np.ndarray) -> tuple[TaskState, dict[str, np.ndarray]]:
     """After a physics step: reallocate targets, then advance phases and waypoints, in one
-    compiled pass (:func:`undulating_marl.core._task_kernels.advance`). Returns the new
+    compiled pass (``undulating_marl.core._task_kernels.advance``). Returns the new
     task state and, of it, each robot's steering ``goals`` (B, n, 2), its distance to go
     (``potential``, B, n) and the distances its formation term is paid on
     (``slot_distance``, B, n; see ``guidance``).

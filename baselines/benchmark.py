@@ -282,7 +282,13 @@ def cell_state(out: str, argv: list[str], reuse: bool) -> str:
     timing = _read_json(os.path.join(out, "timing.json"))
     if not reuse or timing is None:
         return "new"
+    from undulating_marl.envs.tasks import ALL_TASKS, task_name
+
     asked = train_fast.run_args(train_fast.parser().parse_args(argv))
+    now = ALL_TASKS[task_name(asked["task"])].id
+    if timing.get("task_id") != now:  # another version of the task: its env returned other numbers
+        raise ValueError(f"--reuse: the run in {out!r} was trained on {timing.get('task_id') or 'an older version'}, "
+                         f"the suite's task is {now}; give another --runs, or drop --reuse to train it again")
     before = timing.get("args") or {}
     differ = [k for k in asked if k not in FREE_ARGS and before.get(k) != asked[k]]
     if differ:
@@ -559,6 +565,9 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.ArgumentParser, argpars
     ap.add_argument("--reuse", action="store_true", help="keep the finished runs of this protocol under --runs and "
                     "resume the unfinished ones (a killed benchmark goes on where it stopped)")
     ap.add_argument("--algos", default=",".join(ALGOS), help="learned baselines: ippo and/or mappo (train_fast.py)")
+    ap.add_argument("--cells-only", action="store_true",
+                    help="train (or resume) the --learned cells under --runs and stop: no scripted part, no table "
+                         "(to run the protocol over several sittings; the last run without it writes the table)")
     args = ap.parse_args(argv)
     name = "quick" if args.quick else "full"
     proto = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in PROTOCOLS[name].items()}
@@ -578,6 +587,8 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.ArgumentParser, argpars
     args.runs = args.runs or os.path.join(ROOT, "runs", "benchmark", name)
     if set(args.learn) - set(args.tasks_list):
         ap.error(f"--learned tasks {sorted(set(args.learn) - set(args.tasks_list))} are not in --tasks")
+    if args.cells_only and not args.learn:
+        ap.error("--cells-only trains the --learned cells: name them (--learned TASKS or all)")
     return ap, args, {"name": name, **proto}
 
 
@@ -705,12 +716,18 @@ def main(argv: list[str] | None = None) -> int:
 
     ap, args, proto = parse_args(argv)
     try:
-        paths = check_outputs(args.out, bool(args.learn), args.overwrite, args.runs)
+        paths = None if args.cells_only else check_outputs(args.out, bool(args.learn), args.overwrite, args.runs)
         sys.path.insert(0, HERE)
         cells = plan_cells(args.learn, args.algo_list, proto, args.runs, args.reuse, shlex.split(args.train_args))
     except ValueError as exc:
         ap.error(str(exc))
     t0 = time.perf_counter()
+    if args.cells_only:
+        for cell in cells:
+            train_cell(cell)
+        done = sum(cell_state(c.out, list(c.argv), True) == "done" for c in cells)
+        print(f"{done} of {len(cells)} cells done under {args.runs} ({time.perf_counter() - t0:.0f} s)")
+        return 0
     best_test: dict[str, float] = {}
     sections = scripted_part(args, best_test)
     head, learned = learned_part(args, proto, cells, best_test, paths) if args.learn else ([], {})

@@ -350,7 +350,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     full = np.zeros((b, vec.n, 2), np.float32)
     t0 = time.perf_counter() - elapsed
     stopped = "completed"
-    timing: dict[str, Any] = {"robot_steps_asked": args.robot_steps, "task": args.task, "algo": args.algo,
+    from undulating_marl.envs.tasks import ALL_TASKS, task_name
+
+    timing: dict[str, Any] = {"robot_steps_asked": args.robot_steps, "task": args.task,
+                              "task_id": ALL_TASKS[task_name(args.task)].id, "obs_size": d, "algo": args.algo,
                               "open_loop": open_loop, "num_envs": b, "steps": t_steps, "epochs": args.epochs,
                               "minibatch": args.minibatch, "args": run_args(args)}
 

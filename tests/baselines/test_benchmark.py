@@ -183,6 +183,34 @@ def test_the_protocol_end_to_end_and_a_killed_cell_resumed(tmp_path, monkeypatch
     assert "was trained with eval_episodes=2, the protocol asks 3" in capsys.readouterr().err
 
 
+def test_cells_only_trains_the_cells_and_a_later_run_keeps_them(tmp_path, monkeypatch, few_crops, capsys):
+    """The protocol over several sittings: --cells-only trains (and on a second call keeps)
+    the learned cells and writes no table; the run that writes the table keeps them."""
+    pytest.importorskip("torch")
+    one = ["--tasks", "gather", "--algos", "ippo", "--seeds", "1"]
+    argv = _smoke(tmp_path, *one, "--cells-only", "--reuse")
+    assert benchmark.main(argv) == 0
+    assert "gather ippo seed 0: training" in capsys.readouterr().out
+    assert not (tmp_path / "B.md").exists() and not (tmp_path / "results").exists()
+    cell = tmp_path / "runs" / "gather" / "ippo_seed0"
+    stamp = (cell / "timing.json").stat().st_mtime_ns
+    assert benchmark.main(argv) == 0
+    assert "1 of 1 cells done" in capsys.readouterr().out
+    assert benchmark.main(_smoke(tmp_path, *one, "--reuse")) == 0
+    assert "gather ippo seed 0: kept" in capsys.readouterr().out
+    assert (cell / "timing.json").stat().st_mtime_ns == stamp and (tmp_path / "B.md").exists()
+    with pytest.raises(SystemExit):
+        benchmark.main(["--cells-only", "--out", str(tmp_path / "C.md")])
+    assert "--cells-only trains the --learned cells" in capsys.readouterr().err
+    # a cell of another version of its task is refused, not kept
+    timing = json.loads((cell / "timing.json").read_text())
+    assert timing["task_id"] == "gather-v2"
+    (cell / "timing.json").write_text(json.dumps({**timing, "task_id": "gather-v1"}))
+    with pytest.raises(SystemExit):
+        benchmark.main(argv)
+    assert "was trained on gather-v1, the suite's task is gather-v2" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--evals", "0"], "--evals must be >= 1, got 0"),
     (["--eval-episodes", "-1"], "--eval-episodes must be >= 1"),

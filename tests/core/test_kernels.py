@@ -149,3 +149,28 @@ def test_serial_and_parallel_builds_never_share_a_disk_cache_entry():
         assert not serial.targetoptions.get("parallel") and parallel.targetoptions.get("parallel")
         if serial._cache is not None and hasattr(serial._cache, "_cache_file"):
             assert serial._cache._cache_file._index_name != parallel._cache._cache_file._index_name
+
+
+def test_a_changed_compiled_file_drops_the_cached_kernels(tmp_path):
+    """numba's cache checks only a kernel's own file; the package's guard clears every
+    cached kernel when any compiled file changed, and keeps them otherwise."""
+    for rel in _kernels._COMPILED_FILES:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(f"# {rel}\n")
+    cache = tmp_path / "core" / "__pycache__"
+    cache.mkdir()
+    (tmp_path / "policies" / "__pycache__").mkdir()
+    old = [cache / "_step_kernels._fused-1.py311.nbi", tmp_path / "policies" / "__pycache__" / "safe._still-1.py311.nbc"]
+    for f in old:
+        f.write_text("stale")
+    keep = cache / "step.cpython-311.pyc"
+    keep.write_text("bytecode")
+    _kernels._drop_stale_cache(str(tmp_path))  # no stamp yet: cleared
+    assert not any(f.exists() for f in old) and keep.exists()
+    fresh = cache / "_step_kernels._fused-1.py311.nbc"
+    fresh.write_text("compiled")
+    _kernels._drop_stale_cache(str(tmp_path))  # nothing changed: kept
+    assert fresh.exists()
+    (tmp_path / "core" / "_formulas.py").write_text("# a formula changed\n")
+    _kernels._drop_stale_cache(str(tmp_path))
+    assert not fresh.exists() and keep.exists()

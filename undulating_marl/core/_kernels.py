@@ -56,6 +56,56 @@ def _load() -> Any:
 
 _numba = _load()
 
+#: The package's files with compiled code, each calling into the others. numba's disk
+#: cache checks only the file of the function it caches, so a kernel that inlines a
+#: formula of another file would keep running the old formula after that file changed
+#: (an edit, a ``git pull`` into an editable install). :func:`_drop_stale_cache` clears
+#: the package's cached kernels whenever any of these files differs from the last run.
+_COMPILED_FILES = ("core/_fastmath.py", "core/_formulas.py", "core/_guidance_kernels.py", "core/_kernels.py",
+                   "core/_robot_kernels.py", "core/_step_kernels.py", "core/_task_kernels.py",
+                   "core/_terrain_kernels.py", "core/rewards.py", "policies/safe.py")
+
+
+def _drop_stale_cache(pkg: str | None = None) -> None:
+    """Remove the cached kernels (``*.nbi``, ``*.nbc`` in the package's ``__pycache__``)
+    when the compiled files' contents differ from the stamp of the last run; ``pkg`` is
+    the package folder (``undulating_marl/``)."""
+    import glob
+    import hashlib
+
+    pkg = pkg or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    digest = hashlib.sha1()
+    for rel in _COMPILED_FILES:
+        try:
+            with open(os.path.join(pkg, rel), "rb") as f:
+                digest.update(rel.encode() + b"\0" + f.read())
+        except OSError:
+            return  # not a source tree we can read: leave numba's cache as it is
+    stamp = os.path.join(pkg, "core", "__pycache__", "compiled_sources.sha1")
+    try:
+        with open(stamp) as f:
+            if f.read().strip() == digest.hexdigest():
+                return
+    except OSError:
+        pass
+    try:
+        for folder in ("core", "policies"):
+            for path in glob.glob(os.path.join(pkg, folder, "__pycache__", "*.nb[ci]")):
+                try:
+                    os.remove(path)
+                except OSError:
+                    pass  # another process removed it first
+        os.makedirs(os.path.dirname(stamp), exist_ok=True)
+        tmp = f"{stamp}.{os.getpid()}"
+        with open(tmp, "w") as f:
+            f.write(digest.hexdigest())
+        os.replace(tmp, stamp)
+    except OSError:
+        pass  # a read-only install: numba keeps its cache elsewhere, rebuilt with the package
+
+
+_drop_stale_cache()
+
 #: From this many environments on, the per-environment kernels (neighbour search, eq. (4)
 #: pass) run in parallel over environments (numba ``prange``). Environments are
 #: independent, so the numbers are the same; below it, threads cost more than they save.

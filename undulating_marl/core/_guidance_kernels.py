@@ -13,13 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
+from undulating_marl.core._kernels import _numba, _pick, _twin
 
 __all__ = ["chase_rate", "consensus_speeds"]
-
-
-def _twin(func: Any) -> tuple[Any, Any]:
-    return _jit(func), _jit_parallel(func)
 
 
 def _chase(pos: Any, psi: Any, goal: Any, sigma: Any, out: Any) -> None:  # pragma: no cover
@@ -69,7 +65,7 @@ def chase_rate(pos: np.ndarray, psi: np.ndarray, goal: np.ndarray, sigma: float)
     p, g = flat2(pos), flat2(goal)
     h = np.ascontiguousarray(psi, dtype=dt).reshape(-1)
     out = np.empty(h.shape, dtype=dt)
-    (_CHASE[1] if _parallel(h.size // 16) else _CHASE[0])(p, h, g, dt.type(sigma), out)
+    _pick(_CHASE, h.size // 16)(p, h, g, dt.type(sigma), out)
     return out.reshape(shape)
 
 
@@ -80,5 +76,5 @@ def consensus_speeds(distances: np.ndarray, v_max: float, d0: float, dt: float) 
         d = d.astype(np.float64)
     out = np.empty(d.shape, dtype=d.dtype)
     t = d.dtype.type
-    (_CONSENSUS[1] if _parallel(d.shape[0]) else _CONSENSUS[0])(d, t(v_max), t(d0), t(dt), out)
+    _pick(_CONSENSUS, d.shape[0])(d, t(v_max), t(d0), t(dt), out)
     return out

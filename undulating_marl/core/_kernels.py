@@ -212,6 +212,17 @@ def _jit_parallel(func: Any) -> Any:
     except Exception:
         return _numba.njit(cache=False, nogil=True, fastmath=False, parallel=True, error_model="numpy")(twin)
 
+def _twin(func: Any) -> tuple[Any, Any]:
+    """(serial, parallel) builds of a kernel whose outer loop is ``prange`` over
+    environments (``prange`` runs as ``range`` in the serial one)."""
+    return _jit(func), _jit_parallel(func)
+
+
+def _pick(pair: tuple[Any, Any], batch: int) -> Any:
+    """The build of ``pair`` for a batch of ``batch`` environments (:func:`_parallel`)."""
+    return pair[1] if _parallel(batch) else pair[0]
+
+
 @_jit
 def _swap_env(pos: np.ndarray, slots: np.ndarray, asg: np.ndarray, d: np.ndarray) -> None:  # pragma: no cover
     """Eq. (4) over all follower pairs of one environment, in place; ``d`` (n, n) scratch."""

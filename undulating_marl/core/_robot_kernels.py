@@ -17,17 +17,13 @@ import numpy as np
 
 from undulating_marl.core import _formulas as F
 from undulating_marl.core._fastmath import fsincos
-from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
+from undulating_marl.core._kernels import _numba, _pick, _twin
 
 __all__ = ["constants", "limit", "pose", "chord_factor", "arc", "slope_factor"]
 
 
-def _twin(func: Any) -> tuple[Any, Any]:
-    return _jit(func), _jit_parallel(func)
-
-
 def _run(pair: tuple[Any, Any], size: int) -> Any:
-    return pair[1] if _parallel(size // 16) else pair[0]
+    return _pick(pair, size // 16)
 
 
 _CACHE: dict[tuple[int, str], tuple[Any, np.ndarray]] = {}

@@ -39,18 +39,9 @@ from undulating_marl.core import _formulas as F
 from undulating_marl.core import _terrain_kernels as TK
 from undulating_marl.core import observations as obs_layout
 from undulating_marl.core._fastmath import fatan, fsincos, ftanh
-from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
+from undulating_marl.core._kernels import _jit, _numba, _pick, _twin
 
 __all__ = ["step_arrays", "observations", "height_patch", "slot_block", "limit_sensing", "reward_terms", "combine", "done_flags"]
-
-
-def _twin(func: Any) -> tuple[Any, Any]:
-    """(serial, parallel) builds of a kernel whose outer loop is ``prange`` over environments."""
-    return _jit(func), _jit_parallel(func)
-
-
-def _pick(pair: tuple[Any, Any], batch: int) -> Any:
-    return pair[1] if _parallel(batch) else pair[0]
 
 
 # ---------------------------------------------------------------------- the step

@@ -26,17 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel, _swap_env
+from undulating_marl.core._kernels import _jit, _numba, _pick, _swap_env, _twin
 
 __all__ = ["advance", "goals_potential", "ALLOC_FIXED", "ALLOC_SWAP"]
 
 #: Allocation codes of :func:`advance` (``TaskConfig.allocation``; the others, eq. (4) over
 #: neighbour pairs and the optimal assignment, allocate before the kernel).
 ALLOC_FIXED, ALLOC_SWAP = 0, 1
-
-
-def _twin(func: Any) -> tuple[Any, Any]:
-    return _jit(func), _jit_parallel(func)
 
 
 @_jit
@@ -181,7 +177,7 @@ def goals_potential(pos: np.ndarray, targets: np.ndarray, distances: np.ndarray,
     pot = np.empty(distances.shape, dtype=dt)
     slot_d = np.empty(distances.shape, dtype=dt)
     bsz = distances.shape[0]
-    kernel = _GOALS_POTENTIAL[1] if _parallel(bsz) else _GOALS_POTENTIAL[0]
+    kernel = _pick(_GOALS_POTENTIAL, bsz)
     kernel(pos, targets, distances, np.ascontiguousarray(phase, dtype=np.int64),
            np.ascontiguousarray(waypoint, dtype=np.int64), r, rest, mission, self_alloc, following, goals, pot, slot_d)
     return goals, pot, slot_d
@@ -214,7 +210,7 @@ def advance(pos: np.ndarray, psi: np.ndarray, offsets: np.ndarray, assignment: n
         "potential": np.empty((bsz, n), dtype=dt),
         "slot_distance": np.empty((bsz, n), dtype=dt),
     }
-    kernel = _ADVANCE[1] if _parallel(bsz) else _ADVANCE[0]
+    kernel = _pick(_ADVANCE, bsz)
     lead = np.ascontiguousarray(psi[:, 0])
     # numpy's cos and sin of the leader's heading (B values): the slots then round as
     # formation.formation_targets rounds them, so that near-ties order alike

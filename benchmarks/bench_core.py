@@ -10,7 +10,7 @@ machine.
     python benchmarks/bench_core.py --traction   # the traction option against the kinematic step
 
 ``--traction`` times the same step at batch 1024 with ``RobotConfig(traction=Traction())``
-(``undulating_marl.core.traction``) beside the kinematic one, in one run, and writes
+(``undulating_marl.core.motion.traction``) beside the kinematic one, in one run, and writes
 ``results/traction.md``. Target (issue 18): at most 1.5x the kinematic step's cost.
 """
 
@@ -25,9 +25,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, median_rate, write_results  # noqa: E402
 
+from undulating_marl.core.motion.traction import Traction  # noqa: E402
 from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
 from undulating_marl.core.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
-from undulating_marl.core.traction import Traction  # noqa: E402
 
 N_ROBOTS = 10
 TARGET = 2_000_000

@@ -52,9 +52,9 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from undulating_marl.core import robot as rb  # noqa: E402
+from undulating_marl.core.motion.traction import AXLES, Traction, axle_load  # noqa: E402
 from undulating_marl.core.robot import RobotConfig, SimConfig  # noqa: E402
 from undulating_marl.core.terrain import SlopeTerrain, Terrain  # noqa: E402
-from undulating_marl.core.traction import AXLES, Traction, axle_load  # noqa: E402
 
 try:
     import mujoco

@@ -66,8 +66,6 @@ def test_imports_stay_in_their_layer_or_below(layer, path):
 #: Import cycles that exist and are to go; a new one fails the test below, and a known one
 #: that is resolved may simply be struck out.
 KNOWN_CYCLES = {
-    frozenset({"undulating_marl.core.robot", "undulating_marl.core.traction"}):
-        "robot imports traction lazily for RobotConfig.traction; the motion models are to sit behind one signature",
     frozenset({"undulating_marl.envs.scenarios", "undulating_marl.envs.tasks"}):
         "scenarios, deprecated and gone in 1.0, maps its old names to tasks; tasks names its aliases",
 }

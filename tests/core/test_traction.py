@@ -1,4 +1,4 @@
-"""The traction option (``undulating_marl.core.traction``): off by default; with it the
+"""The traction option (``undulating_marl.core.motion.traction``): off by default; with it the
 robot turns about its driven axle and slides where friction cannot hold it."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import pytest
 
 import undulating_marl as um
 from undulating_marl.core import robot as rb
+from undulating_marl.core.motion.traction import Traction, axle_load
 from undulating_marl.core.robot import RobotConfig, SimConfig
 from undulating_marl.core.terrain import FlatTerrain, SlopeTerrain
-from undulating_marl.core.traction import Traction, axle_load
 
 SIM = SimConfig(dt=1.2, dtype="float64")
 

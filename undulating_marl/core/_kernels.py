@@ -42,6 +42,10 @@ import numpy as np
 
 __all__ = ["swap_pass", "swap_pass_near", "nearest_from_positions"]
 
+#: Robots per chunk of the fused kernels: each chunk's stages run as loops over its robots
+#: (which vectorise), on scratch rows that stay in cache.
+CHUNK = 256
+
 
 def _load() -> Any:
     try:
@@ -63,7 +67,7 @@ _numba = _load()
 #: the package's cached kernels whenever any of these files differs from the last run.
 _COMPILED_FILES = ("core/_fastmath.py", "core/_formulas.py", "core/_guidance_kernels.py", "core/_kernels.py",
                    "core/_robot_kernels.py", "core/_step_kernels.py", "core/_task_kernels.py",
-                   "core/_terrain_kernels.py", "core/rewards.py", "policies/safe.py")
+                   "core/_terrain_kernels.py", "core/motion/kinematic.py", "core/rewards.py", "policies/safe.py")
 
 
 def _drop_stale_cache(pkg: str | None = None) -> None:
@@ -89,7 +93,7 @@ def _drop_stale_cache(pkg: str | None = None) -> None:
     except OSError:
         pass
     try:
-        for folder in ("core", "policies"):
+        for folder in ("core", "core/motion", "policies"):
             for path in glob.glob(os.path.join(pkg, folder, "__pycache__", "*.nb[ci]")):
                 try:
                     os.remove(path)

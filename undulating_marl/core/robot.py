@@ -3,7 +3,9 @@
 This module is the physics core. Every function is pure and batched: arrays are shaped
 ``(batch, robots, ...)`` (a single environment is batch 1; any leading shape works).
 The PettingZoo env, the vectorised env and the scripted controller all call
-:func:`step`; none keeps its own copy of the motion model.
+:func:`step`; none keeps its own copy of the motion model. The model below is the
+default motion model, ``kinematic``; :mod:`undulating_marl.core.motion` holds it and the
+others (``RobotConfig.motion``), each one file behind one step signature.
 
 Model (see ``MODEL.md`` in the project's shared notes and the paper's Figure 1)
 -------------------------------------------------------------------------------
@@ -49,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from undulating_marl.core import _robot_kernels, _step_kernels
+from undulating_marl.core import _robot_kernels
 from undulating_marl.core._validation import (
     check_bool,
     check_choice,
@@ -58,6 +60,8 @@ from undulating_marl.core._validation import (
     check_real,
     set_field,
 )
+from undulating_marl.core.motion import MOTION_MODELS, get_motion_model
+from undulating_marl.core.motion.traction import Traction
 from undulating_marl.core.terrain import Terrain
 
 __all__ = [
@@ -110,11 +114,16 @@ class RobotConfig:
     """Largest yaw rate (rad/s)."""
     wheel_speed_max: float = 6.0
     """Largest driven-wheel angular speed (rad/s)."""
+    motion: Any = None
+    """The motion model, by name (:mod:`undulating_marl.core.motion`): ``"kinematic"``
+    (exact arcs, turning about the centre, no slip; the paper's robot) or
+    ``"traction"`` (turns about its driven axle and slides where friction cannot hold
+    it on a slope). None (the default) picks ``"traction"`` where ``traction`` is given
+    and ``"kinematic"`` otherwise."""
     traction: Any = None
-    """None (the default): the kinematic robot, which never slips and turns about its
-    centre. A :class:`~undulating_marl.core.traction.Traction` (or a mapping of its
-    fields, ``{"friction": 0.9, "axle": "rear"}``): the robot turns about its driven axle
-    and slides where friction cannot hold it on a slope (:mod:`undulating_marl.core.traction`)."""
+    """The traction model's settings: a :class:`~undulating_marl.core.motion.traction.Traction`
+    or a mapping of its fields (``{"friction": 0.9, "axle": "rear"}``). Giving them picks
+    ``motion="traction"``; ``motion="traction"`` without them takes ``Traction()``."""
 
     def __post_init__(self) -> None:
         for name in ("r1", "r2", "track_width", "wheelbase", "cog_height", "body_radius",
@@ -128,13 +137,20 @@ class RobotConfig:
             )
         if self.traction is not None:
             from undulating_marl.core._validation import from_mapping
-            from undulating_marl.core.traction import Traction
 
             if isinstance(self.traction, Mapping):
                 set_field(self, "traction", from_mapping(Traction, self.traction))
             elif not isinstance(self.traction, Traction):
                 raise ValueError(f"RobotConfig.traction must be None, a Traction or a mapping of its fields, "
                                  f"got {self.traction!r}")
+        if self.motion is None:
+            set_field(self, "motion", "kinematic" if self.traction is None else "traction")
+        get_motion_model(self.motion)  # a ValueError naming the known models
+        if self.motion == "traction" and self.traction is None:
+            set_field(self, "traction", Traction())
+        elif self.motion != "traction" and self.traction is not None:
+            raise ValueError(f"RobotConfig.traction is the traction model's settings, but motion is {self.motion!r}: "
+                             "leave traction None or set motion='traction'")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -314,10 +330,11 @@ def step_with_pose(
     """:func:`step`, also returning the :func:`pose` of the new state (computed once,
     since the topple check needs it anyway).
 
-    The step runs as compiled kernels (:mod:`undulating_marl.core._step_kernels`): one
-    fused kernel on a built-in terrain kind, and split at the terrain lookups for any
-    other :class:`~undulating_marl.core.terrain.Terrain`, which then plugs in; the numpy
-    reference it reproduces to rounding is ``tests/reference/numpy_routes.py``."""
+    The step is the robot's motion model (``robot.motion``, :mod:`undulating_marl.core.motion`).
+    The default, ``kinematic``, is one compiled kernel on a built-in terrain kind, split at
+    the terrain lookups for any other :class:`~undulating_marl.core.terrain.Terrain`, which
+    then plugs in; the numpy reference it reproduces to rounding is
+    ``tests/reference/numpy_routes.py``."""
     shape = state.psi.shape
     two = shape if len(shape) == 2 else ((1, state.psi.size) if len(shape) < 2 else (-1, shape[-1]))
     dt = state.psi.dtype
@@ -329,16 +346,9 @@ def step_with_pose(
     act = None if active is None else flat(active, bool)
     arrays = (state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
               state.distance.reshape(two), state.toppled.reshape(two))
-    if robot.traction is None:
-        out = _step_kernels.step_arrays(*arrays, flat(v, dt), flat(omega, dtype=dt), terrain, robot, sim, act)
-        slip = state.slip  # the kinematic robot never slips
-    else:
-        from undulating_marl.core import traction as _traction
-
-        *out, slip = _traction.step_arrays(*arrays, state.slip.reshape(two), flat(v, dt), flat(omega, dtype=dt),
-                                           terrain, robot, sim, act)
-        slip = slip.reshape(shape)
-    pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin = (
+    out = MOTION_MODELS[robot.motion].step(*arrays, state.slip.reshape(two), flat(v, dt), flat(omega, dtype=dt),
+                                          terrain, robot, sim, act)
+    pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin, slip = (
         a.reshape(shape + a.shape[2:]) for a in out)
     new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
                      out_of_bounds=oob, slip=slip)

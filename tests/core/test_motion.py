@@ -1,0 +1,101 @@
+"""The motion models (``undulating_marl.core.motion``): one signature, a registry chosen by
+``RobotConfig.motion``, and a model that a user registers plugs into the env."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import undulating_marl as um
+from undulating_marl.core import motion
+from undulating_marl.core import robot as rb
+from undulating_marl.core.motion import MOTION_MODELS, MotionResult, motion_model
+from undulating_marl.core.motion.traction import Traction
+from undulating_marl.core.robot import RobotConfig, SimConfig
+from undulating_marl.core.terrain import GaussianHillsTerrain
+
+SIM = SimConfig(dtype="float64")
+
+
+def test_the_built_in_models_are_registered_and_chosen_by_name():
+    assert {"kinematic", "traction"} <= set(MOTION_MODELS)
+    assert RobotConfig().motion == "kinematic" and RobotConfig().traction is None
+    assert RobotConfig(traction={"friction": 0.5}).motion == "traction"
+    assert RobotConfig(motion="traction").traction == Traction()
+    assert RobotConfig(motion="kinematic") == RobotConfig()
+
+
+def test_a_bad_motion_setting_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"RobotConfig.motion must be one of \['kinematic', 'traction'"):
+        RobotConfig(motion="dynamc")
+    with pytest.raises(ValueError, match="traction is the traction model's settings, but motion is 'kinematic'"):
+        RobotConfig(motion="kinematic", traction=Traction())
+    with pytest.raises(ValueError, match="registered twice"):
+        motion_model("kinematic", "again")(lambda *a: None)
+
+
+@pytest.mark.parametrize("name", sorted(MOTION_MODELS))
+def test_every_model_keeps_the_signature(name):
+    """Fresh (B, n) arrays in the state's dtype, in MotionResult's order; on a compiled
+    terrain and a Python one alike."""
+    terrain = GaussianHillsTerrain.random(np.random.default_rng(0), n_hills=6)
+    rng = np.random.default_rng(1)
+    b, n = 3, 4
+    for dtype in (np.float32, np.float64):
+        sim = SimConfig(dtype=np.dtype(dtype).name)
+        st = rb.init_state(rng.uniform(-20, 20, (b, n, 2)), rng.uniform(-3, 3, (b, n)), terrain, sim)
+        robot = RobotConfig(motion=name)
+        out = MOTION_MODELS[name].step(st.pos, st.psi, st.grad, st.distance, st.toppled, st.slip,
+                                       rng.uniform(-1, 1, (b, n)).astype(dtype),
+                                       rng.uniform(-1, 1, (b, n)).astype(dtype), terrain, robot, sim, None)
+        assert isinstance(out, MotionResult)
+        for field, a in zip(MotionResult._fields, out, strict=True):
+            assert a.shape == ((b, n, 2) if field in ("pos", "grad") else (b, n)), field
+            want = bool if field in ("toppled", "out_of_bounds") else dtype
+            assert a.dtype == want, field
+        assert np.isfinite(out.pos).all() and (np.abs(out.psi) <= np.pi).all()
+
+
+@pytest.mark.parametrize("name", sorted(MOTION_MODELS))
+def test_every_model_refuses_a_nan_command(name):
+    terrain = GaussianHillsTerrain()
+    st = rb.init_state(np.zeros((1, 2, 2)), np.zeros((1, 2)), terrain, SIM)
+    with pytest.raises(ValueError, match="must be finite"):
+        rb.step(st, np.array([[np.nan, 0.0]]), 0.0, terrain, RobotConfig(motion=name), SIM)
+
+
+@pytest.fixture
+def parked_model():
+    """A model registered by a test: the robots stay where they are (and say so)."""
+    from undulating_marl.core.motion.kinematic import step as kinematic
+
+    @motion_model("parked_for_test", "never moves")
+    def parked(pos, psi, grad, distance, toppled, slip, v, omega, terrain, robot, sim, active):
+        res = kinematic(pos, psi, grad, distance, toppled, slip, np.zeros_like(v), np.zeros_like(omega), terrain,
+                        robot, sim, active)
+        return res._replace(slip=np.full_like(slip, 0.25))
+
+    yield "parked_for_test"
+    del MOTION_MODELS["parked_for_test"]
+
+
+def test_a_registered_model_plugs_into_the_env(parked_model):
+    env = um.parallel_env(robot={"motion": parked_model})
+    obs, _ = env.reset(seed=0)
+    start = env.world.current.robots.pos.copy()
+    env.step({a: np.ones(2, dtype=np.float32) for a in env.agents})
+    np.testing.assert_allclose(env.world.current.robots.pos, start, atol=1e-5)
+    assert np.all(env.world.current.robots.slip == 0.25)
+
+
+def test_the_old_traction_module_is_an_alias_that_warns():
+    sys.modules.pop("undulating_marl.core.traction", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        old = importlib.import_module("undulating_marl.core.traction")
+    assert old is motion.traction and old.Traction is Traction
+    assert any(issubclass(w.category, FutureWarning) and "core.motion.traction" in str(w.message) for w in caught)

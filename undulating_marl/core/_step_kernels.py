@@ -150,18 +150,26 @@ def observations(state: Any, cfg: Any) -> np.ndarray:
     return out
 
 
+#: Robots per chunk of the height patch: the 4 x 4 samples around each of a chunk's
+#: 25 points stay in the core's L1 cache from one point to the next at 64 robots, not at
+#: 256 (the patch ran 1.2-1.3x as fast at 64 on gather_steep, B = 1024).
+PATCH_CHUNK = 64
+
+
 def _patch(pos: Any, psi: Any, z: Any, n: int, fw: Any, rt: Any, box: Any, code: int, hp: Any, base: Any,
            flat: Any, gi: Any, gf: Any, start: Any, col: int, half: Any, out: Any) -> None:  # pragma: no cover
     """The egocentric height patch, tanh((h - z) / 2 m), into ``out[:, col:col + m^2]``:
     point k of robot q at ``fw[k]`` ahead and ``rt[k]`` to the right, clipped to ``box``
     (xmin, xmax, ymin, ymax)."""
     total = psi.size
-    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
-        lo = c * CHUNK
-        m = min(total, lo + CHUNK) - lo
-        sc = np.empty((7, CHUNK), dtype=z.dtype)
-        cs, sn, xs, ys, h, hx, hy = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6]
-        at = np.empty(CHUNK, dtype=np.int64)
+    for c in _numba.prange((total + PATCH_CHUNK - 1) // PATCH_CHUNK):
+        lo = c * PATCH_CHUNK
+        m = min(total, lo + PATCH_CHUNK) - lo
+        sc = np.empty((5, PATCH_CHUNK), dtype=z.dtype)
+        cs, sn, xs, ys, h = sc[0], sc[1], sc[2], sc[3], sc[4]
+        at = np.empty(PATCH_CHUNK, dtype=np.int64)
+        wt = np.empty((8, PATCH_CHUNK), dtype=z.dtype)
+        cell = np.empty(PATCH_CHUNK, dtype=np.int64)
         for j in range(m):
             q = lo + j
             sn[j], cs[j] = fsincos(psi[q])
@@ -171,7 +179,7 @@ def _patch(pos: Any, psi: Any, z: Any, n: int, fw: Any, rt: Any, box: Any, code:
                 q = lo + j
                 xs[j] = min(max(pos[q, 0] + fw[k] * cs[j] + rt[k] * sn[j], box[0]), box[1])
                 ys[j] = min(max(pos[q, 1] + fw[k] * sn[j] - rt[k] * cs[j], box[2]), box[3])
-            TK.terrain_points(code, hp, base, flat, gi, gf, at, xs, ys, m, h, hx, hy)
+            TK.terrain_heights(code, hp, base, flat, gi, gf, at, xs, ys, m, h, wt, cell)
             for j in range(m):
                 h[j] = ftanh((h[j] - z[lo + j]) * half)
             for j in range(m):

@@ -21,7 +21,7 @@ from undulating_marl.core._fastmath import fexp
 from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
 
 __all__ = ["TerrainArrays", "compiled_terrain", "hills_arrays", "constant_arrays", "grid_arrays", "terrain_at",
-           "terrain_points", "evaluate_points"]
+           "terrain_points", "terrain_heights", "evaluate_points"]
 
 HILLS, PLANE, GRID = 0, 1, 2
 
@@ -111,14 +111,42 @@ _FORMS: dict[tuple[int, int, str], tuple[Any, Any]] = {}
 
 
 @_jit
-def _weights(t: Any, gf: Any) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any]:  # pragma: no cover
-    """Catmull-Rom weights of the four samples at fraction ``t`` and of their derivative."""
+def _height_weights(t: Any, gf: Any) -> tuple[Any, Any, Any, Any]:  # pragma: no cover
+    """Catmull-Rom weights of the four samples at fraction ``t``."""
     t2 = t * t
     t3 = t2 * t
     return (gf[C05] * (-t3 + gf[C2] * t2 - t), gf[C15] * t3 - gf[C25] * t2 + gf[C1],
-            gf[C05] * (-gf[C3] * t3 + gf[C4] * t2 + t), gf[C05] * (t3 - t2),
-            -gf[C15] * t2 + gf[C2] * t - gf[C05], gf[C45] * t2 - gf[C5] * t,
+            gf[C05] * (-gf[C3] * t3 + gf[C4] * t2 + t), gf[C05] * (t3 - t2))
+
+
+@_jit
+def _weights(t: Any, gf: Any) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any]:  # pragma: no cover
+    """Catmull-Rom weights of the four samples at fraction ``t`` and of their derivative."""
+    a0, a1, a2, a3 = _height_weights(t, gf)
+    t2 = t * t
+    return (a0, a1, a2, a3, -gf[C15] * t2 + gf[C2] * t - gf[C05], gf[C45] * t2 - gf[C5] * t,
             -gf[C45] * t2 + gf[C4] * t + gf[C05], gf[C15] * t2 - t)
+
+
+@_jit
+def _local(gf: Any) -> tuple[Any, ...]:  # pragma: no cover
+    """``gf``'s entries as a tuple of scalars: a loop that reads its constants from a tuple
+    keeps them in registers, where one that reads them from an array reloads them on every
+    iteration (the compiler cannot tell that the loop's stores leave ``gf`` alone), which
+    kept the loops over points from vectorising (the height patch ran 2x slower)."""
+    return (gf[0], gf[1], gf[2], gf[3], gf[4], gf[5], gf[6], gf[7], gf[8], gf[9], gf[10], gf[11], gf[12],
+            gf[13], gf[14], gf[15], gf[16], gf[17])
+
+
+@_jit
+def _cell(gi: Any, gf: Any, start: int, x: Any, y: Any) -> tuple[int, Any, Any]:  # pragma: no cover
+    """The first of the 4 x 4 samples around (x, y) in ``flat`` (the query clamped to the
+    padded grid) and the fractions (u, v) within its cell."""
+    u = min(max((x - gf[0]) * gf[2], gf[C0]), gf[4])
+    v = min(max((y - gf[1]) * gf[3], gf[C0]), gf[5])
+    fu = min(np.floor(u), gf[6])
+    fv = min(np.floor(v), gf[7])
+    return start + int(fv) * gi[2] + int(fu), u - fu, v - fv
 
 
 @_jit
@@ -143,13 +171,9 @@ def terrain_at(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start
         return base + hp[0, 0] * x + hp[1, 0] * y, hp[0, 0], hp[1, 0]
     # GRID: Catmull-Rom (cubic convolution) on the padded grid, queries clamped to it
     w = gi[2]
-    u = min(max((x - gf[0]) * gf[2], gf[C0]), gf[4])
-    v = min(max((y - gf[1]) * gf[3], gf[C0]), gf[5])
-    fu = min(np.floor(u), gf[6])
-    fv = min(np.floor(v), gf[7])
-    a0, a1, a2, a3, b0, b1, b2, b3 = _weights(u - fu, gf)
-    c0, c1, c2, c3, d0, d1, d2, d3 = _weights(v - fv, gf)
-    r = start + int(fv) * w + int(fu)
+    r, tu, tv = _cell(gi, gf, start, x, y)
+    a0, a1, a2, a3, b0, b1, b2, b3 = _weights(tu, gf)
+    c0, c1, c2, c3, d0, d1, d2, d3 = _weights(tv, gf)
     h = gf[C0]
     hx = gf[C0]
     hy = gf[C0]
@@ -171,10 +195,12 @@ def terrain_at(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start
 
 @_jit
 def terrain_points(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: Any, x: Any, y: Any,
-                   m: int, h: Any, hx: Any, hy: Any) -> None:  # pragma: no cover
+                   m: int, h: Any, hx: Any, hy: Any, wt: Any, at: Any) -> None:  # pragma: no cover
     """:func:`terrain_at` at the first ``m`` points of x, y (``start`` per point), into h,
     hx, hy. Hills go hill by hill over all points, so that the loop over points vectorises;
-    each point sums its hills in hill order, as :func:`terrain_at` does."""
+    each point sums its hills in hill order, as :func:`terrain_at` does. ``wt`` (16, >= m)
+    and ``at`` (>= m, int64) are the caller's scratch (a grid's weights and cells: an
+    allocation per call cost more than the query in a parallel loop)."""
     if code == HILLS:
         zero = base - base
         for j in range(m):
@@ -198,8 +224,79 @@ def terrain_points(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, s
         for j in range(m):
             h[j] += base
         return
+    if code == PLANE:
+        for j in range(m):
+            h[j], hx[j], hy[j] = terrain_at(code, hp, base, flat, gi, gf, start[j], x[j], y[j])
+        return
+    # GRID in two passes: every point's cell and weights (a loop that vectorises), then the
+    # 4 x 4 samples of each; the same operations in the same order as terrain_at
+    g = _local(gf)
     for j in range(m):
-        h[j], hx[j], hy[j] = terrain_at(code, hp, base, flat, gi, gf, start[j], x[j], y[j])
+        at[j], tu, tv = _cell(gi, g, start[j], x[j], y[j])
+        wt[0, j], wt[1, j], wt[2, j], wt[3, j], wt[4, j], wt[5, j], wt[6, j], wt[7, j] = _weights(tu, g)
+        wt[8, j], wt[9, j], wt[10, j], wt[11, j], wt[12, j], wt[13, j], wt[14, j], wt[15, j] = _weights(tv, g)
+    w = gi[2]
+    for j in range(m):
+        r = at[j]
+        a = g[C0]
+        ax = g[C0]
+        ay = g[C0]
+        for i in range(4):
+            p0 = flat[r]
+            p1 = flat[r + 1]
+            p2 = flat[r + 2]
+            p3 = flat[r + 3]
+            row = wt[0, j] * p0 + wt[1, j] * p1 + wt[2, j] * p2 + wt[3, j] * p3
+            drow = wt[4, j] * p0 + wt[5, j] * p1 + wt[6, j] * p2 + wt[7, j] * p3
+            a += wt[8 + i, j] * row
+            ax += wt[8 + i, j] * drow
+            ay += wt[12 + i, j] * row
+            r += w
+        h[j] = a
+        hx[j] = ax * g[2]
+        hy[j] = ay * g[3]
+
+
+@_jit
+def terrain_heights(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: Any, x: Any, y: Any,
+                    m: int, h: Any, wt: Any, at: Any) -> None:  # pragma: no cover
+    """The heights of :func:`terrain_points` alone (the same numbers), into h: the height
+    patch needs no gradient, and skipping it halves a grid's work. ``wt`` (8, >= m) and
+    ``at`` as in :func:`terrain_points`."""
+    if code == HILLS:
+        zero = base - base
+        for j in range(m):
+            h[j] = zero
+        for k in range(hp.shape[1]):
+            cx = hp[0, k]
+            cy = hp[1, k]
+            amp = hp[2, k]
+            ni = hp[3, k]
+            for j in range(m):
+                dx = x[j] - cx
+                dy = y[j] - cy
+                h[j] += amp * fexp((dx * dx + dy * dy) * ni)
+        for j in range(m):
+            h[j] += base
+        return
+    if code == PLANE:
+        for j in range(m):
+            h[j] = base + hp[0, 0] * x[j] + hp[1, 0] * y[j]
+        return
+    g = _local(gf)
+    for j in range(m):
+        at[j], tu, tv = _cell(gi, g, start[j], x[j], y[j])
+        wt[0, j], wt[1, j], wt[2, j], wt[3, j] = _height_weights(tu, g)
+        wt[4, j], wt[5, j], wt[6, j], wt[7, j] = _height_weights(tv, g)
+    w = gi[2]
+    for j in range(m):
+        r = at[j]
+        a = g[C0]
+        for i in range(4):
+            a += wt[4 + i, j] * (wt[0, j] * flat[r] + wt[1, j] * flat[r + 1] + wt[2, j] * flat[r + 2]
+                                 + wt[3, j] * flat[r + 3])
+            r += w
+        h[j] = a
 
 
 def _points(code: int, hp: Any, base: float, flat: Any, gi: Any, gf: Any, start: Any, x: Any, y: Any,
@@ -207,7 +304,8 @@ def _points(code: int, hp: Any, base: float, flat: Any, gi: Any, gf: Any, start:
     """``terrain_at`` over (B, m) points, row b of environment b."""
     nb, m = x.shape
     for b in _numba.prange(nb):
-        terrain_points(code, hp, base, flat, gi, gf, np.full(m, start[b]), x[b], y[b], m, h[b], hx[b], hy[b])
+        terrain_points(code, hp, base, flat, gi, gf, np.full(m, start[b]), x[b], y[b], m, h[b], hx[b], hy[b],
+                       np.empty((16, m), dtype=h.dtype), np.empty(m, dtype=np.int64))
 
 
 _points_serial = _jit(_points)

@@ -86,6 +86,8 @@ def _fused(pos: Any, psi0: Any, grad: Any, dist: Any, top0: Any, v: Any, om: Any
         m = min(total, lo + CHUNK) - lo
         sc = np.empty((_ROWS, CHUNK), dtype=mc.dtype)
         at = np.empty(CHUNK, dtype=np.int64)
+        wt = np.empty((16, CHUNK), dtype=mc.dtype)  # the terrain queries' scratch
+        cell = np.empty(CHUNK, dtype=np.int64)
         # _begin's formulas written out as two loops: a call per robot here kept the loop
         # from vectorising (the fused kernel ran 15-25% slower at B = 1024 with it)
         for j in range(m):
@@ -117,7 +119,7 @@ def _fused(pos: Any, psi0: Any, grad: Any, dist: Any, top0: Any, v: Any, om: Any
             for j in range(m):
                 sc[_XP, j], sc[_YP, j], sc[_C0, j] = F.heun_predict(sc[_X, j], sc[_Y, j], sc[_GX, j], sc[_GY, j],
                                                                     sc[_P, j], sc[_CM, j], sc[_SM, j], mc)
-            TK.terrain_points(code, hp, base, flat, gi, gf, at, sc[_XP], sc[_YP], m, sc[_Z], sc[_GX], sc[_GY])
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, sc[_XP], sc[_YP], m, sc[_Z], sc[_GX], sc[_GY], wt, cell)
             for j in range(m):
                 p1 = sc[_P, j] + sc[_DPSI, j]
                 sc[_P, j] = p1
@@ -127,7 +129,7 @@ def _fused(pos: Any, psi0: Any, grad: Any, dist: Any, top0: Any, v: Any, om: Any
                 sc[_Y, j] = y1
                 if clipped:
                     sc[_OFF, j] = mc[F.ONE]
-            TK.terrain_points(code, hp, base, flat, gi, gf, at, sc[_X], sc[_Y], m, sc[_Z], sc[_GX], sc[_GY])
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, sc[_X], sc[_Y], m, sc[_Z], sc[_GX], sc[_GY], wt, cell)
         for j in range(m):
             sc[_THETA, j], sc[_MARGIN, j], sc[_PITCH, j], sc[_ROLL, j] = F.pose_of(sc[_GX, j], sc[_GY, j], sc[_P, j],
                                                                                  mc)

@@ -271,8 +271,8 @@ def test_the_slots_block_kernel_equals_its_numpy_statement(b):
     """Nearest first, ties (two slots at one place) by slot index, as numpy's stable sort."""
     import types
 
+    from tests.reference.numpy_routes import slot_block
     from undulating_marl.core import _step_kernels
-    from undulating_marl.core.step import slot_block
 
     rng = np.random.default_rng(b)
     pos = rng.uniform(-20, 20, (b, 6, 2)).astype(np.float32)
@@ -294,6 +294,7 @@ def test_the_slots_block_kernel_equals_its_numpy_statement(b):
 def test_limited_sensing_kernel_blanks_what_its_numpy_statement_blanks(settings, b):
     """The same neighbours hidden, entry for entry (the dropout draws are splitmix64 of the
     same key, step, robot and neighbour)."""
+    from tests.reference import numpy_routes
     from undulating_marl.core import step as step_mod
     from undulating_marl.envs.vector import FormationVecEnv
 
@@ -306,6 +307,6 @@ def test_limited_sensing_kernel_blanks_what_its_numpy_statement_blanks(settings,
     base = step_mod._observe_parts(state, params)
     fast, slow = base.copy(), base.copy()
     step_mod._sensing_kernel(fast, state, params)
-    step_mod._limit_sensing(slow, state, params)
+    numpy_routes.limit_sensing(slow, state, params)
     np.testing.assert_array_equal(fast, slow)
     assert (fast != base).any()  # something was hidden

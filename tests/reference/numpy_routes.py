@@ -22,6 +22,7 @@ import numpy as np
 from undulating_marl.core import _step_kernels
 from undulating_marl.core import formation as formation_mod
 from undulating_marl.core import guidance as guidance_mod
+from undulating_marl.core import observations as obs_layout
 from undulating_marl.core import robot as robot_mod
 from undulating_marl.core import step as step_mod
 from undulating_marl.core.formation import (
@@ -567,12 +568,62 @@ def advance_task(task: Any, pos: np.ndarray, psi: np.ndarray, params: Any,
                  "slot_distance": slot_d}
 
 
+def slot_block(state: Any, params: Any) -> np.ndarray:
+    """(B, n, 2 (n - 1)) float32: every follower slot in each robot's body frame, nearest
+    first, as (forward, right) pairs of tanh(. / obs_scale) (the layout's ``slots``). Reference
+    of ``_step_kernels.slot_block``."""
+    r = state.robots
+    slots = state.task.targets[:, 1:]  # (B, n - 1, 2): the slots, whoever holds them
+    d = slots[:, None, :, :] - r.pos[:, :, None, :]  # (B, n, n - 1, 2)
+    c, sn = np.cos(r.psi)[..., None], np.sin(r.psi)[..., None]
+    fwd = d[..., 0] * c + d[..., 1] * sn
+    right = d[..., 0] * sn - d[..., 1] * c
+    order = np.argsort(fwd * fwd + right * right, axis=-1, kind="stable")
+    fwd = np.take_along_axis(fwd, order, axis=-1)
+    right = np.take_along_axis(right, order, axis=-1)
+    inv = 1.0 / params.config.obs_scale
+    return np.tanh(np.stack([fwd, right], axis=-1) * inv).reshape(d.shape[0], d.shape[1], -1).astype(np.float32)
+
+
+_MIX = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB))
+
+
+def _splitmix(z: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser, elementwise on uint64 (wrapping arithmetic)."""
+    z = z + _MIX[0]
+    z = (z ^ (z >> np.uint64(30))) * _MIX[1]
+    z = (z ^ (z >> np.uint64(27))) * _MIX[2]
+    return z ^ (z >> np.uint64(31))  # type: ignore[no-any-return]
+
+
+def limit_sensing(out: np.ndarray, state: Any, params: Any) -> None:
+    """Blank the neighbour entries beyond ``sensing_range`` or lost to ``sensing_dropout``
+    (all three entries 0: not present). Reference of ``step._sensing_kernel``
+    (``_step_kernels.limit_sensing``)."""
+    cfg = params.config
+    k = cfg.n_neighbours
+    kk = min(k, cfg.n_robots - 1)
+    hidden = np.zeros(state.near[3].shape[:2] + (kk,), dtype=bool)
+    if cfg.sensing_range is not None:
+        hidden |= state.near[3][..., :kk] > cfg.sensing_range ** 2
+    if cfg.sensing_dropout > 0:
+        b, n = hidden.shape[:2]
+        with np.errstate(over="ignore"):
+            code = (state.key[:, None, None] ^ (state.steps.astype(np.uint64)[:, None, None] << np.uint64(40))
+                    ^ (np.arange(n, dtype=np.uint64)[None, :, None] << np.uint64(20))
+                    ^ state.near[0][..., :kk].astype(np.uint64))
+            u = (_splitmix(code) >> np.uint64(11)).astype(np.float64) * (1.0 / 2**53)
+        hidden |= u < cfg.sensing_dropout
+    for c in range(3):  # forward, right, present of each neighbour
+        out[..., obs_layout.FIXED + c:obs_layout.FIXED + 3 * kk:3][hidden] = 0.0
+
+
 def slot_kernel(pos: np.ndarray, psi: np.ndarray, slots: np.ndarray, obs_scale: float, col: int,
                 out: np.ndarray) -> None:
     """Reference of ``step._slot_kernel``: ``step.slot_block``'s numpy statement."""
     state = types.SimpleNamespace(robots=types.SimpleNamespace(pos=pos, psi=psi),
                                   task=types.SimpleNamespace(targets=np.concatenate([pos[:, :1], slots], axis=1)))
-    out[..., col:] = step_mod.slot_block(state, types.SimpleNamespace(config=types.SimpleNamespace(obs_scale=obs_scale)))
+    out[..., col:] = slot_block(state, types.SimpleNamespace(config=types.SimpleNamespace(obs_scale=obs_scale)))
 
 
 # ---------------------------------------------------------------------- swap them in
@@ -592,7 +643,7 @@ def install(monkeypatch: Any) -> None:
     monkeypatch.setattr(step_mod, "_observe_parts", observe_parts)
     monkeypatch.setattr(step_mod, "_advance_task", advance_task)
     monkeypatch.setattr(step_mod, "_slot_kernel", slot_kernel)
-    monkeypatch.setattr(step_mod, "_sensing_kernel", step_mod._limit_sensing)
+    monkeypatch.setattr(step_mod, "_sensing_kernel", limit_sensing)
     for mod in (guidance_mod, step_mod):
         monkeypatch.setattr(mod, "steering_goals", steering_goals)
         monkeypatch.setattr(mod, "progress_potential", progress_potential)

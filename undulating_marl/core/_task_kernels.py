@@ -152,15 +152,31 @@ def _advance(pos: Any, cos_l: Any, sin_l: Any, off: Any, asg: Any, alloc: int, p
 _ADVANCE = _twin(_advance)
 
 
+_NO_ROUTE = (np.zeros((1, 2)), np.zeros(1))
+for _a in _NO_ROUTE:
+    _a.setflags(write=False)
+_ROUTES: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+
 def _route_arrays(route: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """(route (w, 2) float64, rest (w,) float64: the route's length from waypoint w on);
-    one dummy waypoint for the gathering task."""
+    one dummy waypoint for the gathering task. Made once per route (keyed by its values:
+    every step asks), read-only."""
     if route is None or len(route) == 0:
-        return np.zeros((1, 2)), np.zeros(1)
+        return _NO_ROUTE
     r = np.ascontiguousarray(route, dtype=np.float64)
-    seg = np.sqrt(((r[1:] - r[:-1]) ** 2).sum(axis=-1))
-    rest = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
-    return r, rest
+    key = r.tobytes()
+    got = _ROUTES.get(key)
+    if got is None:
+        seg = np.sqrt(((r[1:] - r[:-1]) ** 2).sum(axis=-1))
+        rest = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+        r = r.copy()
+        for a in (r, rest):
+            a.setflags(write=False)
+        if len(_ROUTES) > 64:
+            _ROUTES.clear()
+        got = _ROUTES[key] = (r, rest)
+    return got
 
 
 def goals_potential(pos: np.ndarray, targets: np.ndarray, distances: np.ndarray, phase: np.ndarray,

@@ -515,10 +515,14 @@ _IN_THE_WAY = [
     "kernel of all of it (the stages' passes over memory and their launches). On this VM a figure moves by "
     "up to 40% from one run to the next (three runs of this suite on 2026-12-18 gave B = 1024 at 3.0, 4.8 "
     "and 3.1 M): compare ratios, and repeat.",
-    "- Every suite task: the steep tasks' 5 x 5 height patch on a bank of fields is most of their cost "
-    "(cProfile: 8.5 ms of a 13.6 ms step at B = 1024, 25 bicubic samples per robot, about 66 ns each per "
-    "core); a height-only variant of the sample (no gradient) did not measure faster, so it is not in. "
-    "gather_alloc's slots block and gather_sparse's limited sensing are compiled.",
+    "- Every suite task: the steep tasks' 5 x 5 height patch on a bank of fields is most of their cost. "
+    "It asks for heights alone, in two passes per patch point (every robot's cell and bicubic weights in a "
+    "loop that vectorises, then the 16 samples), 64 robots at a time: 2.3 ms at B = 1024 on `gather_steep` "
+    "(kernel alone, training paused, 2026-12-18 20:00 UTC), of which the samples' loads are about 1.2 ms "
+    "and the points, weights and tanh 1.1 ms; it took 5.7 ms before (one bicubic query with gradient per "
+    "point). The rest of a steep task's excess is the step's own grid queries. gather_alloc's slots block "
+    "and gather_sparse's limited sensing are compiled. Two runs of this suite, minutes apart, put the "
+    "worst task at 2.40x and 3.21x.",
     "- One environment (B = 1): the step is a few dozen small numpy calls and kernel launches; under "
     "formation_v2 (AMD machine, 2026-12-13, 445 us per step) the physics step with its pose took 82 us, "
     "eq. (2) targets + eq. (4) + phases 81 us, the PettingZoo info dicts 46 us, the observation dict "

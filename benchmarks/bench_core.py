@@ -9,7 +9,8 @@ machine.
     python benchmarks/bench_core.py [--quick]
     python benchmarks/bench_core.py --traction   # the traction option against the kinematic step
 
-``--traction`` times the same step at batch 1024 with ``RobotConfig(traction=Traction())``
+``--dynamic`` does the same for ``RobotConfig(motion="dynamic")`` (``results/dynamic.md``;
+target: at most 3x the kinematic step's cost). ``--traction`` times the same step at batch 1024 with ``RobotConfig(traction=Traction())``
 (``undulating_marl.core.motion.traction``) beside the kinematic one, in one run, and writes
 ``results/traction.md``. Target (issue 18): at most 1.5x the kinematic step's cost.
 """
@@ -33,11 +34,11 @@ N_ROBOTS = 10
 TARGET = 2_000_000
 
 
-def bench(batch: int, dtype: str, repeats: int, traction: bool = False) -> dict:
+def bench(batch: int, dtype: str, repeats: int, traction: bool = False, motion: str | None = None) -> dict:
     terrain = HeightmapTerrain(ProceduralTerrain(seed=0, resolution=256).heightmap.heights,
                                cell_size=200 / 255, origin=(-100, -100))
     sim = SimConfig(dtype=dtype)
-    robot = RobotConfig(traction=Traction() if traction else None)
+    robot = RobotConfig(traction=Traction()) if traction else RobotConfig(motion=motion)
     rng = np.random.default_rng(0)
     state = init_state(rng.uniform(-80, 80, (batch, N_ROBOTS, 2)), rng.uniform(-3, 3, (batch, N_ROBOTS)),
                        terrain, sim)
@@ -58,10 +59,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
     ap.add_argument("--traction", action="store_true", help="only the traction option against the kinematic step")
+    ap.add_argument("--dynamic", action="store_true", help="only the dynamic robot against the kinematic step")
     args = ap.parse_args()
     repeats = 3 if args.quick else 7
     if args.traction:
         return traction_main(repeats)
+    if args.dynamic:
+        return dynamic_main(repeats)
     rows = []
     for dtype in ("float32", "float64"):
         for batch in (1, 64, 1024, 8192):
@@ -110,6 +114,35 @@ def traction_main(repeats: int) -> None:
            "The traction route is numpy, one terrain lookup per sub-step (the kinematic kernels take two: "
            "Heun's slope factor); it takes the slope factor at each sub-step's start."]
     write_results("traction", {"machine": info, "rows": rows, "target": 1.5}, "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def dynamic_main(repeats: int) -> None:
+    """The dynamic robot's step against the kinematic one, interleaved, at batch 1024."""
+    rows = []
+    for dtype in ("float32", "float64"):
+        kin, dyn = [], []
+        for _ in range(3):  # interleaved, so that machine noise hits both alike
+            kin.append(bench(1024, dtype, repeats)["median"])
+            dyn.append(bench(1024, dtype, repeats, motion="dynamic")["median"])
+        k, d = float(np.median(kin)), float(np.median(dyn))
+        rows.append({"dtype": dtype, "kinematic": k, "dynamic": d, "cost_ratio": k / d})
+        print(f"{dtype}: kinematic {k:,.0f}, dynamic {d:,.0f} robot-steps/s: cost {k / d:.2f}x", flush=True)
+    info = machine()
+    md = ["# Dynamic robot benchmark", "",
+          f"Machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}; "
+          f"numpy {info['versions']['numpy']}; {info['date']}.", "",
+          "Batch 1024, 10 robots per env, 256x256 heightmap, `robot.step` + `robot.pose`, the kinematic step "
+          f"and `RobotConfig(motion=\"dynamic\")` interleaved, 3 x {repeats} repeats each.", "",
+          "| dtype | kinematic (robot-steps/s) | dynamic (robot-steps/s) | dynamic's cost |", "|---|---:|---:|---:|"]
+    for r in rows:
+        md.append(f"| {r['dtype']} | {r['kinematic']:,.0f} | {r['dynamic']:,.0f} | {r['cost_ratio']:.2f}x |")
+    worst = max(r["cost_ratio"] for r in rows)
+    md += ["", f"Target: at most 3x the kinematic step: {'met' if worst <= 3 else 'MISSED'} ({worst:.2f}x). "
+           "The dynamic step takes 24 sub-steps of 0.05 s, each a compiled kernel (gravity, the wheels' friction "
+           "impulses, the move) and one terrain query, against the kinematic step's one sub-step (`SimConfig.substeps` = 1) of two queries "
+           "in one fused kernel."]
+    write_results("dynamic", {"machine": info, "rows": rows, "target": 3.0}, "\n".join(md) + "\n")
     print("\n".join(md))
 
 

@@ -52,6 +52,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from undulating_marl.core import robot as rb  # noqa: E402
+from undulating_marl.core.motion.dynamic import Dynamic  # noqa: E402
 from undulating_marl.core.motion.traction import AXLES, Traction, axle_load  # noqa: E402
 from undulating_marl.core.robot import RobotConfig, SimConfig  # noqa: E402
 from undulating_marl.core.terrain import SlopeTerrain, Terrain  # noqa: E402
@@ -145,6 +146,18 @@ def axle_x(robot: RobotConfig, axle: str) -> float:
     return Traction(axle=axle).axle_x(robot)
 
 
+def dynamic_settings(axle: str) -> Dynamic:
+    """The dynamic model's settings for the MuJoCo robot below: its whole mass, the yaw
+    inertia of its body's box plus its wheels and casters about the centre, its tyre
+    friction and servo torque limit."""
+    robot = RobotConfig()
+    body = MASS * (robot.wheelbase ** 2 + robot.track_width ** 2) / 12
+    corners = (0.25 * robot.wheelbase ** 2 + 0.25 * robot.track_width ** 2)
+    body += MASS * robot.cog_offset ** 2  # the body's inertia sits at its centre of gravity
+    return Dynamic(mass=MASS + 2 * WHEEL_MASS + 1.0, yaw_inertia=body + (2 * WHEEL_MASS + 1.0) * corners,
+                   friction=FRICTION, axle=axle, wheel_torque=TORQUE)
+
+
 class MujocoRobot:
     """The robot of ``robot`` in MuJoCo on ``terrain`` (a height field of ``grid`` x ``grid``
     samples over its bounds)."""
@@ -189,7 +202,8 @@ class MujocoRobot:
         p = self.data.xpos[self.body] - up * self.robot.r2
         _, _, _, n = ground_frame(self.terrain, float(p[0]), float(p[1]), 0.0)
         return {"x": float(p[0]), "y": float(p[1]), "psi": float(math.atan2(fwd[1], fwd[0])),
-                "speed": float(self.data.qvel[:3] @ fwd),
+                "speed": float(self.data.qvel[:3] @ fwd), "lateral": float(self.data.qvel[:3] @ left),
+                "yaw_rate": float(self.data.qvel[5]),
                 "pitch": float(math.asin(np.clip(fwd[2], -1, 1))), "roll": float(math.asin(np.clip(left[2], -1, 1))),
                 "theta": float(abs(fwd[2])), "lean": float(math.degrees(math.acos(np.clip(up @ n, -1, 1))))}
 
@@ -226,6 +240,11 @@ def compare(terrain: Terrain, start: tuple[float, float, float], commands: np.nd
     err: dict[str, list[float]] = {"pitch": [], "roll": [], "theta": []}
     lean, one_gap, one_dist, one_heading, trac_gap = [], 0.0, 0.0, [], 0.0
     trac = dataclasses.replace(robot, traction=Traction(friction=FRICTION, axle=sim.axle))
+    dyn = dataclasses.replace(robot, motion="dynamic", traction=None, dynamic=dynamic_settings(sim.axle))
+    dyn_core = rb.init_state(np.array([[s0["x"], s0["y"]]]), np.array([s0["psi"]]), terrain, fine)
+    dyn_gap = 0.0
+    dyn_topple = None
+    last_w = 0.0
     trac_core = rb.init_state(np.array([[s0["x"], s0["y"]]]), np.array([s0["psi"]]), terrain, fine)
     last_v = 0.0
     topple_mj = topple_core = None
@@ -240,11 +259,21 @@ def compare(terrain: Terrain, start: tuple[float, float, float], commands: np.nd
         st_k = rb.init_state(np.array([[s_k["x"], s_k["y"]]]), np.array([s_k["psi"]]), terrain, step_cfg)
         st_k = dataclasses.replace(st_k, slip=np.array([s_k["speed"] - last_v]))
         with_traction = rb.step(st_k, v, w, terrain, trac, step_cfg)
+        # the dynamic robot, from MuJoCo's state and velocities
+        lv, lw = rb.limit_commands(np.float64(last_v), np.float64(last_w), robot)
+        sd_k = dataclasses.replace(st_k, v=np.array([float(lv)]), omega=np.array([float(lw)]),
+                                   slip=np.array([s_k["speed"] - float(lv)]), slip_lateral=np.array([s_k["lateral"]]),
+                                   slip_yaw=np.array([s_k["yaw_rate"] - float(lw)]))
+        with_dynamic = rb.step(sd_k, v, w, terrain, dyn, step_cfg)
         last_v = float(v)
+        last_w = float(w)
         for _ in range(sub):
             sim.drive(v, w, SAMPLE)
             core = rb.step(core, v, w, terrain, robot, fine)
             trac_core = rb.step(trac_core, v, w, terrain, trac, fine)
+            dyn_core = rb.step(dyn_core, v, w, terrain, dyn, fine)
+            if dyn_topple is None and bool(dyn_core.toppled[0]):
+                dyn_topple = t + SAMPLE
             t += SAMPLE
             s = sim.state()
             ours = kinematic_pose(terrain, robot, s["x"], s["y"], s["psi"])
@@ -259,6 +288,7 @@ def compare(terrain: Terrain, start: tuple[float, float, float], commands: np.nd
         gap = math.hypot(s["x"] - float(ahead.pos[0, 0]), s["y"] - float(ahead.pos[0, 1]))
         one_gap += gap
         trac_gap += math.hypot(s["x"] - float(with_traction.pos[0, 0]), s["y"] - float(with_traction.pos[0, 1]))
+        dyn_gap += math.hypot(s["x"] - float(with_dynamic.pos[0, 0]), s["y"] - float(with_dynamic.pos[0, 1]))
         one_dist += float(ahead.distance[0])
         one_heading.append(math.degrees(float(np.angle(np.exp(1j * (s["psi"] - float(ahead.psi[0])))))))
         if outcome == "tracked" and gap > max(0.3, 0.25 * abs(v) * dt):
@@ -279,6 +309,9 @@ def compare(terrain: Terrain, start: tuple[float, float, float], commands: np.nd
             "one_step_error": one_gap / one_dist if one_dist > 0.5 else None, "one_step_gap_m": one_gap,
             "traction_one_step_gap_m": trac_gap,
             "traction_end_gap_m": math.hypot(s["x"] - float(trac_core.pos[0, 0]), s["y"] - float(trac_core.pos[0, 1])),
+            "dynamic_one_step_gap_m": dyn_gap,
+            "dynamic_end_gap_m": math.hypot(s["x"] - float(dyn_core.pos[0, 0]), s["y"] - float(dyn_core.pos[0, 1])),
+            "dynamic_toppled_at": dyn_topple,
             "one_step_heading_rmse_deg": float(np.sqrt(np.mean(np.square(one_heading)))) if one_heading else 0.0,
             "heading_gap_deg": float(np.degrees(np.angle(np.exp(1j * (s["psi"] - float(core.psi[0])))))),
             "mj_toppled_at": topple_mj, "core_toppled_at": topple_core, "max_lean_deg": float(max(lean)),
@@ -433,13 +466,16 @@ def report(results: list[dict[str, Any]], seconds: float, out: str, plots: bool 
             md.append(f"| {axle} | " + " | ".join(f"{c} deg" if c != "-" else "none" for c in cells) + " |")
         md += ["", "## Straight runs on planes (10 s at 1 m/s from standing)", "",
                "| axle | slope (deg) | direction | pitch RMSE | roll RMSE (deg) | one-step path error: kinematic / "
-               "traction | open-loop path error: kinematic / traction | heading gap (deg) | outcome | core margin |",
+               "traction / dynamic | open-loop path error: kinematic / traction / dynamic | heading gap (deg) | "
+               "outcome | core margin |",
                "|---|---:|---|---:|---:|---|---|---:|---|---:|"]
         for r in slope:
             md.append(f"| {r['axle']} | {r['angle_deg']:g} | {r['direction']} | {r['rmse_deg']['pitch']:.2f} | "
                       f"{r['rmse_deg']['roll']:.2f} | {_pct(r['one_step_error'])} / "
-                      f"{_pct(_ratio(r['traction_one_step_gap_m'], r['distance_m']))} | {_pct(r['path_error'])} / "
-                      f"{_pct(_ratio(r['traction_end_gap_m'], r['distance_m']))} | "
+                      f"{_pct(_ratio(r['traction_one_step_gap_m'], r['distance_m']))} / "
+                      f"{_pct(_ratio(r['dynamic_one_step_gap_m'], r['distance_m']))} | {_pct(r['path_error'])} / "
+                      f"{_pct(_ratio(r['traction_end_gap_m'], r['distance_m']))} / "
+                      f"{_pct(_ratio(r['dynamic_end_gap_m'], r['distance_m']))} | "
                       f"{r['heading_gap_deg']:.1f} | {r['outcome']}"
                       + (f" at {r['mj_toppled_at']:.1f} s" if r["outcome"] == "toppled" else "")
                       + f" | {r['core_margin']:.2f} |")
@@ -448,9 +484,12 @@ def report(results: list[dict[str, Any]], seconds: float, out: str, plots: bool 
             rs = [r for r in slope if r["axle"] == axle]
             near = [r for r in rs if abs(r["angle_deg"] - tip[key_of[r["direction"]]]) <= 10]
             agree = [(r["outcome"] == "toppled") == (r["core_margin"] < 0) for r in near]
+            dyn_agree = [(r["outcome"] == "toppled") == (r.get("dynamic_toppled_at") is not None) for r in near]
             md.append(f"Axle at the {axle}: the topple prediction agrees with MuJoCo on {sum(agree)} of "
                       f"{len(agree)} runs within 10 degrees of the core's tipping angle "
-                      f"({100 * sum(agree) / max(len(agree), 1):.0f}%).")
+                      f"({100 * sum(agree) / max(len(agree), 1):.0f}%) for the static margin, and on "
+                      f"{sum(dyn_agree)} ({100 * sum(dyn_agree) / max(len(dyn_agree), 1):.0f}%) for the dynamic "
+                      f"robot's.")
             for name, key in key_of.items():
                 runs = sorted((r for r in rs if r["direction"] == name), key=lambda r: r["angle_deg"])
                 first = next((r["angle_deg"] for r in runs if r["outcome"] == "toppled"), None)
@@ -468,12 +507,14 @@ def report(results: list[dict[str, Any]], seconds: float, out: str, plots: bool 
                "1.2 s. One-step gap: the mean distance between MuJoCo and the core after each command, for the "
                "kinematic core (turning about the support's centre) and with its traction option (turning about "
                "the driven axle's midpoint, sliding where friction gives out).", "",
-               "| manoeuvre | slope (deg) | pitch RMSE | roll RMSE (deg) | one-step gap (m): kinematic / traction | "
+               "| manoeuvre | slope (deg) | pitch RMSE | roll RMSE (deg) | one-step gap (m): kinematic / traction / "
+               "dynamic | "
                "open-loop gap (m) | heading gap (deg) | outcome |", "|---|---:|---:|---:|---|---:|---:|---|"]
         for r in other:
             k = max(1, round(r["seconds"] / 1.2))
             md.append(f"| {r['kind']} | {r['angle_deg']:g} | {r['rmse_deg']['pitch']:.2f} | "
-                      f"{r['rmse_deg']['roll']:.2f} | {r['one_step_gap_m'] / k:.3f} / {r['traction_one_step_gap_m'] / k:.3f} | "
+                      f"{r['rmse_deg']['roll']:.2f} | {r['one_step_gap_m'] / k:.3f} / {r['traction_one_step_gap_m'] / k:.3f}"
+                      f" / {r['dynamic_one_step_gap_m'] / k:.3f} | "
                       f"{r['end_gap_m']:.2f} | {r['heading_gap_deg']:.1f} | {r['outcome']} |")
         md.append("")
     eps = [r for r in results if r["kind"] == "episode"]
@@ -483,7 +524,7 @@ def report(results: list[dict[str, Any]], seconds: float, out: str, plots: bool 
                "every command summed over the robots, over the distance they drove; for the kinematic core and "
                "with its traction option.", "",
                "| terrain | policy | robots | pitch RMSE, median / max (deg) | roll RMSE, median / max (deg) | "
-               "one-step path error: kinematic / traction | open-loop path error, median | robots that slid | "
+               "one-step path error: kinematic / traction / dynamic | open-loop path error, median | robots that slid | "
                "MuJoCo topples | core topples |", "|---|---|---:|---|---|---|---:|---:|---:|---:|"]
         groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
         for r in eps:
@@ -494,9 +535,11 @@ def report(results: list[dict[str, Any]], seconds: float, out: str, plots: bool 
             dist = max(sum(r["distance_m"] for r in rs), 1e-9)
             one = sum(r["one_step_gap_m"] for r in rs) / dist
             axl = sum(r["traction_one_step_gap_m"] for r in rs) / dist
+            dyn1 = sum(r["dynamic_one_step_gap_m"] for r in rs) / dist
             ol = [r["path_error"] for r in rs if r["path_error"] is not None]
             md.append(f"| {where} | `{pol}` | {len(rs)} | {np.median(p):.2f} / {max(p):.2f} | {np.median(q):.2f} / "
-                      f"{max(q):.2f} | {_pct(one)} / {_pct(axl)} | {_pct(float(np.median(ol)) if ol else None)} | "
+                      f"{max(q):.2f} | {_pct(one)} / {_pct(axl)} / {_pct(dyn1)} | "
+                      f"{_pct(float(np.median(ol)) if ol else None)} | "
                       f"{sum(r['outcome'] == 'slid' for r in rs)} | {sum(r['outcome'] == 'toppled' for r in rs)} | "
                       f"{sum(r['core_toppled_at'] is not None for r in rs)} |")
         md.append("")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import sys
 import warnings
@@ -13,7 +14,7 @@ import pytest
 import undulating_marl as um
 from undulating_marl.core import motion
 from undulating_marl.core import robot as rb
-from undulating_marl.core.motion import MOTION_MODELS, MotionResult, motion_model
+from undulating_marl.core.motion import MOTION_MODELS, MotionResult, MotionState, motion_model
 from undulating_marl.core.motion.traction import Traction
 from undulating_marl.core.robot import RobotConfig, SimConfig
 from undulating_marl.core.terrain import GaussianHillsTerrain
@@ -23,14 +24,15 @@ SIM = SimConfig(dtype="float64")
 
 def test_the_built_in_models_are_registered_and_chosen_by_name():
     assert {"kinematic", "traction"} <= set(MOTION_MODELS)
-    assert RobotConfig().motion == "kinematic" and RobotConfig().traction is None
-    assert RobotConfig(traction={"friction": 0.5}).motion == "traction"
+    assert RobotConfig().motion_name == "kinematic" and RobotConfig().traction is None
+    assert RobotConfig(traction={"friction": 0.5}).motion_name == "traction"
     assert RobotConfig(motion="traction").traction == Traction()
-    assert RobotConfig(motion="kinematic") == RobotConfig()
+    # settings added to a config later pick their model too
+    assert dataclasses.replace(RobotConfig(), traction=Traction()).motion_name == "traction"
 
 
 def test_a_bad_motion_setting_is_refused_by_name():
-    with pytest.raises(ValueError, match=r"RobotConfig.motion must be one of \['kinematic', 'traction'"):
+    with pytest.raises(ValueError, match=r"RobotConfig.motion must be one of \['dynamic', 'kinematic', 'traction'"):
         RobotConfig(motion="dynamc")
     with pytest.raises(ValueError, match="traction is the traction model's settings, but motion is 'kinematic'"):
         RobotConfig(motion="kinematic", traction=Traction())
@@ -49,7 +51,8 @@ def test_every_model_keeps_the_signature(name):
         sim = SimConfig(dtype=np.dtype(dtype).name)
         st = rb.init_state(rng.uniform(-20, 20, (b, n, 2)), rng.uniform(-3, 3, (b, n)), terrain, sim)
         robot = RobotConfig(motion=name)
-        out = MOTION_MODELS[name].step(st.pos, st.psi, st.grad, st.distance, st.toppled, st.slip,
+        motion_state = MotionState(st.v, st.omega, st.slip, st.slip_lateral, st.slip_yaw)
+        out = MOTION_MODELS[name].step(st.pos, st.psi, st.grad, st.distance, st.toppled, motion_state,
                                        rng.uniform(-1, 1, (b, n)).astype(dtype),
                                        rng.uniform(-1, 1, (b, n)).astype(dtype), terrain, robot, sim, None)
         assert isinstance(out, MotionResult)
@@ -74,10 +77,10 @@ def parked_model():
     from undulating_marl.core.motion.kinematic import step as kinematic
 
     @motion_model("parked_for_test", "never moves")
-    def parked(pos, psi, grad, distance, toppled, slip, v, omega, terrain, robot, sim, active):
-        res = kinematic(pos, psi, grad, distance, toppled, slip, np.zeros_like(v), np.zeros_like(omega), terrain,
+    def parked(pos, psi, grad, distance, toppled, motion, v, omega, terrain, robot, sim, active):
+        res = kinematic(pos, psi, grad, distance, toppled, motion, np.zeros_like(v), np.zeros_like(omega), terrain,
                         robot, sim, active)
-        return res._replace(slip=np.full_like(slip, 0.25))
+        return res._replace(slip=np.full_like(motion.slip, 0.25))
 
     yield "parked_for_test"
     del MOTION_MODELS["parked_for_test"]

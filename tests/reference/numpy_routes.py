@@ -221,6 +221,8 @@ def step_with_pose(state: RobotState, v: Any, omega: Any, terrain: Any, robot: A
         toppled=p.toppled,
         out_of_bounds=oob,
         slip=state.slip,
+        slip_lateral=state.slip_lateral,
+        slip_yaw=state.slip_yaw,
     )
     return new, p
 

@@ -67,7 +67,8 @@ _numba = _load()
 #: the package's cached kernels whenever any of these files differs from the last run.
 _COMPILED_FILES = ("core/_fastmath.py", "core/_formulas.py", "core/_guidance_kernels.py", "core/_kernels.py",
                    "core/_robot_kernels.py", "core/_step_kernels.py", "core/_task_kernels.py",
-                   "core/_terrain_kernels.py", "core/motion/kinematic.py", "core/rewards.py", "policies/safe.py")
+                   "core/_terrain_kernels.py", "core/motion/dynamic.py", "core/motion/kinematic.py", "core/rewards.py",
+                   "policies/safe.py")
 
 
 def _drop_stale_cache(pkg: str | None = None) -> None:

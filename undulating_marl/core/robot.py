@@ -60,7 +60,8 @@ from undulating_marl.core._validation import (
     check_real,
     set_field,
 )
-from undulating_marl.core.motion import MOTION_MODELS, get_motion_model
+from undulating_marl.core.motion import MOTION_MODELS, MotionState, get_motion_model
+from undulating_marl.core.motion.dynamic import Dynamic
 from undulating_marl.core.motion.traction import Traction
 from undulating_marl.core.terrain import Terrain
 
@@ -118,12 +119,19 @@ class RobotConfig:
     """The motion model, by name (:mod:`undulating_marl.core.motion`): ``"kinematic"``
     (exact arcs, turning about the centre, no slip; the paper's robot) or
     ``"traction"`` (turns about its driven axle and slides where friction cannot hold
-    it on a slope). None (the default) picks ``"traction"`` where ``traction`` is given
-    and ``"kinematic"`` otherwise."""
+    it on a slope) or ``"dynamic"`` (a rigid body with its velocities in the state, tyre
+    friction, load transfer and free casters; :mod:`undulating_marl.core.motion.dynamic`).
+    None (the default) picks the model whose settings are given (``traction`` or
+    ``dynamic``), and ``"kinematic"`` where neither is (:attr:`motion_name` says which)."""
     traction: Any = None
     """The traction model's settings: a :class:`~undulating_marl.core.motion.traction.Traction`
     or a mapping of its fields (``{"friction": 0.9, "axle": "rear"}``). Giving them picks
     ``motion="traction"``; ``motion="traction"`` without them takes ``Traction()``."""
+    dynamic: Any = None
+    """The dynamic model's settings: a :class:`~undulating_marl.core.motion.dynamic.Dynamic`
+    or a mapping of its fields (mass, yaw inertia, friction, axle, wheel torque,
+    sub-step). Giving them picks ``motion="dynamic"``; ``motion="dynamic"`` without them
+    takes ``Dynamic()``."""
 
     def __post_init__(self) -> None:
         for name in ("r1", "r2", "track_width", "wheelbase", "cog_height", "body_radius",
@@ -135,22 +143,37 @@ class RobotConfig:
                 f"RobotConfig.cog_offset must lie inside the wheelbase "
                 f"(|cog_offset| < {0.5 * self.wheelbase}), got {self.cog_offset}"
             )
-        if self.traction is not None:
-            from undulating_marl.core._validation import from_mapping
+        from undulating_marl.core._validation import from_mapping
 
-            if isinstance(self.traction, Mapping):
-                set_field(self, "traction", from_mapping(Traction, self.traction))
-            elif not isinstance(self.traction, Traction):
-                raise ValueError(f"RobotConfig.traction must be None, a Traction or a mapping of its fields, "
-                                 f"got {self.traction!r}")
-        if self.motion is None:
-            set_field(self, "motion", "kinematic" if self.traction is None else "traction")
-        get_motion_model(self.motion)  # a ValueError naming the known models
-        if self.motion == "traction" and self.traction is None:
-            set_field(self, "traction", Traction())
-        elif self.motion != "traction" and self.traction is not None:
-            raise ValueError(f"RobotConfig.traction is the traction model's settings, but motion is {self.motion!r}: "
-                             "leave traction None or set motion='traction'")
+        for name, cls in (("traction", Traction), ("dynamic", Dynamic)):
+            value = getattr(self, name)
+            if isinstance(value, Mapping):
+                set_field(self, name, from_mapping(cls, value))
+            elif value is not None and not isinstance(value, cls):
+                raise ValueError(f"RobotConfig.{name} must be None, a {cls.__name__} or a mapping of its fields, "
+                                 f"got {value!r}")
+        given = [name for name in ("traction", "dynamic") if getattr(self, name) is not None]
+        if self.motion is None and len(given) > 1:
+            raise ValueError("RobotConfig: both traction and dynamic settings are given; they are two motion "
+                             "models, choose one (motion=...)")
+        if self.motion is not None:
+            get_motion_model(self.motion)  # a ValueError naming the known models
+        for name, cls in (("traction", Traction), ("dynamic", Dynamic)):
+            if self.motion == name and getattr(self, name) is None:
+                set_field(self, name, cls())
+            elif self.motion is not None and self.motion != name and getattr(self, name) is not None:
+                raise ValueError(f"RobotConfig.{name} is the {name} model's settings, but motion is {self.motion!r}: "
+                                 f"leave {name} None or set motion={name!r}")
+
+    @property
+    def motion_name(self) -> str:
+        """The motion model that moves this robot: ``motion``, or where that is None the
+        model whose settings are given (``traction`` or ``dynamic``), else ``"kinematic"``."""
+        if self.motion is not None:
+            return str(self.motion)
+        if self.traction is not None:
+            return "traction"
+        return "dynamic" if self.dynamic is not None else "kinematic"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -202,8 +225,19 @@ class RobotState:
     toppled: np.ndarray
     out_of_bounds: np.ndarray
     slip: np.ndarray
-    """Slip speed along the heading (m/s): 0 for the kinematic robot; with
-    ``RobotConfig.traction``, how fast the robot slides beyond its commanded speed."""
+    """Slip speed along the heading (m/s): how fast the body moves beyond its commanded
+    speed ``v``; 0 for the kinematic robot (the traction and dynamic models slide)."""
+    slip_lateral: np.ndarray = None  # type: ignore[assignment]
+    """The speed of the robot's centre to its left (m/s): the dynamic robot's (turning
+    about its driven axle moves the centre sideways); 0 in the models that keep no
+    lateral velocity."""
+    slip_yaw: np.ndarray = None  # type: ignore[assignment]
+    """The body's yaw rate beyond its commanded ``omega`` (rad/s); 0 but for the dynamic robot."""
+
+    def __post_init__(self) -> None:
+        for name in ("slip_lateral", "slip_yaw"):  # a state built without them: at rest
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros_like(self.slip))
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
@@ -260,6 +294,8 @@ def init_state(
         toppled=np.zeros(psi.shape, dtype=bool),
         out_of_bounds=oob,
         slip=zeros.copy(),
+        slip_lateral=zeros.copy(),
+        slip_yaw=zeros.copy(),
     )
 
 
@@ -346,12 +382,14 @@ def step_with_pose(
     act = None if active is None else flat(active, bool)
     arrays = (state.pos.reshape(two + (2,)), state.psi.reshape(two), state.grad.reshape(two + (2,)),
               state.distance.reshape(two), state.toppled.reshape(two))
-    out = MOTION_MODELS[robot.motion].step(*arrays, state.slip.reshape(two), flat(v, dt), flat(omega, dtype=dt),
-                                          terrain, robot, sim, act)
-    pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin, slip = (
+    motion = MotionState(*(a.reshape(two) for a in (state.v, state.omega, state.slip, state.slip_lateral,
+                                                    state.slip_yaw)))
+    out = MOTION_MODELS[robot.motion_name].step(*arrays, motion, flat(v, dt), flat(omega, dtype=dt), terrain, robot, sim,
+                                          act)
+    pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin, slip, slip_l, slip_y = (
         a.reshape(shape + a.shape[2:]) for a in out)
     new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,
-                     out_of_bounds=oob, slip=slip)
+                     out_of_bounds=oob, slip=slip, slip_lateral=slip_l, slip_yaw=slip_y)
     return new, Pose(pitch=pitch, roll=roll, theta=theta, margin=margin, toppled=top)
 
 

@@ -8,7 +8,21 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["MotionResult", "MotionModel", "MOTION_MODELS", "motion_model", "get_motion_model"]
+__all__ = ["MotionState", "MotionResult", "MotionModel", "MOTION_MODELS", "motion_model", "get_motion_model"]
+
+
+class MotionState(NamedTuple):
+    """The robots' motion as the last step left it, (B, n) arrays: the limited commands
+    ``v`` and ``omega`` and the slips from them, ``slip`` (forward, m/s), ``slip_lateral``
+    (left, m/s) and ``slip_yaw`` (rad/s). The body moves at ``v + slip`` forward,
+    ``slip_lateral`` to its left and turns at ``omega + slip_yaw``; every slip is 0 for
+    the kinematic robot, the traction model has a forward slip, the dynamic one all three."""
+
+    v: np.ndarray
+    omega: np.ndarray
+    slip: np.ndarray
+    slip_lateral: np.ndarray
+    slip_yaw: np.ndarray
 
 
 class MotionResult(NamedTuple):
@@ -37,12 +51,17 @@ class MotionResult(NamedTuple):
     theta: np.ndarray
     margin: np.ndarray
     slip: np.ndarray
-    """The model's slip speed along the heading (0 where the model has none)."""
+    """The body's speed along its heading beyond ``v`` (0 where the model has none)."""
+    slip_lateral: np.ndarray
+    """The body's speed to its left (0 where the model has none)."""
+    slip_yaw: np.ndarray
+    """The body's yaw rate beyond ``omega`` (0 where the model has none)."""
 
 
 #: The signature every motion model's step has: ``step(pos, psi, grad, distance, toppled,
-#: slip, v, omega, terrain, robot, sim, active) -> MotionResult`` over (B, n) arrays
-#: (``pos``, ``grad`` (B, n, 2)); ``v`` and ``omega`` the commands (broadcast to (B, n),
+#: motion, v, omega, terrain, robot, sim, active) -> MotionResult`` over (B, n) arrays
+#: (``pos``, ``grad`` (B, n, 2)); ``motion`` a :class:`MotionState` (the last step's
+#: commands and slips); ``v`` and ``omega`` the new commands (broadcast to (B, n),
 #: in the state's dtype, not yet limited); ``active`` None or a (B, n) bool array of the
 #: robots that may move; ``robot`` a ``RobotConfig``, ``sim`` a ``SimConfig``.
 StepFunction = Callable[..., MotionResult]

@@ -207,10 +207,10 @@ def _constants(robot: Any, sim: Any, bounds: Any, dt: np.dtype) -> np.ndarray:
 @motion_model("kinematic", "exact arcs at the commanded speed along the surface, turning about the centre; "
                            "no slip (the default)")
 def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarray, toppled0: np.ndarray,
-         slip: np.ndarray, v: Any, omega: Any, terrain: Any, robot: Any, sim: Any, active: Any) -> MotionResult:
+         motion: Any, v: Any, omega: Any, terrain: Any, robot: Any, sim: Any, active: Any) -> MotionResult:
     """The kinematic robot step on (B, n) arrays (the signature of
-    :mod:`undulating_marl.core.motion`): a fresh :class:`MotionResult`; ``slip`` is
-    returned as it came (this robot never slips). :func:`undulating_marl.core.robot.step_with_pose`
+    :mod:`undulating_marl.core.motion`): a fresh :class:`MotionResult`; the slips of
+    ``motion`` are returned as they came (this robot never slips). :func:`undulating_marl.core.robot.step_with_pose`
     wraps it in its dataclasses."""
     dt = psi0.dtype
     shape = psi0.shape
@@ -261,7 +261,8 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
                            out_top, out_oob)
     f = out_f.reshape(9, nb, n)
     return MotionResult(out_pos.reshape(nb, n, 2), f[0], f[1], out_grad.reshape(nb, n, 2), f[2], f[3], f[4],
-                        out_top.reshape(shape), out_oob.reshape(shape), f[5], f[6], f[7], f[8], slip)
+                        out_top.reshape(shape), out_oob.reshape(shape), f[5], f[6], f[7], f[8], motion.slip,
+                        motion.slip_lateral, motion.slip_yaw)
 
 
 def _lookup(terrain: Any, x: np.ndarray, y: np.ndarray, dt: np.dtype, shape: tuple[int, ...]

@@ -78,7 +78,7 @@ def axle_load(sin_a: np.ndarray, cos_a: np.ndarray, robot: Any, traction: Tracti
 @motion_model("traction", "turns about its driven axle and slides along its heading where friction cannot hold it "
                           "on a slope")
 def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarray, toppled0: np.ndarray,
-         slip0: np.ndarray, v: Any, omega: Any, terrain: Any, robot: Any, sim: Any, active: Any) -> MotionResult:
+         motion: Any, v: Any, omega: Any, terrain: Any, robot: Any, sim: Any, active: Any) -> MotionResult:
     """The robot step with traction on (B, n) arrays (the signature of
     :mod:`undulating_marl.core.motion`): a fresh :class:`MotionResult`, ``slip`` the new
     slip speed. The commands are limited and frozen robots held as in the kinematic
@@ -94,7 +94,7 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     moving = None if active is None else np.broadcast_to(np.asarray(active, dtype=bool), shape)
     if sim.freeze_toppled:
         moving = ~toppled0 if moving is None else moving & ~toppled0
-    slip = np.asarray(slip0, dtype=dt)
+    slip = np.asarray(motion.slip, dtype=dt)
     if moving is not None:
         v, omega, slip = v * moving, omega * moving, slip * moving
     h = dt.type(sim.dt / sim.substeps)
@@ -144,4 +144,4 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     new_grad[..., 0], new_grad[..., 1] = gx, gy
     return MotionResult(new_pos, psi, np.asarray(z, dtype=dt), new_grad, v.astype(dt), omega.astype(dt),
                         (distance + travelled).astype(dt), toppled0 | (margin < 0), oob, pitch, roll, theta, margin,
-                        slip)
+                        slip, motion.slip_lateral, motion.slip_yaw)

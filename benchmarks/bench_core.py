@@ -26,6 +26,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, median_rate, write_results  # noqa: E402
 
+from undulating_marl.core.motion.dynamic import SWEEPS, Dynamic  # noqa: E402
 from undulating_marl.core.motion.traction import Traction  # noqa: E402
 from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
 from undulating_marl.core.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
@@ -139,9 +140,9 @@ def dynamic_main(repeats: int) -> None:
         md.append(f"| {r['dtype']} | {r['kinematic']:,.0f} | {r['dynamic']:,.0f} | {r['cost_ratio']:.2f}x |")
     worst = max(r["cost_ratio"] for r in rows)
     md += ["", f"Target: at most 3x the kinematic step: {'met' if worst <= 3 else 'MISSED'} ({worst:.2f}x). "
-           "The dynamic step takes 24 sub-steps of 0.05 s, each a compiled kernel (gravity, the wheels' friction "
-           "impulses, the move) and one terrain query, against the kinematic step's one sub-step (`SimConfig.substeps` = 1) of two queries "
-           "in one fused kernel."]
+           f"The dynamic step takes {Dynamic().substeps(1.2)} sub-steps of {Dynamic().substep:g} s, each {SWEEPS} "
+           "Gauss-Seidel sweeps of the wheels' friction impulses and a terrain query, in one kernel over chunks of "
+           "robots; the kinematic step is one sub-step (`SimConfig.substeps` = 1) of two terrain queries."]
     write_results("dynamic", {"machine": info, "rows": rows, "target": 3.0}, "\n".join(md) + "\n")
     print("\n".join(md))
 

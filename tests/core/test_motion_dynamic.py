@@ -71,9 +71,9 @@ def test_where_the_wheels_grip_it_drives_the_kinematic_path():
 
 def test_standing_still_on_a_slope_it_holds_and_its_margins_agree():
     """Zero command on 8 degrees, any heading (below the 10.7 degrees where braked wheels
-    let go nose down): under a millimetre of creep in 3.6 s (the friction impulses'
-    residual after their sweeps); the dynamic margin at rest is the static one, so no
-    topple where the static margin is positive."""
+    let go nose down): under a millimetre of creep in 3.6 s (the friction impulses' residual
+    after their sweeps); the dynamic margin at rest is the static one, so no topple where
+    the static margin is positive."""
     t = _plane(8.0)
     for psi in (0.0, math.pi / 2, math.pi, -2.0):
         st = rb.init_state(np.array([[3.0, -2.0]]), np.array([psi]), t, SIM)

@@ -22,7 +22,9 @@ its inertia say so:
   study), so across a slope the casters' end swings downhill and the robot yaws about its
   driven axle.
 * **Loads.** Each contact's share of the load comes from where the force on the body
-  (gravity and its acceleration: the specific force of the last sub-step) points
+  (gravity and its acceleration: the specific force of the wheels' impulses, updated
+  sweep by sweep, so that nothing is carried between steps and the control step's
+  length does not change the physics) points
   through the support rectangle: the centre of pressure at ``x_p = c - h f_x / f_n``,
   ``y_p = -h f_y / f_n`` (``c`` = ``cog_offset``, ``h`` = ``cog_height``), split between
   the driven axle and the casters by the lever rule along the body and equally between
@@ -63,7 +65,7 @@ from undulating_marl.core import _formulas as F
 from undulating_marl.core import _robot_kernels
 from undulating_marl.core import _terrain_kernels as TK
 from undulating_marl.core._fastmath import fsincos
-from undulating_marl.core._kernels import _numba, _pick, _twin
+from undulating_marl.core._kernels import CHUNK, _numba, _pick, _twin
 from undulating_marl.core._validation import check_choice, check_positive, set_field
 from undulating_marl.core.motion.base import MotionResult, motion_model
 from undulating_marl.core.motion.traction import AXLES, GRAVITY
@@ -88,7 +90,7 @@ class Dynamic:
     """Where the driven axle sits: ``"rear"`` (casters in front) or ``"front"``."""
     wheel_torque: float = 150.0
     """Largest torque of each driven wheel's servo (N m)."""
-    substep: float = 0.05
+    substep: float = 0.1
     """Integration sub-step (s); must divide ``SimConfig.dt``."""
 
     def __post_init__(self) -> None:
@@ -123,113 +125,169 @@ def _constants(robot: Any, dyn: Dynamic, h: float, dt: np.dtype) -> np.ndarray:
     return c.astype(dt)
 
 
-def _substep(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any, fy: Any, vl: Any,
-             vr: Any, stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, off: Any) -> None:  # pragma: no cover
-    """One sub-step of every robot, in place: gravity, the wheels' friction impulses, the
-    move on the surface. ``fx``, ``fy``: the specific force along the body (forward, left)
-    of the last sub-step, per unit mass, for the loads; updated."""
-    for q in _numba.prange(x.size):
-        if stop[q]:
-            u[q] = dc[_ZERO]
-            w[q] = dc[_ZERO]
-            r[q] = dc[_ZERO]
-            fx[q] = dc[_ZERO]
-            fy[q] = dc[_ZERO]
-            continue
-        h = dc[_H]
-        one = dc[_ONE]
-        s, c = fsincos(psi[q])
-        sf = gx[q] * c + gy[q] * s  # slopes along the heading and to the left
-        sl = -gx[q] * s + gy[q] * c
+# rows of a chunk's scratch (one 2-D array indexed [row, robot], as the kinematic kernel's)
+(_C, _S, _EZ, _LZ, _GINV, _INVF, _FN, _CAPL, _CAPR, _SHL, _SHR, _IL, _IR, _UQ, _WQ, _RQ, _PXL, _PXR, _PY,
+ _DIST) = range(20)
+_ROWS = 20
+
+
+@_numba.njit(inline="always", nogil=True, fastmath=False, error_model="numpy")
+def _set_loads(sc: Any, j: int, fxv: Any, fyv: Any, fn: Any, dc: Any) -> None:  # pragma: no cover
+    """Each driven wheel's friction circle (``capl``, ``capr``: its load times the friction
+    coefficient times h) and share of the sideways force, for the specific force
+    (``fxv`` forward, ``fyv`` left, ``fn`` normal, per unit mass) on the body: the centre
+    of pressure, then the lever rule along the body and across it."""
+    one = dc[_ONE]
+    zero = dc[_ZERO]
+    tiny = dc[_TINY]
+    hw = dc[_HW]
+    xp = dc[_COG] - dc[_HC] * fxv / fn
+    yp = -dc[_HC] * fyv / fn
+    axle = min(max((xp - dc[_XC]) / (dc[_XA] - dc[_XC]), zero), one)
+    side = yp / (hw + hw)
+    nl = fn * axle * min(max(dc[_HALF] + side, zero), one)
+    nr = fn * axle * min(max(dc[_HALF] - side, zero), one)
+    sc[_CAPL, j] = dc[_MU] * nl * dc[_H]
+    sc[_CAPR, j] = dc[_MU] * nr * dc[_H]
+    total = nl + nr
+    shl = nl / total if total > tiny else dc[_HALF]
+    sc[_SHL, j] = shl
+    sc[_SHR, j] = one - shl
+    # the lateral impulse's bound is each loaded wheel's room over its share
+    sc[_IL, j] = one / shl if shl > tiny else zero
+    sc[_IR, j] = one / (one - shl) if one - shl > tiny else zero
+
+
+@_numba.njit(inline="always", nogil=True, fastmath=False, error_model="numpy")
+def _advance(lo: int, m: int, sc: Any, x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any,
+             fy: Any, vl: Any, vr: Any, stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any,
+             off: Any) -> None:  # pragma: no cover
+    """One sub-step of robots ``lo`` to ``lo + m``, in place: gravity, the wheels' friction
+    impulses, the move on the surface. The wheels' loads follow the impulses sweep by
+    sweep (the first sweep's from the force that would hold the robot still), so no force
+    is carried from one sub-step to the next; ``fx``, ``fy`` receive the sub-step's
+    specific force along the body (forward, left, per unit mass). Each stage is a loop
+    over the robots (which vectorises), on the scratch rows ``sc``."""
+    h = dc[_H]
+    one = dc[_ONE]
+    zero = dc[_ZERO]
+    g = dc[_G]
+    xa = dc[_XA]
+    hw = dc[_HW]
+    ik2 = one / dc[_K2]
+    ia_lat = one / (one + xa * xa * ik2)
+    ia_lon = one / (one + hw * hw * ik2)
+    lim = dc[_PT] * h
+    for j in range(m):
+        sn, cs = fsincos(psi[lo + j])
+        sc[_S, j] = sn
+        sc[_C, j] = cs
+    for j in range(m):
+        q = lo + j
+        sf = gx[q] * sc[_C, j] + gy[q] * sc[_S, j]  # slopes along the heading and to the left
+        sl = -gx[q] * sc[_S, j] + gy[q] * sc[_C, j]
         ginv = one / math.sqrt(one + gx[q] * gx[q] + gy[q] * gy[q])
         inv_f = one / math.sqrt(one + sf * sf)
-        ez = sf * inv_f  # vertical components of the forward and left axes, and of the normal
+        ez = sf * inv_f  # vertical components of the forward and left axes
         lz = sl * inv_f * ginv
-        nz = ginv
-        g = dc[_G]
-        fn = g * nz  # the normal's share of gravity (per unit mass)
-        # loads from the last sub-step's specific force: centre of pressure, lever rule
-        xp = dc[_COG] - dc[_HC] * fx[q] / fn
-        yp = -dc[_HC] * fy[q] / fn
-        axle = (xp - dc[_XC]) / (dc[_XA] - dc[_XC])
-        axle = min(max(axle, dc[_ZERO]), one)
-        side = yp / (dc[_HW] + dc[_HW])
-        nl = fn * axle * min(max(dc[_HALF] + side, dc[_ZERO]), one)
-        nr = fn * axle * min(max(dc[_HALF] - side, dc[_ZERO]), one)
-        # gravity along the surface, and the rotating frame
+        fn = g * ginv  # the normal's share of gravity (per unit mass)
+        sc[_EZ, j] = ez
+        sc[_LZ, j] = lz
+        sc[_GINV, j] = ginv
+        sc[_INVF, j] = inv_f
+        sc[_FN, j] = fn
+        # the loads' first guess: the specific force that would hold the robot still
+        _set_loads(sc, j, g * ez, g * lz, fn, dc)
+        # gravity along the surface, and the rotating frame; frozen robots stop
         u0 = u[q]
         w0 = w[q]
         r0 = r[q]
-        uq = u0 + h * (-g * ez + r0 * w0)
-        wq = w0 + h * (-g * lz - r0 * u0)
-        rq = r0
-        # the driven wheels' contacts: (x_a, +W/2) left, (x_a, -W/2) right. Lateral: one
-        # constraint at the axle's midpoint (the two wheels' sideways forces act only through
-        # their sum), shared by the wheels in proportion to their loads; longitudinal: each
-        # wheel's servo speed. Each wheel within its friction circle and torque limit.
-        xa = dc[_XA]
-        k2 = dc[_K2]
-        hw = dc[_HW]
-        capl = dc[_MU] * nl * h
-        capr = dc[_MU] * nr * h
-        total = nl + nr
-        shl = nl / total if total > dc[_TINY] else dc[_HALF]
-        shr = one - shl
-        lim = dc[_PT] * h
-        pxl = dc[_ZERO]
-        pxr = dc[_ZERO]
-        py = dc[_ZERO]
-        a_lat = one + xa * xa / k2
-        a_lon = one + hw * hw / k2
-        for _sweep in range(SWEEPS):
-            # lateral, at the axle
-            cy = wq + rq * xa
-            room_l = math.sqrt(max(capl * capl - pxl * pxl, dc[_ZERO]))
-            room_r = math.sqrt(max(capr * capr - pxr * pxr, dc[_ZERO]))
-            pmax = min(room_l / shl if shl > dc[_TINY] else room_r / shr,
-                       room_r / shr if shr > dc[_TINY] else room_l / shl)
-            p1 = min(max(py - cy / a_lat, -pmax), pmax)
+        keep = zero if stop[q] else one
+        sc[_UQ, j] = keep * (u0 + h * (-g * ez + r0 * w0))
+        sc[_WQ, j] = keep * (w0 + h * (-g * lz - r0 * u0))
+        sc[_RQ, j] = keep * r0
+        sc[_PXL, j] = zero
+        sc[_PXR, j] = zero
+        sc[_PY, j] = zero
+    # the driven wheels' contacts: (x_a, +W/2) left, (x_a, -W/2) right. Sideways, one
+    # constraint at the axle's midpoint shared by the wheels in proportion to their
+    # loads; along, each wheel's servo speed; each wheel within its friction circle and
+    # torque limit. Gauss-Seidel, SWEEPS times.
+    ih = one / h
+    for sweep in range(SWEEPS):
+        if sweep > 0:  # the loads from the specific force of the impulses so far
+            for j in range(m):
+                _set_loads(sc, j, (sc[_PXL, j] + sc[_PXR, j]) * ih, sc[_PY, j] * ih, sc[_FN, j], dc)
+        for j in range(m):
+            capl = sc[_CAPL, j]
+            capr = sc[_CAPR, j]
+            pxl = sc[_PXL, j]
+            pxr = sc[_PXR, j]
+            big = capl + capr + lim
+            room_l = math.sqrt(max(capl * capl - pxl * pxl, zero))
+            room_r = math.sqrt(max(capr * capr - pxr * pxr, zero))
+            bl = room_l * sc[_IL, j] if sc[_IL, j] > zero else big
+            br = room_r * sc[_IR, j] if sc[_IR, j] > zero else big
+            pmax = min(bl, br)
+            py = sc[_PY, j]
+            p1 = min(max(py - (sc[_WQ, j] + sc[_RQ, j] * xa) * ia_lat, -pmax), pmax)
             d = p1 - py
-            py = p1
-            wq += d
-            rq += xa * d / k2
-            # longitudinal, wheel by wheel
-            for side_i in range(2):
-                yi = hw if side_i == 0 else -hw
-                target = vl[q] if side_i == 0 else vr[q]
-                cap = capl if side_i == 0 else capr
-                share = shl if side_i == 0 else shr
-                p0 = pxl if side_i == 0 else pxr
-                cx = uq - rq * yi - target
-                lat = py * share
-                room = min(math.sqrt(max(cap * cap - lat * lat, dc[_ZERO])), lim)
-                p1 = min(max(p0 - cx / a_lon, -room), room)
-                d = p1 - p0
-                uq += d
-                rq -= yi * d / k2
-                if side_i == 0:
-                    pxl = p1
-                else:
-                    pxr = p1
-        pyl = py * shl
-        pyr = py * shr
-        fx[q] = (pxl + pxr) / h
-        fy[q] = (pyl + pyr) / h
-        # the dynamic margin along the specific force (forward, right, normal), the
+            sc[_PY, j] = p1
+            sc[_WQ, j] += d
+            sc[_RQ, j] += xa * d * ik2
+        for j in range(m):
+            capl = sc[_CAPL, j]
+            lat = sc[_PY, j] * sc[_SHL, j]
+            room = min(math.sqrt(max(capl * capl - lat * lat, zero)), lim)
+            p0 = sc[_PXL, j]
+            p1 = min(max(p0 - (sc[_UQ, j] - sc[_RQ, j] * hw - vl[lo + j]) * ia_lon, -room), room)
+            d = p1 - p0
+            sc[_PXL, j] = p1
+            sc[_UQ, j] += d
+            sc[_RQ, j] -= hw * d * ik2
+        for j in range(m):
+            capr = sc[_CAPR, j]
+            lat = sc[_PY, j] * sc[_SHR, j]
+            room = min(math.sqrt(max(capr * capr - lat * lat, zero)), lim)
+            p0 = sc[_PXR, j]
+            p1 = min(max(p0 - (sc[_UQ, j] + sc[_RQ, j] * hw - vr[lo + j]) * ia_lon, -room), room)
+            d = p1 - p0
+            sc[_PXR, j] = p1
+            sc[_UQ, j] += d
+            sc[_RQ, j] += hw * d * ik2
+    for j in range(m):
+        q = lo + j
+        if stop[q]:  # a frozen robot: at rest, where it is
+            u[q] = zero
+            w[q] = zero
+            r[q] = zero
+            fx[q] = zero
+            fy[q] = zero
+            continue
+        fxq = (sc[_PXL, j] + sc[_PXR, j]) * ih
+        fyq = sc[_PY, j] * ih
+        fx[q] = fxq
+        fy[q] = fyq
+        # the dynamic margin along the specific force (forward, right, normal): the
         # static formula's arguments
-        if F.stability_margin(fx[q] + dc[_ZERO], -(fy[q]), fn, mc) < dc[_ZERO]:
+        if F.stability_margin(fxq, -fyq, sc[_FN, j], mc) < zero:
             lifted[q] = True
+        uq = sc[_UQ, j]
+        wq = sc[_WQ, j]
+        rq = sc[_RQ, j]
         u[q] = uq
         w[q] = wq
         r[q] = rq
         # move on the surface: forward axis (c, s, sf) / |.|, left axis n x e
-        ex = c * inv_f
-        ey = s * inv_f
-        # left = n x e with n = (-gx, -gy, 1) ginv
+        inv_f = sc[_INVF, j]
+        ginv = sc[_GINV, j]
+        ez = sc[_EZ, j]
+        ex = sc[_C, j] * inv_f
+        ey = sc[_S, j] * inv_f
         nx = -gx[q] * ginv
         ny = -gy[q] * ginv
-        lx = ny * ez - nz * ey
-        ly = nz * ex - nx * ez
+        lx = ny * ez - ginv * ey
+        ly = ginv * ex - nx * ez
         xn = x[q] + h * (uq * ex + wq * lx)
         yn = y[q] + h * (uq * ey + wq * ly)
         xc = min(max(xn, mc[F.XMIN]), mc[F.XMAX])
@@ -240,6 +298,43 @@ def _substep(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any,
         y[q] = yc
         psi[q] = psi[q] + h * rq
         dist[q] += h * math.sqrt(uq * uq + wq * wq)
+
+
+def _substep(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any, fy: Any,
+             vl: Any, vr: Any, stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, off: Any) -> None:  # pragma: no cover
+    """One sub-step of every robot (:func:`_advance`): the staged route, for a terrain
+    without a compiled form, which is queried between sub-steps."""
+    total = x.size
+    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
+        lo = c * CHUNK
+        sc = np.empty((_ROWS, CHUNK), dtype=x.dtype)
+        _advance(lo, min(total, lo + CHUNK) - lo, sc, x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, stop, dc, mc,
+                 dist, lifted, off)
+
+
+def _fused(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any, fy: Any, vl: Any, vr: Any,
+           stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, off: Any, z: Any, nsub: int, n: int, code: int, hp: Any,
+           base: Any, flat: Any, gi: Any, gf: Any, start: Any) -> None:  # pragma: no cover
+    """Every sub-step of every robot on a compiled terrain, chunk by chunk of robots: the
+    chunk's sub-step, then its terrain query, in one pass."""
+    total = x.size
+    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
+        lo = c * CHUNK
+        m = min(total, lo + CHUNK) - lo
+        at = np.empty(CHUNK, dtype=np.int64)
+        wt = np.empty((16, CHUNK), dtype=x.dtype)
+        cell = np.empty(CHUNK, dtype=np.int64)
+        sc = np.empty((_ROWS, CHUNK), dtype=x.dtype)
+        for j in range(m):
+            at[j] = start[(lo + j) // n]
+        for _s in range(nsub):
+            _advance(lo, m, sc, x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, stop, dc, mc, dist, lifted, off)
+            TK.terrain_points(code, hp, base, flat, gi, gf, at, x[lo:lo + m], y[lo:lo + m], m, z[lo:lo + m],
+                              gx[lo:lo + m], gy[lo:lo + m], wt, cell)
+
+
+_FUSED = _twin(_fused)
+
 
 
 _SUBSTEP = _twin(_substep)
@@ -301,23 +396,22 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     vl = (v - omega * dt.type(half)).astype(dt).reshape(-1)
     vr = (v + omega * dt.type(half)).astype(dt).reshape(-1)
     st = stop.reshape(-1)
-    # the loads of the first sub-step: the specific force that holds the robot still
-    # there (the last step's is not kept in the state)
-    c, sn = np.cos(psi), np.sin(psi)
-    sf = gx * c + gy * sn
-    inv_f = 1.0 / np.sqrt(1.0 + sf * sf)
-    fx = (GRAVITY * sf * inv_f).astype(dt)
-    fy = (GRAVITY * (-gx * sn + gy * c) * inv_f / np.sqrt(1.0 + gx * gx + gy * gy)).astype(dt)
+    fx = np.zeros_like(x)
+    fy = np.zeros_like(x)
     dist = np.ascontiguousarray(distance, dtype=dt).reshape(-1).copy()
     lifted = np.zeros(x.size, dtype=bool)
     off = np.zeros(x.size, dtype=bool)
     ta = TK.compiled_terrain(terrain, nb, dt)
-    kernel = _pick(_SUBSTEP, nb)
-    z = None
-    for _ in range(k):
-        kernel(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, off)
-        z, gx, gy = _query(terrain, ta, x, y, shape, dt)
-        gx, gy = gx.copy(), gy.copy()
+    if ta is not None:
+        z = np.empty(x.size, dtype=dt)
+        _pick(_FUSED, nb)(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, off, z, k,
+                          shape[1], ta.code, ta.hp, ta.base, ta.flat, ta.gi, ta.gf, ta.start)
+    else:
+        kernel = _pick(_SUBSTEP, nb)
+        for _ in range(k):
+            kernel(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, off)
+            z, gx, gy = _query(terrain, None, x, y, shape, dt)
+            gx, gy = gx.copy(), gy.copy()
     out = [np.empty(x.size, dtype=dt) for _ in range(5)]
     _pick(_FINISH, nb)(psi, gx, gy, mc, *out)
     theta, margin, pitch, roll, wrapped = (a.reshape(shape) for a in out)

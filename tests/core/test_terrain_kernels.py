@@ -51,3 +51,34 @@ def test_points_and_heights_are_the_one_point_query_exactly(kind, dtype):
     tol = 2e-4 if dtype == np.float32 else 1e-9
     for a, w in zip(got, want, strict=True):
         np.testing.assert_allclose(a, np.broadcast_to(w, a.shape), rtol=tol, atol=tol)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_heightmaps_and_banks_answer_through_the_compiled_query_as_the_numpy_statement_does(dtype):
+    """``HeightmapTerrain.evaluate``, a bank view's and ``interpolation.bicubic`` run the
+    compiled grid query; the numpy Catmull-Rom of ``tests/reference`` gives the same
+    numbers (to rounding), inside the grid and clamped beyond it."""
+    from tests.reference.numpy_routes import bicubic_numpy
+    from undulating_marl.core.terrain import bicubic
+
+    terrains = _terrains()
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-40.0, 40.0, (3, 50)).astype(dtype)
+    y = rng.uniform(-40.0, 40.0, (3, 50)).astype(dtype)
+    tol = 2e-5 if dtype == np.float32 else 1e-10
+    hm = terrains["heightmap"]
+    flat, offsets = hm._padded(np.dtype(dtype))
+    want = bicubic_numpy(flat, offsets, hm.shape, hm.origin, hm.cell_size, x, y)
+    for got in (hm.evaluate(x, y), bicubic(flat, offsets, hm.shape, hm.origin, hm.cell_size, x, y)):
+        for a, w in zip(got, want, strict=True):
+            assert a.shape == x.shape and a.dtype == dtype
+            np.testing.assert_allclose(a, w, rtol=tol, atol=tol)
+    view = terrains["bank"]
+    bank = view.bank
+    flat, offsets, stride = bank._padded(np.dtype(dtype))
+    base = (np.asarray(view.index) * stride)[:, None] + np.zeros(x.shape, dtype=np.int64)
+    want = bicubic_numpy(flat, offsets, bank.shape, bank.origin, bank.cell_size, x, y, base)
+    for a, w in zip(view.evaluate(x, y), want, strict=True):
+        np.testing.assert_allclose(a, w, rtol=tol, atol=tol)
+    one = view.for_env(1).evaluate(x[1], y[1])
+    np.testing.assert_allclose(one[0], want[0][1], rtol=tol, atol=tol)

@@ -18,10 +18,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from undulating_marl.core._fastmath import fexp
-from undulating_marl.core._kernels import _jit, _jit_parallel, _numba, _parallel
+from undulating_marl.core._kernels import CHUNK, _jit, _jit_parallel, _numba, _parallel, _pick, _twin
 
 __all__ = ["TerrainArrays", "compiled_terrain", "hills_arrays", "constant_arrays", "grid_arrays", "terrain_at",
-           "terrain_points", "terrain_heights", "evaluate_points"]
+           "terrain_points", "terrain_heights", "evaluate_points", "points_at"]
 
 HILLS, PLANE, GRID = 0, 1, 2
 
@@ -310,6 +310,35 @@ def _points(code: int, hp: Any, base: float, flat: Any, gi: Any, gf: Any, start:
 
 _points_serial = _jit(_points)
 _points_parallel = _jit_parallel(_points)
+
+
+def _points_flat(code: int, hp: Any, base: Any, flat: Any, gi: Any, gf: Any, start: Any, x: Any, y: Any, h: Any,
+                 hx: Any, hy: Any) -> None:  # pragma: no cover
+    """``terrain_points`` over flat points, each with its own first sample ``start``."""
+    total = x.size
+    for c in _numba.prange((total + CHUNK - 1) // CHUNK):
+        lo = c * CHUNK
+        m = min(total, lo + CHUNK) - lo
+        terrain_points(code, hp, base, flat, gi, gf, start[lo:lo + m], x[lo:lo + m], y[lo:lo + m], m, h[lo:lo + m],
+                       hx[lo:lo + m], hy[lo:lo + m], np.empty((16, CHUNK), dtype=h.dtype),
+                       np.empty(CHUNK, dtype=np.int64))
+
+
+_POINTS_FLAT = _twin(_points_flat)
+
+
+def points_at(ta: TerrainArrays, x: np.ndarray, y: np.ndarray, start: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(h, hx, hy) of a compiled terrain at flat points (x, y) in its dtype, point j in the
+    grid that starts at ``start[j]`` (grids; ignored otherwise): the one route of every
+    query outside the step (``HeightmapTerrain.evaluate``, banks, ``interpolation.bicubic``)."""
+    dt = ta.gf.dtype
+    start = np.ascontiguousarray(np.broadcast_to(start, np.shape(x)), dtype=np.int64).reshape(-1)
+    x = np.ascontiguousarray(x, dtype=dt).reshape(-1)
+    y = np.ascontiguousarray(y, dtype=dt).reshape(-1)
+    h, hx, hy = (np.empty(x.size, dtype=dt) for _ in range(3))
+    _pick(_POINTS_FLAT, x.size // 16)(ta.code, ta.hp, ta.base, ta.flat, ta.gi, ta.gf, start, x, y, h, hx, hy)
+    return h, hx, hy
 
 
 def evaluate_points(ta: TerrainArrays, x: np.ndarray, y: np.ndarray, dtype: Any

@@ -26,7 +26,7 @@ import numpy as np
 from undulating_marl.core import _terrain_kernels
 from undulating_marl.core._validation import MAX_HEIGHT, MIN_POSITIVE, check_array, set_field
 from undulating_marl.core.terrain.base import Bounds, Terrain, _prepare
-from undulating_marl.core.terrain.interpolation import _pad_linear, bicubic
+from undulating_marl.core.terrain.interpolation import padded_fields
 
 __all__ = ["TerrainBank", "BankView"]
 
@@ -95,10 +95,7 @@ class TerrainBank:
         cache: dict = self.__dict__["_cache"]
         key = np.dtype(dtype).str
         if key not in cache:
-            padded = np.stack([_pad_linear(f) for f in self.heights]).astype(dtype)
-            width = padded.shape[2]
-            offsets = (np.arange(4)[:, None] * width + np.arange(4)[None, :]).reshape(16, 1)
-            cache[key] = (padded.ravel(), offsets, padded.shape[1] * padded.shape[2])
+            cache[key] = padded_fields(self.heights, dtype)
         return cache[key]  # type: ignore[no-any-return]
 
     def __getstate__(self) -> dict:
@@ -165,15 +162,18 @@ class BankView(Terrain):
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
-        flat, offsets, stride = self.bank._padded(x.dtype)
+        _, _, stride = self.bank._padded(x.dtype)
         if len(self.index) == 1:
-            base: np.ndarray | int = int(self.index[0]) * stride
+            start: np.ndarray = np.full(1, int(self.index[0]) * stride, dtype=np.int64)
         else:
             if x.ndim == 0 or x.shape[0] != len(self.index):
                 raise ValueError(f"a bank view of {len(self.index)} environments needs queries whose first axis "
                                  f"is the environment, got shape {x.shape}")
-            base = np.broadcast_to((self.index * stride).reshape((-1,) + (1,) * (x.ndim - 1)), x.shape)
-        return bicubic(flat, offsets, self.bank.shape, self.bank.origin, self.bank.cell_size, x, y, base)
+            start = np.broadcast_to((np.asarray(self.index, dtype=np.int64) * stride).reshape(
+                (-1,) + (1,) * (x.ndim - 1)), x.shape)
+        ta = _terrain_kernels.compiled_terrain(self, 1, x.dtype)
+        h, hx, hy = _terrain_kernels.points_at(ta, x, y, start)
+        return h.reshape(x.shape), hx.reshape(x.shape), hy.reshape(x.shape)
 
     def for_env(self, b: int) -> Terrain:
         return BankView(self.bank, self.index[b:b + 1])

@@ -20,7 +20,7 @@ from undulating_marl.core._validation import (
     set_field,
 )
 from undulating_marl.core.terrain.base import Bounds, Terrain, _prepare, terrain_kind
-from undulating_marl.core.terrain.interpolation import _pad_linear, bicubic
+from undulating_marl.core.terrain.interpolation import padded_fields
 from undulating_marl.core.terrain.io import read_array, read_geotiff, write_npz
 
 __all__ = ["HeightmapTerrain"]
@@ -97,10 +97,7 @@ class HeightmapTerrain(Terrain):
         cache: dict = self.__dict__["_cache"]
         key = np.dtype(dtype).str
         if key not in cache:
-            padded = _pad_linear(self.heights).astype(dtype)
-            width = padded.shape[1]
-            offsets = (np.arange(4)[:, None] * width + np.arange(4)[None, :]).reshape(16, 1)
-            cache[key] = (padded.ravel(), offsets)
+            cache[key] = padded_fields(self.heights, dtype)[:2]
         return cache[key]  # type: ignore[no-any-return]
 
     def compiled_form(self, batch: int, dtype: np.dtype) -> Any:
@@ -110,8 +107,9 @@ class HeightmapTerrain(Terrain):
 
     def evaluate(self, x: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, y = _prepare(x, y)
-        flat, offsets = self._padded(x.dtype)
-        return bicubic(flat, offsets, self.shape, self.origin, self.cell_size, x, y)
+        ta = _terrain_kernels.compiled_terrain(self, 1, x.dtype)
+        h, hx, hy = _terrain_kernels.points_at(ta, x, y, np.zeros(1, dtype=np.int64))
+        return h.reshape(x.shape), hx.reshape(x.shape), hy.reshape(x.shape)
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)

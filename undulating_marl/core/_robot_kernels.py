@@ -19,7 +19,7 @@ from undulating_marl.core import _formulas as F
 from undulating_marl.core._fastmath import fsincos
 from undulating_marl.core._kernels import _numba, _pick, _twin
 
-__all__ = ["constants", "limit", "pose", "chord_factor", "arc", "slope_factor"]
+__all__ = ["constants", "limit", "pose", "theta", "chord_factor", "arc", "slope_factor"]
 
 
 def _run(pair: tuple[Any, Any], size: int) -> Any:
@@ -106,6 +106,12 @@ def pose(psi: Any, gx: Any, gy: Any, robot: Any) -> tuple[np.ndarray, np.ndarray
     return tuple(o.reshape(shape) for o in out)  # type: ignore[return-value]
 
 
+def theta(psi: Any, gx: Any, gy: Any) -> np.ndarray:
+    """The paper's tilt ``theta = |e_z|`` by ``_formulas.pose_of`` (it reads no robot
+    constant), broadcast to one shape."""
+    return pose(psi, gx, gy, _UNIT)[0]
+
+
 def chord_factor(dpsi: Any) -> np.ndarray:
     """sin(dpsi / 2) / (dpsi / 2), 1 at 0: chord over arc length of a turn by ``dpsi``."""
     dt = _dtype(dpsi)
@@ -139,7 +145,8 @@ def slope_factor(gx: Any, gy: Any, psi: Any) -> np.ndarray:
 
 
 class _Unit:
-    """Stand-in robot for the kernels that read no robot constant (only ONE and HALF)."""
+    """Stand-in robot for the kernels that read no robot constant (only ONE and HALF, and
+    theta, which ``pose_of`` computes before any robot constant enters)."""
 
     v_max = omega_max = track_width = r2 = wheel_speed_max = 1.0
     cog_height = 1.0

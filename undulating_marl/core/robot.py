@@ -472,11 +472,7 @@ def theta_at(grad: np.ndarray, psi: np.ndarray) -> np.ndarray:
     """The paper's tilt ``theta = |e_z|`` for heading ``psi`` on ground of gradient ``grad``
     (the pose's own formula, ``_formulas.pose_of``), broadcast over grad's and psi's shapes."""
     g = np.asarray(grad)
-    return _robot_kernels.pose(psi, g[..., 0], g[..., 1], _THETA_ROBOT)[0]
-
-
-#: The pose's theta reads no robot constant; the kernels take a robot for the others.
-_THETA_ROBOT = RobotConfig()
+    return _robot_kernels.theta(psi, g[..., 0], g[..., 1])
 
 
 def tipping_angles(robot: RobotConfig) -> dict[str, float]:

@@ -102,3 +102,36 @@ def test_the_old_traction_module_is_an_alias_that_warns():
         old = importlib.import_module("undulating_marl.core.traction")
     assert old is motion.traction and old.Traction is Traction
     assert any(issubclass(w.category, FutureWarning) and "core.motion.traction" in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("broken, match", [
+    (lambda r: r._replace(psi=r.psi[:, :-1]), r"returned psi of shape \(1, 9\), expected \(1, 10\)"),
+    (lambda r: r._replace(pos=r.pos[..., 0]), r"returned pos of shape \(1, 10\), expected \(1, 10, 2\)"),
+    (lambda r: r._replace(margin=r.margin * np.nan), "returned a non-finite margin"),
+    (lambda r: r._replace(toppled=r.toppled.astype(float)), "returned toppled of dtype float64, expected bool"),
+    (lambda r: tuple(r)[:-1], "must return a MotionResult of 16 arrays, got tuple of 15"),
+    (lambda r: None, "must return a MotionResult of 16 arrays, got NoneType"),
+])
+def test_a_users_model_that_returns_a_broken_result_is_refused_by_name(broken, match):
+    from undulating_marl.core.motion.kinematic import step as kinematic
+
+    @motion_model("broken_for_test", "returns a broken result")
+    def bad(*args):
+        return broken(kinematic(*args))
+
+    try:
+        env = um.parallel_env(robot={"motion": "broken_for_test"})
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match="motion model 'broken_for_test' " + match):
+            env.step({a: np.ones(2, dtype=np.float32) for a in env.agents})
+    finally:
+        del MOTION_MODELS["broken_for_test"]
+
+
+def test_registering_a_model_checks_its_name_and_function():
+    for name in (1, None, "", "two words"):
+        with pytest.raises(ValueError, match="must be a Python identifier"):
+            motion_model(name, "x")
+    with pytest.raises(ValueError, match="is not callable"):
+        motion_model("not_callable_for_test", "x")(5)
+    assert "not_callable_for_test" not in MOTION_MODELS

@@ -150,3 +150,22 @@ def test_a_heavier_robot_with_the_same_friction_drives_the_same_path():
     a = _moving(t, 1.0, 0.3, psi=2.0, steps=4)
     b = _moving(t, 1.0, 0.3, psi=2.0, robot=heavy, steps=4)
     np.testing.assert_allclose(a.pos, b.pos, atol=1e-9)
+
+
+def test_a_hard_stop_rocks_the_front_axle_robot_without_toppling_it():
+    """Halving the speed of a front-axle robot on flat ground lifts its rear for a
+    sub-step; only a side lifted for ``lift_time`` topples it."""
+    front = RobotConfig(dynamic={"axle": "front"})
+    st = _moving(FlatTerrain(bounds=BIG), 1.0, 0.0, robot=front)
+    for v in (0.5, 0.0, -1.0):
+        st = rb.step(st, v, 0.0, FlatTerrain(bounds=BIG), front, SIM)
+        assert not st.toppled[0], v
+
+
+def test_settings_that_only_the_step_could_refuse_are_refused_when_the_env_is_built():
+    with pytest.raises(ValueError, match=r"Dynamic.substep \(0.07 s\) must divide SimConfig.dt"):
+        um.parallel_env(robot={"dynamic": {"substep": 0.07}})
+    with pytest.raises(ValueError, match="at most 1000"):
+        um.parallel_env(robot={"dynamic": {"substep": 1e-6}}, sim={"dt": 1.2})
+    with pytest.raises(ValueError, match=r"Dynamic.substep \(0.1 s\) must divide SimConfig.dt \(0.25 s\)"):
+        um.parallel_env(robot={"motion": "dynamic"}, sim={"dt": 0.25})

@@ -184,6 +184,8 @@ class EnvConfig:
         sim = _nested("sim", SimConfig, self.sim)
         freeze = self.topple == "terminate"
         set_field(self, "sim", sim if sim.freeze_toppled == freeze else dataclasses.replace(sim, freeze_toppled=freeze))
+        if self.robot.dynamic is not None:
+            self.robot.dynamic.substeps(self.sim.dt)  # a sub-step that does not divide dt, refused here
         if self.terrain_params is not None and not isinstance(self.terrain_params, Mapping):
             raise ValueError(f"EnvConfig.terrain_params must be a mapping, got {self.terrain_params!r}")
         set_field(self, "formation_obj", make_formation(self.formation, self.n_robots, self.formation_spacing))

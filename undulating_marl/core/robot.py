@@ -61,6 +61,7 @@ from undulating_marl.core._validation import (
     set_field,
 )
 from undulating_marl.core.motion import MOTION_MODELS, MotionState, get_motion_model
+from undulating_marl.core.motion.base import built_in, check_result
 from undulating_marl.core.motion.dynamic import Dynamic
 from undulating_marl.core.motion.traction import Traction
 from undulating_marl.core.terrain import Terrain
@@ -384,8 +385,10 @@ def step_with_pose(
               state.distance.reshape(two), state.toppled.reshape(two))
     motion = MotionState(*(a.reshape(two) for a in (state.v, state.omega, state.slip, state.slip_lateral,
                                                     state.slip_yaw)))
-    out = MOTION_MODELS[robot.motion_name].step(*arrays, motion, flat(v, dt), flat(omega, dtype=dt), terrain, robot, sim,
-                                          act)
+    model = MOTION_MODELS.get(robot.motion_name) or get_motion_model(robot.motion_name)
+    out = model.step(*arrays, motion, flat(v, dt), flat(omega, dtype=dt), terrain, robot, sim, act)
+    if not built_in(model):  # a user's model: its results are checked before they reach the state
+        out = check_result(model, out, two, dt)
     pos, psi, z, grad, v2, w2, dist, top, oob, pitch, roll, theta, margin, slip, slip_l, slip_y = (
         a.reshape(shape + a.shape[2:]) for a in out)
     new = RobotState(pos=pos, psi=psi, z=z, grad=grad, v=v2, omega=w2, distance=dist, toppled=top,

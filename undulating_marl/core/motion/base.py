@@ -8,7 +8,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["MotionState", "MotionResult", "MotionModel", "MOTION_MODELS", "motion_model", "get_motion_model"]
+__all__ = ["MotionState", "MotionResult", "MotionModel", "MOTION_MODELS", "motion_model", "get_motion_model",
+           "check_result"]
 
 
 class MotionState(NamedTuple):
@@ -83,14 +84,54 @@ MOTION_MODELS: dict[str, MotionModel] = {}
 
 def motion_model(name: str, summary: str) -> Callable[[StepFunction], StepFunction]:
     """Decorator: register a step function (the signature above) as the motion model
-    ``name``, chosen by ``RobotConfig(motion=name)``."""
+    ``name``, chosen by ``RobotConfig(motion=name)``. The results of a model defined
+    outside this package are checked at every step (:func:`check_result`)."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"motion_model: the name must be a Python identifier (a string), got {name!r}")
+    if not isinstance(summary, str):
+        raise ValueError(f"motion_model {name!r}: the summary must be a string, got {summary!r}")
+
     def register(step: StepFunction) -> StepFunction:
+        if not callable(step):
+            raise ValueError(f"motion_model {name!r} decorates {step!r}, which is not callable")
         if name in MOTION_MODELS:
             raise ValueError(f"motion model {name!r} is registered twice")
         MOTION_MODELS[name] = MotionModel(name=name, step=step, summary=summary)
         return step
 
     return register
+
+
+def built_in(model: MotionModel) -> bool:
+    """Whether ``model`` is one of this package's (whose results are not checked)."""
+    return getattr(model.step, "__module__", "").startswith("undulating_marl.core.motion.")
+
+
+def check_result(model: MotionModel, out: Any, shape: tuple[int, ...], dtype: np.dtype) -> MotionResult:
+    """``out`` as a :class:`MotionResult` of (B, n) arrays (``pos``, ``grad`` (B, n, 2)) in
+    ``dtype`` (bool flags), every number finite; a ``ValueError`` naming the model and the
+    field otherwise."""
+    if not isinstance(out, tuple) or len(out) != len(MotionResult._fields):
+        raise ValueError(f"motion model {model.name!r} must return a MotionResult of {len(MotionResult._fields)} "
+                         f"arrays, got {type(out).__name__}"
+                         + (f" of {len(out)}" if isinstance(out, tuple) else ""))
+    fixed = []
+    for field, a in zip(MotionResult._fields, out, strict=True):
+        a = np.asarray(a)
+        want = shape + (2,) if field in ("pos", "grad") else shape
+        if a.shape != want:
+            raise ValueError(f"motion model {model.name!r} returned {field} of shape {a.shape}, expected {want}")
+        if field in ("toppled", "out_of_bounds"):
+            if a.dtype != bool:
+                raise ValueError(f"motion model {model.name!r} returned {field} of dtype {a.dtype}, expected bool")
+        else:
+            if a.dtype.kind != "f":
+                raise ValueError(f"motion model {model.name!r} returned {field} of dtype {a.dtype}, expected {dtype}")
+            if not np.isfinite(a).all():
+                raise ValueError(f"motion model {model.name!r} returned a non-finite {field}")
+            a = a.astype(dtype, copy=False)
+        fixed.append(a)
+    return MotionResult(*fixed)
 
 
 def get_motion_model(name: Any) -> MotionModel:

@@ -38,14 +38,19 @@ its inertia say so:
   vertical components of its forward and lateral axes).
 * **Toppling.** The pose (pitch, roll, theta) and the ``margin`` observation keep the
   kinematic robot's meaning: the static margin of the ground under the centre. What
-  ends an episode is the dynamic margin: the same support-rectangle margin along the
-  specific force instead of gravity (the force-angle stability measure of Papadopoulos
-  & Rey, ICRA 1996, on a rectangle), below 0 at the end of any sub-step, i.e. a side of
-  the support about to lift. At rest the two margins are equal.
+  ends an episode is the static margin below 0, or the dynamic margin: the same
+  support-rectangle margin along the specific force instead of gravity (the
+  force-angle stability measure of Papadopoulos & Rey, ICRA 1996, on a rectangle) below
+  0, i.e. a side of the support lifting, for ``Dynamic.lift_time`` (0.3 s) of sub-steps
+  in a row within a control step. At rest the two margins are equal.
 * **Integration.** Semi-implicit Euler with sub-steps of ``Dynamic.substep`` seconds
-  (0.05 s: 24 per 1.2 s control step; it must divide ``SimConfig.dt``), one terrain
-  query per sub-step. The friction impulses keep it stable at any sub-step; a shorter
-  one follows quick changes of load more closely.
+  (0.1 s: 12 per 1.2 s control step; it must divide ``SimConfig.dt``; the kinematic
+  robot's ``SimConfig.substeps`` does not apply here), one terrain query per sub-step.
+  The friction impulses keep it stable at any sub-step. Where the robot grips, the
+  default sub-step is converged; where it slides, paths are sensitive to it: after 5
+  steps of random commands on a 10-degree plane, positions moved 0.72 m (sub-step 0.1 s),
+  0.49 m (0.05 s) and 0.09 m (0.02 s) from those of 0.005 s sub-steps. A shorter
+  sub-step costs proportionally more.
 
 Defaults: the MuJoCo robot of ``benchmarks/fidelity_mujoco.py`` (60 kg of body, two
 2 kg driven wheels and two 0.5 kg casters: 65 kg; yaw inertia 23.65 kg m^2 about the
@@ -91,10 +96,14 @@ class Dynamic:
     wheel_torque: float = 150.0
     """Largest torque of each driven wheel's servo (N m)."""
     substep: float = 0.1
-    """Integration sub-step (s); must divide ``SimConfig.dt``."""
+    """Integration sub-step (s); must divide ``SimConfig.dt``, at most 1000 per step."""
+    lift_time: float = 0.3
+    """How long (s) a side of the support must stay off the ground, sub-step after
+    sub-step within one control step, for the robot to topple: a hard stop that lifts the
+    rear wheels for one sub-step rocks the body without rolling it over."""
 
     def __post_init__(self) -> None:
-        for name in ("mass", "yaw_inertia", "wheel_torque", "substep"):
+        for name in ("mass", "yaw_inertia", "wheel_torque", "substep", "lift_time"):
             set_field(self, name, check_positive("Dynamic", name, getattr(self, name)))
         set_field(self, "friction", check_positive("Dynamic", "friction", self.friction))
         if self.friction > 2.0:
@@ -111,17 +120,21 @@ class Dynamic:
         k = int(round(dt / self.substep))
         if k < 1 or abs(k * self.substep - dt) > 1e-9 * max(1.0, dt):
             raise ValueError(f"Dynamic.substep ({self.substep} s) must divide SimConfig.dt ({dt} s)")
+        if k > 1000:
+            raise ValueError(f"Dynamic.substep ({self.substep} s) makes {k} sub-steps of SimConfig.dt ({dt} s); "
+                             "at most 1000")
         return k
 
 
 # rows of the dynamic model's constants
-_G, _MU, _XA, _XC, _HW, _COG, _HC, _K2, _PT, _H, _ONE, _ZERO, _HALF, _TINY = range(14)
+_G, _MU, _XA, _XC, _HW, _COG, _HC, _K2, _PT, _H, _ONE, _ZERO, _HALF, _TINY, _LIFT = range(15)
 
 
 def _constants(robot: Any, dyn: Dynamic, h: float, dt: np.dtype) -> np.ndarray:
     xa = dyn.axle_x(robot)
     c = np.array([GRAVITY, dyn.friction, xa, -xa, 0.5 * robot.track_width, robot.cog_offset, robot.cog_height,
-                  dyn.yaw_inertia / dyn.mass, dyn.wheel_torque / (robot.r2 * dyn.mass), h, 1.0, 0.0, 0.5, 1e-9])
+                  dyn.yaw_inertia / dyn.mass, dyn.wheel_torque / (robot.r2 * dyn.mass), h, 1.0, 0.0, 0.5, 1e-9,
+                  dyn.lift_time - 0.5 * h])
     return c.astype(dt)
 
 
@@ -161,7 +174,7 @@ def _set_loads(sc: Any, j: int, fxv: Any, fyv: Any, fn: Any, dc: Any) -> None:  
 @_numba.njit(inline="always", nogil=True, fastmath=False, error_model="numpy")
 def _advance(lo: int, m: int, sc: Any, x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any,
              fy: Any, vl: Any, vr: Any, stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any,
-             off: Any) -> None:  # pragma: no cover
+             lift: Any, off: Any) -> None:  # pragma: no cover
     """One sub-step of robots ``lo`` to ``lo + m``, in place: gravity, the wheels' friction
     impulses, the move on the surface. The wheels' loads follow the impulses sweep by
     sweep (the first sweep's from the force that would hold the robot still), so no force
@@ -271,7 +284,11 @@ def _advance(lo: int, m: int, sc: Any, x: Any, y: Any, psi: Any, u: Any, w: Any,
         # the dynamic margin along the specific force (forward, right, normal): the
         # static formula's arguments
         if F.stability_margin(fxq, -fyq, sc[_FN, j], mc) < zero:
-            lifted[q] = True
+            lift[q] += h
+            if lift[q] >= dc[_LIFT]:
+                lifted[q] = True
+        else:
+            lift[q] = zero
         uq = sc[_UQ, j]
         wq = sc[_WQ, j]
         rq = sc[_RQ, j]
@@ -301,7 +318,8 @@ def _advance(lo: int, m: int, sc: Any, x: Any, y: Any, psi: Any, u: Any, w: Any,
 
 
 def _substep(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any, fy: Any,
-             vl: Any, vr: Any, stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, off: Any) -> None:  # pragma: no cover
+             vl: Any, vr: Any, stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, lift: Any,
+             off: Any) -> None:  # pragma: no cover
     """One sub-step of every robot (:func:`_advance`): the staged route, for a terrain
     without a compiled form, which is queried between sub-steps."""
     total = x.size
@@ -309,11 +327,11 @@ def _substep(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any,
         lo = c * CHUNK
         sc = np.empty((_ROWS, CHUNK), dtype=x.dtype)
         _advance(lo, min(total, lo + CHUNK) - lo, sc, x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, stop, dc, mc,
-                 dist, lifted, off)
+                 dist, lifted, lift, off)
 
 
 def _fused(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, fx: Any, fy: Any, vl: Any, vr: Any,
-           stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, off: Any, z: Any, nsub: int, n: int, code: int, hp: Any,
+           stop: Any, dc: Any, mc: Any, dist: Any, lifted: Any, lift: Any, off: Any, z: Any, nsub: int, n: int, code: int, hp: Any,
            base: Any, flat: Any, gi: Any, gf: Any, start: Any) -> None:  # pragma: no cover
     """Every sub-step of every robot on a compiled terrain, chunk by chunk of robots: the
     chunk's sub-step, then its terrain query, in one pass."""
@@ -328,7 +346,7 @@ def _fused(x: Any, y: Any, psi: Any, u: Any, w: Any, r: Any, gx: Any, gy: Any, f
         for j in range(m):
             at[j] = start[(lo + j) // n]
         for _s in range(nsub):
-            _advance(lo, m, sc, x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, stop, dc, mc, dist, lifted, off)
+            _advance(lo, m, sc, x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, stop, dc, mc, dist, lifted, lift, off)
             TK.terrain_points(code, hp, base, flat, gi, gf, at, x[lo:lo + m], y[lo:lo + m], m, z[lo:lo + m],
                               gx[lo:lo + m], gy[lo:lo + m], wt, cell)
 
@@ -400,16 +418,17 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     fy = np.zeros_like(x)
     dist = np.ascontiguousarray(distance, dtype=dt).reshape(-1).copy()
     lifted = np.zeros(x.size, dtype=bool)
+    lift = np.zeros(x.size, dtype=dt)  # how long a side has been off the ground
     off = np.zeros(x.size, dtype=bool)
     ta = TK.compiled_terrain(terrain, nb, dt)
     if ta is not None:
         z = np.empty(x.size, dtype=dt)
-        _pick(_FUSED, nb)(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, off, z, k,
+        _pick(_FUSED, nb)(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, lift, off, z, k,
                           shape[1], ta.code, ta.hp, ta.base, ta.flat, ta.gi, ta.gf, ta.start)
     else:
         kernel = _pick(_SUBSTEP, nb)
         for _ in range(k):
-            kernel(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, off)
+            kernel(x, y, psi, u, w, r, gx, gy, fx, fy, vl, vr, st, dc, mc, dist, lifted, lift, off)
             z, gx, gy = _query(terrain, None, x, y, shape, dt)
             gx, gy = gx.copy(), gy.copy()
     out = [np.empty(x.size, dtype=dt) for _ in range(5)]

@@ -209,7 +209,7 @@ def _constants(robot: Any, sim: Any, bounds: Any, dt: np.dtype) -> np.ndarray:
 def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarray, toppled0: np.ndarray,
          motion: Any, v: Any, omega: Any, terrain: Any, robot: Any, sim: Any, active: Any) -> MotionResult:
     """The kinematic robot step on (B, n) arrays (the signature of
-    :mod:`undulating_marl.core.motion`): a fresh :class:`MotionResult`; the slips of
+    :mod:`undulating_marl.core.motion`): a fresh :class:`~undulating_marl.core.motion.base.MotionResult`; the slips of
     ``motion`` are returned as they came (this robot never slips). :func:`undulating_marl.core.robot.step_with_pose`
     wraps it in its dataclasses."""
     dt = psi0.dtype

@@ -80,7 +80,7 @@ def axle_load(sin_a: np.ndarray, cos_a: np.ndarray, robot: Any, traction: Tracti
 def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarray, toppled0: np.ndarray,
          motion: Any, v: Any, omega: Any, terrain: Any, robot: Any, sim: Any, active: Any) -> MotionResult:
     """The robot step with traction on (B, n) arrays (the signature of
-    :mod:`undulating_marl.core.motion`): a fresh :class:`MotionResult`, ``slip`` the new
+    :mod:`undulating_marl.core.motion`): a fresh :class:`~undulating_marl.core.motion.base.MotionResult`, ``slip`` the new
     slip speed. The commands are limited and frozen robots held as in the kinematic
     step; ``sim.substeps`` sub-steps each move the axle's midpoint along one exact arc."""
     traction: Traction = robot.traction

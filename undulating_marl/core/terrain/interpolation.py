@@ -31,7 +31,7 @@ def bicubic(flat: np.ndarray, offsets: np.ndarray, shape: tuple[int, int], origi
             x: np.ndarray, y: np.ndarray, base: np.ndarray | int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Catmull-Rom height and gradient at (x, y) (one shape, one float dtype) from a
     padded grid ``flat`` (raveled, one cell of linear extrapolation on every side, see
-    ``_pad_linear``; :func:`padded_fields` makes it and ``offsets``) of ``shape`` (ny, nx)
+    ``_pad_linear``; ``padded_fields`` makes it and ``offsets``) of ``shape`` (ny, nx)
     samples. ``base`` is added to every flat index: a grid's start in a bank of grids,
     per point (``x.shape``) or one for all. The compiled grid query
     (``_terrain_kernels.terrain_at``), the step's own; its numpy statement is in

@@ -127,20 +127,20 @@ class Dynamic:
 
 
 # rows of the dynamic model's constants
-_G, _MU, _XA, _XC, _HW, _COG, _HC, _K2, _PT, _H, _ONE, _ZERO, _HALF, _TINY, _LIFT = range(15)
+_G, _MU, _XA, _XC, _HW, _COG, _HC, _K2, _PT, _H, _ONE, _ZERO, _HALF, _TINY, _LIFT, _ILEN, _IW = range(17)
 
 
 def _constants(robot: Any, dyn: Dynamic, h: float, dt: np.dtype) -> np.ndarray:
     xa = dyn.axle_x(robot)
     c = np.array([GRAVITY, dyn.friction, xa, -xa, 0.5 * robot.track_width, robot.cog_offset, robot.cog_height,
                   dyn.yaw_inertia / dyn.mass, dyn.wheel_torque / (robot.r2 * dyn.mass), h, 1.0, 0.0, 0.5, 1e-9,
-                  dyn.lift_time - 0.5 * h])
+                  dyn.lift_time - 0.5 * h, 1.0 / (2.0 * xa), 1.0 / robot.track_width])
     return c.astype(dt)
 
 
 # rows of a chunk's scratch (one 2-D array indexed [row, robot], as the kinematic kernel's)
 (_C, _S, _EZ, _LZ, _GINV, _INVF, _FN, _CAPL, _CAPR, _SHL, _SHR, _IL, _IR, _UQ, _WQ, _RQ, _PXL, _PXR, _PY,
- _DIST) = range(20)
+ _IFN) = range(20)
 _ROWS = 20
 
 
@@ -153,17 +153,14 @@ def _set_loads(sc: Any, j: int, fxv: Any, fyv: Any, fn: Any, dc: Any) -> None:  
     one = dc[_ONE]
     zero = dc[_ZERO]
     tiny = dc[_TINY]
-    hw = dc[_HW]
-    xp = dc[_COG] - dc[_HC] * fxv / fn
-    yp = -dc[_HC] * fyv / fn
-    axle = min(max((xp - dc[_XC]) / (dc[_XA] - dc[_XC]), zero), one)
-    side = yp / (hw + hw)
-    nl = fn * axle * min(max(dc[_HALF] + side, zero), one)
-    nr = fn * axle * min(max(dc[_HALF] - side, zero), one)
+    ifn = sc[_IFN, j]
+    axle = min(max((dc[_COG] - dc[_HC] * fxv * ifn - dc[_XC]) * dc[_ILEN], zero), one)
+    # the left wheel's share: the lever rule across, 1/2 + y_p / W within [0, 1], y_p = -h f_y / f_n
+    shl = min(max(dc[_HALF] - dc[_HC] * fyv * ifn * dc[_IW], zero), one)
+    nl = fn * axle * shl
+    nr = fn * axle * (one - shl)
     sc[_CAPL, j] = dc[_MU] * nl * dc[_H]
     sc[_CAPR, j] = dc[_MU] * nr * dc[_H]
-    total = nl + nr
-    shl = nl / total if total > tiny else dc[_HALF]
     sc[_SHL, j] = shl
     sc[_SHR, j] = one - shl
     # the lateral impulse's bound is each loaded wheel's room over its share
@@ -209,6 +206,7 @@ def _advance(lo: int, m: int, sc: Any, x: Any, y: Any, psi: Any, u: Any, w: Any,
         sc[_GINV, j] = ginv
         sc[_INVF, j] = inv_f
         sc[_FN, j] = fn
+        sc[_IFN, j] = one / fn
         # the loads' first guess: the specific force that would hold the robot still
         _set_loads(sc, j, g * ez, g * lz, fn, dc)
         # gravity along the surface, and the rotating frame; frozen robots stop

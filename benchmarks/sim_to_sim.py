@@ -1,12 +1,14 @@
-"""Sim-to-sim: the learned baselines, trained on the kinematic robot, tested on the dynamic one.
+"""Sim-to-sim: learned baselines trained on one robot model, tested on the other.
 
 A policy trained in a simulator meets another. Every finished cell of the full protocol
 (``benchmarks/results/protocol_v3/<task>/<algo>_seed<k>/``, trained on the kinematic
-robot of ``formation_v3``) plays its task's 40 test fields twice: on the robot it was
-trained on, and on ``RobotConfig(motion="dynamic")`` (``undulating_marl.core.motion.dynamic``:
-velocities in the state, tyre friction, load transfer, free casters), in both policy
-modes, with its best policy (``best_policy.pt``, the one the absolute metric uses) and
-the trainer's env settings. The scripted ``paper`` and ``safe`` controllers meet the same
+robot of ``formation_v3``), and every cell trained the same way on the dynamic robot
+(``benchmarks/results/sim_to_sim_dynamic/``: ``train_fast.py`` with the protocol's
+arguments and ``--env '{"robot": {"motion": "dynamic"}}'``), plays its task's 40 test
+fields twice: on the kinematic robot and on ``RobotConfig(motion="dynamic")``
+(``undulating_marl.core.motion.dynamic``: velocities in the state, tyre friction, load
+transfer, free casters), in both policy modes, with its best policy (``best_policy.pt``,
+the one the absolute metric uses) and the trainer's env settings (its robot replaced). The scripted ``paper`` and ``safe`` controllers meet the same
 fields on both robots, for scale. Reported per task and algorithm: success and the
 normalised score on each robot (mean over seeds with a 95% t-interval) and the paired
 change, dynamic minus kinematic (mean over seeds with its t-interval).
@@ -38,16 +40,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "baselines"))
 sys.path.insert(0, ROOT)
 
-RUNS = os.path.join(ROOT, "benchmarks", "results", "protocol_v3")
+RUNS = ",".join(os.path.join(ROOT, "benchmarks", "results", f) for f in ("protocol_v3", "sim_to_sim_dynamic"))
 OUT = os.path.join(ROOT, "benchmarks", "results", "sim_to_sim")
 ROBOTS = {"kinematic": {}, "dynamic": {"robot": {"motion": "dynamic"}}}
 SCRIPTED = ("paper", "safe")
 
 
 def finished_cells(runs: str, tasks: list[str] | None) -> list[dict[str, Any]]:
-    """The cells of ``runs`` whose training completed, in a stable order."""
+    """The cells of ``runs`` (comma-separated folders) whose training completed, in a
+    stable order, each with the robot it was trained on (``trained``)."""
+    from undulating_marl.envs.settings import parse_json_settings
+
     out = []
-    for timing in sorted(glob.glob(os.path.join(runs, "*", "*_seed*", "timing.json"))):
+    paths = sorted(p for r in runs.split(",") if r for p in glob.glob(os.path.join(r, "*", "*_seed*", "timing.json")))
+    for timing in paths:
         with open(timing) as f:
             t = json.load(f)
         folder = os.path.dirname(timing)
@@ -55,8 +61,12 @@ def finished_cells(runs: str, tasks: list[str] | None) -> list[dict[str, Any]]:
             continue
         if tasks and t["task"] not in tasks:
             continue
+        env = t["args"].get("env") or "{}"
+        robot = parse_json_settings(env).get("robot") or {}
+        trained = robot.get("motion") or ("dynamic" if robot.get("dynamic") else
+                                          "traction" if robot.get("traction") else "kinematic")
         out.append({"folder": folder, "task": t["task"], "task_id": t["task_id"], "algo": t["algo"],
-                    "seed": int(t["args"]["seed"]), "env": t["args"].get("env")})
+                    "seed": int(t["args"]["seed"]), "env": env, "trained": trained})
     return out
 
 
@@ -68,7 +78,8 @@ def evaluate(cell: dict[str, Any], robot: str, mode: str) -> dict[str, Any]:
     from undulating_marl.envs.settings import parse_json_settings
     from undulating_marl.envs.tasks import TASKS
 
-    overrides = {**(parse_json_settings(cell["env"]) if cell["env"] else {}), **ROBOTS[robot]}
+    overrides = {k: v for k, v in parse_json_settings(cell["env"]).items() if k != "robot"}
+    overrides.update(ROBOTS[robot])
     fields = benchmark._fields("test", TASKS[cell["task"]], 40)
     with train_fast.one_torch_thread():
         act = benchmark.actor_policy(train_fast.load_actor(os.path.join(cell["folder"], "best_policy.pt"),
@@ -106,20 +117,21 @@ def table(results: dict[str, Any]) -> str:
             return "-"
         return f"{m['mean']:.2f}" + (f" +- {m['ci95']:.2f}" if m["n"] > 1 else "")
 
-    cells: dict[tuple[str, str, str], dict[int, dict[str, Any]]] = {}
+    cells: dict[tuple[str, str, str, str], dict[int, dict[str, Any]]] = {}
     for key, r in results.items():
         if not key.startswith("cell/"):
             continue
-        _, task_id, algo, seed, robot, mode = key.split("/")
-        cells.setdefault((task_id, algo, mode), {}).setdefault(int(seed), {})[robot] = r
-    md = ["# Sim-to-sim: trained on the kinematic robot, tested on the dynamic one", "",
+        _, task_id, algo, trained, seed, robot, mode = key.split("/")
+        cells.setdefault((task_id, algo, trained, mode), {}).setdefault(int(seed), {})[robot] = r
+    md = ["# Sim-to-sim: trained on one robot model, tested on the other", "",
           "Generated by `python benchmarks/sim_to_sim.py` from the finished cells of `benchmarks/results/protocol_v3/` "
-          "(30 M robot-steps each, trained on the kinematic robot): each cell's best policy on its task's 40 held-out "
-          "test fields, on the kinematic robot and on `RobotConfig(motion=\"dynamic\")`. Mean over seeds with a 95% "
-          "t-interval; the change is dynamic minus kinematic, paired by seed.", "",
-          "| task | algorithm | mode | seeds | success: kinematic | success: dynamic | change | score: kinematic | "
-          "score: dynamic | change |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-    for (task_id, algo, mode), seeds in sorted(cells.items()):
+          "(trained on the kinematic robot) and `benchmarks/results/sim_to_sim_dynamic/` (trained the same way on "
+          "the dynamic robot), 30 M robot-steps each: each cell's best policy on its task's 40 held-out test fields, "
+          "on the kinematic robot and on `RobotConfig(motion=\"dynamic\")`. Mean over seeds with a 95% t-interval; "
+          "the change is dynamic minus kinematic, paired by seed.", "",
+          "| task | algorithm | trained on | mode | seeds | success: kinematic | success: dynamic | change | "
+          "score: kinematic | score: dynamic | change |", "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for (task_id, algo, trained, mode), seeds in sorted(cells.items()):
         both = [s for s in seeds.values() if "kinematic" in s and "dynamic" in s]
         if not both:
             continue
@@ -130,7 +142,8 @@ def table(results: dict[str, Any]) -> str:
         dsucc = [b - a for a, b in zip(sk, sd, strict=True)]
         dscore = [s["dynamic"]["score"] - s["kinematic"]["score"] for s in both
                   if s["kinematic"]["score"] is not None and s["dynamic"]["score"] is not None]
-        md.append(f"| `{task_id}` | {algo.upper()} | {mode} | {len(both)} | {ci(sk)} | {ci(sd)} | {ci(dsucc)} | "
+        md.append(f"| `{task_id}` | {algo.upper()} | {trained} | {mode} | {len(both)} | {ci(sk)} | {ci(sd)} | "
+                  f"{ci(dsucc)} | "
                   f"{ci(ck)} | {ci(cd)} | {ci(dscore)} |")
     scripted = sorted({tuple(k.split("/")[1:3]) for k in results if k.startswith("scripted/")})
     if scripted:
@@ -150,7 +163,8 @@ def table(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", default=RUNS, help="the protocol's cells (default: benchmarks/results/protocol_v3)")
+    ap.add_argument("--runs", default=RUNS, help="comma-separated folders of cells (default: "
+                    "benchmarks/results/protocol_v3 and benchmarks/results/sim_to_sim_dynamic)")
     ap.add_argument("--tasks", default="", help="comma-separated tasks (default: every task with a finished cell)")
     ap.add_argument("--out", default=OUT, help="writes <out>.json and <out>.md")
     ap.add_argument("--modes", default="stochastic,deterministic")
@@ -167,6 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     if os.path.exists(path):
         with open(path) as f:
             results = json.load(f)
+        for key in [k for k in results if k.startswith("cell/") and k.count("/") == 5]:
+            # a key of before the trained robot was part of it: those cells were all kinematic
+            parts = key.split("/")
+            results["/".join(parts[:3] + ["kinematic"] + parts[3:])] = results.pop(key)
 
     def save() -> None:
         tmp = path + ".tmp"
@@ -180,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     for cell in cells:
         for robot in ROBOTS:
             for mode in modes:
-                key = _key("cell", cell["task_id"], cell["algo"], cell["seed"], robot, mode)
+                key = _key("cell", cell["task_id"], cell["algo"], cell["trained"], cell["seed"], robot, mode)
                 if key in results:
                     continue
                 t0 = time.perf_counter()

@@ -27,7 +27,6 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, median_rate, write_results  # noqa: E402
 
 from undulating_marl.core.motion.dynamic import SWEEPS, Dynamic  # noqa: E402
-from undulating_marl.core.motion.traction import Traction  # noqa: E402
 from undulating_marl.core.robot import RobotConfig, SimConfig, init_state, pose, step  # noqa: E402
 from undulating_marl.core.terrain import HeightmapTerrain, ProceduralTerrain  # noqa: E402
 
@@ -35,11 +34,11 @@ N_ROBOTS = 10
 TARGET = 2_000_000
 
 
-def bench(batch: int, dtype: str, repeats: int, traction: bool = False, motion: str | None = None) -> dict:
+def bench(batch: int, dtype: str, repeats: int, motion: str | None = None) -> dict:
     terrain = HeightmapTerrain(ProceduralTerrain(seed=0, resolution=256).heightmap.heights,
                                cell_size=200 / 255, origin=(-100, -100))
     sim = SimConfig(dtype=dtype)
-    robot = RobotConfig(traction=Traction()) if traction else RobotConfig(motion=motion)
+    robot = RobotConfig(motion=motion)  # "traction": RobotConfig(traction=Traction()), the defaults
     rng = np.random.default_rng(0)
     state = init_state(rng.uniform(-80, 80, (batch, N_ROBOTS, 2)), rng.uniform(-3, 3, (batch, N_ROBOTS)),
                        terrain, sim)
@@ -90,61 +89,48 @@ def main() -> None:
     print("\n".join(md))
 
 
-def traction_main(repeats: int) -> None:
-    """The traction option's step against the kinematic one, interleaved, at batch 1024."""
+def model_main(motion: str, title: str, label: str, target: float, note: str, repeats: int) -> None:
+    """A motion model's step against the kinematic one, interleaved, at batch 1024:
+    ``results/<motion>.md`` and ``.json``."""
     rows = []
     for dtype in ("float32", "float64"):
-        kin, tra = [], []
+        kin, other = [], []
         for _ in range(3):  # interleaved, so that machine noise hits both alike
             kin.append(bench(1024, dtype, repeats)["median"])
-            tra.append(bench(1024, dtype, repeats, traction=True)["median"])
-        k, t = float(np.median(kin)), float(np.median(tra))
-        rows.append({"dtype": dtype, "kinematic": k, "traction": t, "cost_ratio": k / t})
-        print(f"{dtype}: kinematic {k:,.0f}, traction {t:,.0f} robot-steps/s: cost {k / t:.2f}x", flush=True)
+            other.append(bench(1024, dtype, repeats, motion=motion)["median"])
+        k, o = float(np.median(kin)), float(np.median(other))
+        rows.append({"dtype": dtype, "kinematic": k, motion: o, "cost_ratio": k / o})
+        print(f"{dtype}: kinematic {k:,.0f}, {motion} {o:,.0f} robot-steps/s: cost {k / o:.2f}x", flush=True)
     info = machine()
-    md = ["# Traction option benchmark", "",
+    md = [f"# {title}", "",
           f"Machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}; "
           f"numpy {info['versions']['numpy']}; {info['date']}.", "",
           "Batch 1024, 10 robots per env, 256x256 heightmap, `robot.step` + `robot.pose`, the kinematic step "
-          f"and the traction option interleaved, 3 x {repeats} repeats each.", "",
-          "| dtype | kinematic (robot-steps/s) | traction (robot-steps/s) | traction's cost |", "|---|---:|---:|---:|"]
+          f"and {label} interleaved, 3 x {repeats} repeats each.", "",
+          f"| dtype | kinematic (robot-steps/s) | {motion} (robot-steps/s) | {motion}'s cost |", "|---|---:|---:|---:|"]
     for r in rows:
-        md.append(f"| {r['dtype']} | {r['kinematic']:,.0f} | {r['traction']:,.0f} | {r['cost_ratio']:.2f}x |")
+        md.append(f"| {r['dtype']} | {r['kinematic']:,.0f} | {r[motion]:,.0f} | {r['cost_ratio']:.2f}x |")
     worst = max(r["cost_ratio"] for r in rows)
-    md += ["", f"Target: at most 1.5x the kinematic step: {'met' if worst <= 1.5 else 'MISSED'} ({worst:.2f}x). "
-           "The traction route is numpy, one terrain lookup per sub-step (the kinematic kernels take two: "
-           "Heun's slope factor); it takes the slope factor at each sub-step's start."]
-    write_results("traction", {"machine": info, "rows": rows, "target": 1.5}, "\n".join(md) + "\n")
+    md += ["", f"Target: at most {target:g}x the kinematic step: {'met' if worst <= target else 'MISSED'} "
+           f"({worst:.2f}x). {note}"]
+    write_results(motion, {"machine": info, "rows": rows, "target": target}, "\n".join(md) + "\n")
     print("\n".join(md))
+
+
+def traction_main(repeats: int) -> None:
+    """The traction option's step against the kinematic one."""
+    model_main("traction", "Traction option benchmark", "the traction option", 1.5,
+               "The traction route is numpy, one terrain lookup per sub-step (the kinematic kernels take two: "
+               "Heun's slope factor); it takes the slope factor at each sub-step's start.", repeats)
 
 
 def dynamic_main(repeats: int) -> None:
-    """The dynamic robot's step against the kinematic one, interleaved, at batch 1024."""
-    rows = []
-    for dtype in ("float32", "float64"):
-        kin, dyn = [], []
-        for _ in range(3):  # interleaved, so that machine noise hits both alike
-            kin.append(bench(1024, dtype, repeats)["median"])
-            dyn.append(bench(1024, dtype, repeats, motion="dynamic")["median"])
-        k, d = float(np.median(kin)), float(np.median(dyn))
-        rows.append({"dtype": dtype, "kinematic": k, "dynamic": d, "cost_ratio": k / d})
-        print(f"{dtype}: kinematic {k:,.0f}, dynamic {d:,.0f} robot-steps/s: cost {k / d:.2f}x", flush=True)
-    info = machine()
-    md = ["# Dynamic robot benchmark", "",
-          f"Machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}; "
-          f"numpy {info['versions']['numpy']}; {info['date']}.", "",
-          "Batch 1024, 10 robots per env, 256x256 heightmap, `robot.step` + `robot.pose`, the kinematic step "
-          f"and `RobotConfig(motion=\"dynamic\")` interleaved, 3 x {repeats} repeats each.", "",
-          "| dtype | kinematic (robot-steps/s) | dynamic (robot-steps/s) | dynamic's cost |", "|---|---:|---:|---:|"]
-    for r in rows:
-        md.append(f"| {r['dtype']} | {r['kinematic']:,.0f} | {r['dynamic']:,.0f} | {r['cost_ratio']:.2f}x |")
-    worst = max(r["cost_ratio"] for r in rows)
-    md += ["", f"Target: at most 3x the kinematic step: {'met' if worst <= 3 else 'MISSED'} ({worst:.2f}x). "
-           f"The dynamic step takes {Dynamic().substeps(1.2)} sub-steps of {Dynamic().substep:g} s, each {SWEEPS} "
-           "Gauss-Seidel sweeps of the wheels' friction impulses and a terrain query, in one kernel over chunks of "
-           "robots; the kinematic step is one sub-step (`SimConfig.substeps` = 1) of two terrain queries."]
-    write_results("dynamic", {"machine": info, "rows": rows, "target": 3.0}, "\n".join(md) + "\n")
-    print("\n".join(md))
+    """The dynamic robot's step against the kinematic one."""
+    model_main("dynamic", "Dynamic robot benchmark", '`RobotConfig(motion="dynamic")`', 3.0,
+               f"The dynamic step takes {Dynamic().substeps(1.2)} sub-steps of {Dynamic().substep:g} s, each "
+               f"{SWEEPS} Gauss-Seidel sweeps of the wheels' friction impulses and a terrain query, in one kernel "
+               "over chunks of robots; the kinematic step is one sub-step (`SimConfig.substeps` = 1) of two "
+               "terrain queries.", repeats)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 __all__ = ["MotionState", "MotionResult", "MotionModel", "MOTION_MODELS", "motion_model", "get_motion_model",
-           "check_result"]
+           "check_result", "commands"]
 
 
 class MotionState(NamedTuple):
@@ -132,6 +132,30 @@ def check_result(model: MotionModel, out: Any, shape: tuple[int, ...], dtype: np
             a = a.astype(dtype, copy=False)
         fixed.append(a)
     return MotionResult(*fixed)
+
+
+def commands(v: Any, omega: Any, toppled: np.ndarray, active: Any, sim: Any,
+             dtype: np.dtype) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every model's first step: the new commands broadcast to the state's (B, n) shape in
+    its dtype (not yet limited), ``ValueError`` where one is not finite, and which robots
+    are held still (``active`` False, or toppled under ``sim.freeze_toppled``)."""
+    shape = toppled.shape
+    v = np.asarray(v, dtype=dtype)
+    omega = np.asarray(omega, dtype=dtype)
+    if v.shape != shape:
+        v = np.broadcast_to(v, shape)
+    if omega.shape != shape:
+        omega = np.broadcast_to(omega, shape)
+    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
+        raise ValueError("commands v and omega must be finite (got NaN or inf)")
+    if active is None:
+        stop = toppled if sim.freeze_toppled else np.zeros(shape, dtype=bool)
+    else:
+        moving = np.asarray(active, dtype=bool)
+        if moving.shape != shape:
+            moving = np.broadcast_to(moving, shape)
+        stop = (~moving | toppled) if sim.freeze_toppled else ~moving
+    return v, omega, stop
 
 
 def get_motion_model(name: Any) -> MotionModel:

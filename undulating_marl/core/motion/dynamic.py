@@ -72,7 +72,7 @@ from undulating_marl.core import _terrain_kernels as TK
 from undulating_marl.core._fastmath import fsincos
 from undulating_marl.core._kernels import CHUNK, _numba, _pick, _twin
 from undulating_marl.core._validation import check_choice, check_positive, set_field
-from undulating_marl.core.motion.base import MotionResult, motion_model
+from undulating_marl.core.motion.base import MotionResult, commands, motion_model
 from undulating_marl.core.motion.traction import AXLES, GRAVITY
 
 __all__ = ["Dynamic", "step"]
@@ -388,14 +388,8 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     dt = psi0.dtype
     shape = psi0.shape
     nb = shape[0]
-    v = np.broadcast_to(np.asarray(v, dtype=dt), shape)
-    omega = np.broadcast_to(np.asarray(omega, dtype=dt), shape)
-    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
-        raise ValueError("commands v and omega must be finite (got NaN or inf)")
+    v, omega, stop = commands(v, omega, toppled0, active, sim, dt)
     v, omega = _robot_kernels.limit(v, omega, robot)
-    stop = np.zeros(shape, dtype=bool) if active is None else ~np.broadcast_to(np.asarray(active, dtype=bool), shape)
-    if sim.freeze_toppled:
-        stop = stop | toppled0
     k = dyn.substeps(sim.dt)
     h = sim.dt / k
     dc = _constants(robot, dyn, h, dt)

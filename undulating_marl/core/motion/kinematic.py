@@ -28,7 +28,7 @@ from undulating_marl.core import _formulas as F
 from undulating_marl.core import _terrain_kernels as TK
 from undulating_marl.core._fastmath import fsincos
 from undulating_marl.core._kernels import CHUNK, _jit, _numba, _pick, _twin
-from undulating_marl.core.motion.base import MotionResult, motion_model
+from undulating_marl.core.motion.base import MotionResult, commands, motion_model
 
 __all__ = ["step"]
 
@@ -214,21 +214,7 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     wraps it in its dataclasses."""
     dt = psi0.dtype
     shape = psi0.shape
-    v = np.asarray(v, dtype=dt)
-    omega = np.asarray(omega, dtype=dt)
-    if v.shape != shape:
-        v = np.broadcast_to(v, shape)
-    if omega.shape != shape:
-        omega = np.broadcast_to(omega, shape)
-    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
-        raise ValueError("commands v and omega must be finite (got NaN or inf)")
-    if active is None:
-        stop = toppled0 if sim.freeze_toppled else np.zeros(shape, dtype=bool)
-    else:
-        moving = np.asarray(active, dtype=bool)
-        if moving.shape != shape:
-            moving = np.broadcast_to(moving, shape)
-        stop = (~moving | toppled0) if sim.freeze_toppled else ~moving
+    v, omega, stop = commands(v, omega, toppled0, active, sim, dt)
     mc = _constants(robot, sim, terrain.bounds, dt)
     nb, n = shape
     total = nb * n

@@ -38,7 +38,7 @@ import numpy as np
 
 from undulating_marl.core import _robot_kernels
 from undulating_marl.core._validation import check_choice, check_positive, set_field
-from undulating_marl.core.motion.base import MotionResult, motion_model
+from undulating_marl.core.motion.base import MotionResult, commands, motion_model
 
 __all__ = ["Traction", "AXLES", "GRAVITY", "axle_load", "step"]
 
@@ -86,17 +86,11 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
     traction: Traction = robot.traction
     dt = psi0.dtype
     shape = psi0.shape
-    v = np.broadcast_to(np.asarray(v, dtype=dt), shape)
-    omega = np.broadcast_to(np.asarray(omega, dtype=dt), shape)
-    if not (np.isfinite(v).all() and np.isfinite(omega).all()):
-        raise ValueError("commands v and omega must be finite (got NaN or inf)")
+    v, omega, stop = commands(v, omega, toppled0, active, sim, dt)
     v, omega = _robot_kernels.limit(v, omega, robot)
-    moving = None if active is None else np.broadcast_to(np.asarray(active, dtype=bool), shape)
-    if sim.freeze_toppled:
-        moving = ~toppled0 if moving is None else moving & ~toppled0
+    moving = ~stop
     slip = np.asarray(motion.slip, dtype=dt)
-    if moving is not None:
-        v, omega, slip = v * moving, omega * moving, slip * moving
+    v, omega, slip = v * moving, omega * moving, slip * moving
     h = dt.type(sim.dt / sim.substeps)
     xa = dt.type(traction.axle_x(robot))
     grip = dt.type(traction.friction * GRAVITY)
@@ -120,9 +114,7 @@ def step(pos: np.ndarray, psi0: np.ndarray, grad: np.ndarray, distance: np.ndarr
         # towards 0 at the spare friction
         grown = slip + np.sign(pull) * excess * h
         decay = np.maximum(np.abs(slip) - (-excess) * h, 0.0) * np.sign(slip)
-        slip = np.where(sliding, grown, decay).astype(dt, copy=False)
-        if moving is not None:
-            slip = slip * moving
+        slip = np.where(sliding, grown, decay).astype(dt, copy=False) * moving
         surface = (v + slip) * h
         travelled = travelled + np.abs(surface)
         # the axle's midpoint drives the arc; the centre stays xa behind it along the heading
